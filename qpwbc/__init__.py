@@ -1,0 +1,21 @@
+"""qpwbc: whole-body control of free-floating robots.
+
+Two controllers over the joint torques of a free-floating robot: Sentis and Khatib's nested
+dynamically consistent null-space controller (:class:`AnalyticController`) and a hierarchical QP
+cascade that also enforces hard limits (:class:`QPController`).
+"""
+from .analytic import AnalyticController
+from .cascade import QPController
+from .command import Command, ConstraintReport, LevelReport
+from .constraints import TorqueLimits
+from .errors import QpwbcError
+from .robot import Robot
+from .stack import Level, Stack
+from .tasks import (BaseOrientationTask, ComTask, FrameTask, JointTask, OrientationTask, PositionTask,
+                    PostureTask, Task, TaskTerms)
+
+__all__ = [
+    "AnalyticController", "QPController", "Command", "ConstraintReport", "LevelReport", "TorqueLimits",
+    "QpwbcError", "Robot", "Level", "Stack", "BaseOrientationTask", "ComTask", "FrameTask", "JointTask",
+    "OrientationTask", "PositionTask", "PostureTask", "Task", "TaskTerms",
+]

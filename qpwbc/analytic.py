@@ -1,0 +1,71 @@
+"""Sentis and Khatib's nested dynamically consistent null-space controller (THEORY.md section 3)."""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .command import Command, LevelReport
+from .stack import Stack
+
+
+def singularity_robust_inverse(L: np.ndarray, eps: float, floor: float):
+    """``Lhat = U_r diag(1/s_i) U_r^T`` over the eigenvalues ``s_i > max(eps s_max, floor)`` of symmetric ``L``.
+
+    Returns ``(Lhat, rank, smallest kept eigenvalue, condition s_max / s_min_kept)``.
+    """
+    s, U = np.linalg.eigh(0.5 * (L + L.T))
+    s_max = s[-1] if s.size else 0.0
+    keep = s > max(eps * s_max, floor)
+    rank = int(keep.sum())
+    if rank == 0:
+        return np.zeros_like(L), 0, 0.0, np.inf
+    U_r, s_r = U[:, keep], s[keep]
+    return (U_r / s_r) @ U_r.T, rank, float(s_r[0]), float(s_max / s_r[0])
+
+
+class AnalyticController:
+    """Nested null-space torques: with ``Gamma_0 = 0``, ``N_0 = I``, for each level ``k``
+
+        J_k|p   = J*_k N_{k-1}
+        L_k     = J_k|p A*^-1 J_k|p^T,   Lhat_k its singularity-robust inverse
+        F_k     = Lhat_k (a_k - d_k - J*_k A*^-1 Gamma_{k-1})
+        Gamma_k = Gamma_{k-1} + J_k|p^T F_k
+        N_k     = N_{k-1} - A*^-1 J_k|p^T Lhat_k J_k|p
+
+    ``eps`` is the relative eigenvalue threshold of the inverse, ``floor`` the absolute one.
+    It imposes no hard constraint; ``constraints`` are only evaluated and reported.
+    """
+
+    name = "analytic"
+
+    def __init__(self, robot, stack: Stack, eps: float = 1e-8, floor: float = 1e-12, constraints=()):
+        self.robot, self.stack, self.eps, self.floor = robot, stack, eps, floor
+        self.constraints = list(constraints)
+
+    def solve(self, state) -> Command:
+        """Torques ``Gamma_N`` for ``state``; ``cmd.levels`` has each level's rank and residual."""
+        start = time.perf_counter_ns()
+        timings = dict(state.timings)
+        n = self.robot.n
+        levels = [level.terms(state) for level in self.stack.levels]
+        timings["tasks"] = (time.perf_counter_ns() - start) / 1e3
+        tau, N = np.zeros(n), np.eye(n)
+        ranks = []
+        for k, terms in enumerate(levels):
+            tick = time.perf_counter_ns()
+            Jp = terms.J_star @ N
+            Ainv_JpT = state.solve_star(Jp.T)
+            Lhat, rank, s_min, cond = singularity_robust_inverse(Jp @ Ainv_JpT, self.eps, self.floor)
+            force = Lhat @ (terms.target - terms.J_star @ state.solve_star(tau))
+            tau = tau + Jp.T @ force
+            N = N - Ainv_JpT @ Lhat @ Jp
+            ranks.append((rank, s_min, cond))
+            timings[f"level[{k}]"] = (time.perf_counter_ns() - tick) / 1e3
+        qdd = state.joint_acceleration(tau)
+        reports = [LevelReport(level.name, t.target.size, r, s, c, float(np.linalg.norm(t.achieved(qdd))),
+                               r == t.target.size)
+                   for level, t, (r, s, c) in zip(self.stack.levels, levels, ranks)]
+        constraint_reports = [c.report(state, tau, qdd) for c in self.constraints]
+        timings["total"] = (time.perf_counter_ns() - start) / 1e3 + state.timings["dynamics"]
+        return Command(tau, qdd, reports, timings, constraint_reports)

@@ -1,0 +1,71 @@
+"""What a controller returns each step: torques, accelerations and the per-level report."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class LevelReport:
+    """How one priority level fared.
+
+    ``rank``/``rows``: directions the level controls out of those it asks for;
+    ``min_eigenvalue``/``condition``: smallest kept eigenvalue of ``L = J|p A*^-1 J|p^T``
+    (analytic) or singular value of the reduced level matrix (cascade), and their ratio to the
+    largest; ``residual``: ``|| J qdd + drift - acc ||`` achieved [task units/s^2];
+    ``feasible``: every row controllable (``rank == rows``); ``limited``: a hard constraint
+    cost this level accuracy; ``qp``: the level needed a QP solve.
+    """
+
+    name: str
+    rows: int
+    rank: int
+    min_eigenvalue: float
+    condition: float
+    residual: float
+    feasible: bool
+    limited: bool = False
+    qp: bool = False
+
+    def as_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+@dataclass
+class ConstraintReport:
+    """One hard constraint at one step: active (a bound holds with equality), violated and by how much."""
+
+    name: str
+    active: bool
+    violated: bool
+    violation: float           # largest bound excess, in the constraint's units (>= 0)
+    joints: list[str] = field(default_factory=list)  # joints at (or past) a bound
+
+    def as_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+@dataclass
+class Command:
+    """``tau`` (n) joint torques [N m], ``qdd`` (6+n) the accelerations they produce [m/s^2, rad/s^2],
+    ``levels`` one :class:`LevelReport` per priority level, ``constraints`` one
+    :class:`ConstraintReport` per hard constraint, ``timings`` per stage [us]."""
+
+    tau: np.ndarray
+    qdd: np.ndarray
+    levels: list[LevelReport]
+    timings: dict[str, float]
+    constraints: list[ConstraintReport] = field(default_factory=list)
+
+    def dump_status(self) -> str:
+        """A table of each level's rank, conditioning and residual (and the constraint report)."""
+        lines = [f"{'level':<28}{'rows':>5}{'rank':>5}{'min eig':>11}{'cond':>11}{'residual':>11}  status"]
+        for i, lv in enumerate(self.levels):
+            status = ("ok" if lv.feasible else "INFEASIBLE") + (" limited" if lv.limited else "")
+            lines.append(f"{i}:{lv.name[:26]:<26}{lv.rows:>5}{lv.rank:>5}{lv.min_eigenvalue:>11.3g}"
+                         f"{lv.condition:>11.3g}{lv.residual:>11.3g}  {status}")
+        for c in self.constraints:
+            state = "VIOLATED" if c.violated else ("active" if c.active else "inactive")
+            lines.append(f"  constraint {c.name}: {state} {c.violation:.3g} {' '.join(c.joints[:6])}")
+        return "\n".join(lines)

@@ -1,0 +1,106 @@
+"""Per-step free-floating dynamics, computed once per control step (THEORY.md sections 1-2)."""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pinocchio as pin
+from scipy.linalg import cho_factor, cho_solve
+
+LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+class State:
+    """The robot's dynamics at ``(q, v)``, with the free-floating reduction.
+
+    With ``A`` the joint-space inertia, ``h = b + g`` the nonlinear effects and the blocks
+    ``A_bb`` (6x6), ``A_br`` (6xn), ``A_rr`` (nxn):
+
+    - ``Sbar = [-A_bb^-1 A_br ; I_n]``
+    - ``A* = A_rr - A_br^T A_bb^-1 A_br`` (Schur complement), ``h* = h_r - A_br^T A_bb^-1 h_b``
+    - ``A* qdd_r + h* = Gamma`` and ``qdd_b = -A_bb^-1 (A_br qdd_r + h_b)``
+
+    ``A_bb`` and ``A*`` are Cholesky-factored once; the full ``A`` is never inverted. Kinematics
+    are left in ``robot.data`` with zero joint acceleration, so frame accelerations read from
+    it are the drifts ``Jdot v``.
+    """
+
+    def __init__(self, robot, q, v, t: float = 0.0):
+        start = time.perf_counter_ns()
+        self.robot = robot
+        self.q, self.v = robot.check_configuration(q, v)
+        self.t = float(t)
+        model, data = robot.model, robot.data
+        self.n = robot.n
+        q, v = self.q, self.v
+        M = pin.crba(model, data, q)
+        self.A = np.triu(M) + np.triu(M, 1).T
+        self.h = pin.nonLinearEffects(model, data, q, v).copy()
+        #: centroidal momentum (linear; angular about the CoM), world axes [kg m/s, kg m^2/s]
+        self.centroidal_momentum = pin.computeCentroidalMomentum(model, data, q, v).copy()
+        # forward kinematics with a = 0, so that frame accelerations are Jdot v; also the CoM
+        self.com = pin.centerOfMass(model, data, q, v, np.zeros(robot.nv)).copy()
+        self.com_drift = data.acom[0].copy()
+        pin.computeJointJacobians(model, data)
+        pin.updateFramePlacements(model, data)
+
+        A_bb, self.A_br, A_rr = self.A[:6, :6], self.A[:6, 6:], self.A[6:, 6:]
+        self.chol_bb = cho_factor(A_bb)
+        self.Abb_inv_Abr = cho_solve(self.chol_bb, self.A_br)          # A_bb^-1 A_br (6 x n)
+        self.Abb_inv_hb = cho_solve(self.chol_bb, self.h[:6])          # A_bb^-1 h_b
+        A_star = A_rr - self.A_br.T @ self.Abb_inv_Abr
+        self.A_star = 0.5 * (A_star + A_star.T)
+        self.chol_star = cho_factor(self.A_star)
+        self.h_star = self.h[6:] - self.A_br.T @ self.Abb_inv_hb
+        self.Sbar = np.vstack([-self.Abb_inv_Abr, np.eye(self.n)])
+        #: spatial momentum of the whole robot in base coordinates, p_b = A_bb v_b + A_br qd_r
+        self.base_momentum = self.A[:6] @ v
+        self.timings = {"dynamics": (time.perf_counter_ns() - start) / 1e3}
+
+    # --- reduction ---------------------------------------------------------------------------
+    def solve_star(self, x: np.ndarray) -> np.ndarray:
+        """``A*^-1 x`` from the Cholesky factor of ``A*`` (x: n or n x k)."""
+        return cho_solve(self.chol_star, x)
+
+    def reduce(self, J: np.ndarray, drift: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Task Jacobian and drift in terms of ``Gamma``: ``xdd = J* A*^-1 Gamma + d``.
+
+        ``J* = J_r - J_b A_bb^-1 A_br`` and ``d = c - J_b A_bb^-1 h_b - J* A*^-1 h*``, with
+        ``c = Jdot v``.
+        """
+        J_b = J[:, :6]
+        J_star = J[:, 6:] - J_b @ self.Abb_inv_Abr
+        d = drift - J_b @ self.Abb_inv_hb - J_star @ self.solve_star(self.h_star)
+        return J_star, d
+
+    def joint_acceleration(self, tau: np.ndarray) -> np.ndarray:
+        """Full ``qdd`` (6+n) produced by joint torques ``Gamma``: ``qdd_r = A*^-1 (Gamma - h*)``."""
+        qdd_r = self.solve_star(tau - self.h_star)
+        qdd_b = -self.Abb_inv_Abr @ qdd_r - self.Abb_inv_hb
+        return np.concatenate([qdd_b, qdd_r])
+
+    # --- kinematics --------------------------------------------------------------------------
+    def frame_placement(self, frame_id: int) -> pin.SE3:
+        """World placement of a frame."""
+        return self.robot.data.oMf[frame_id]
+
+    def frame_jacobian(self, frame_id: int) -> np.ndarray:
+        """6 x nv frame Jacobian, LOCAL_WORLD_ALIGNED: rows (linear, angular) in world axes."""
+        return pin.getFrameJacobian(self.robot.model, self.robot.data, frame_id, LWA)
+
+    def frame_velocity(self, frame_id: int) -> np.ndarray:
+        """Frame twist (linear, angular) in world axes, at the frame origin [m/s, rad/s]."""
+        return pin.getFrameVelocity(self.robot.model, self.robot.data, frame_id, LWA).vector
+
+    def frame_drift(self, frame_id: int) -> np.ndarray:
+        """``Jdot v`` of :meth:`frame_jacobian`: the classical acceleration at zero ``qdd``."""
+        return pin.getFrameClassicalAcceleration(self.robot.model, self.robot.data, frame_id, LWA).vector
+
+    def com_jacobian(self) -> np.ndarray:
+        """3 x nv CoM Jacobian (world axes); its drift is ``self.com_drift``."""
+        return pin.jacobianCenterOfMass(self.robot.model, self.robot.data, self.q, False)
+
+    def world_momentum(self) -> np.ndarray:
+        """Total spatial momentum about the world origin, world axes: ``(p, L_com + c x p)``."""
+        linear, angular = self.centroidal_momentum.linear, self.centroidal_momentum.angular
+        return np.concatenate([linear, angular + np.cross(self.com, linear)])

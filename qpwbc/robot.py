@@ -1,0 +1,142 @@
+"""Load a free-floating robot model: example-robot-data name, pinocchio sample or URDF path."""
+from __future__ import annotations
+
+import difflib
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import QpwbcError, require_finite
+
+#: Robots shipped by example-robot-data, by the name users type.
+BUILTIN_URDFS = {
+    "talos": "talos_data/robots/talos_reduced.urdf",
+    "g1": "g1_description/urdf/g1_29dof_rev_1_0.urdf",
+    "icub": "icub_description/robots/icub_reduced.urdf",
+    "romeo": "romeo_description/urdf/romeo_small.urdf",
+}
+BUILTIN_NAMES = (*BUILTIN_URDFS, "sample_humanoid")
+STANDARD_GRAVITY = np.array([0.0, 0.0, -9.81])
+
+
+def example_robot_data_dir() -> Path:
+    """The ``robots/`` folder of the installed example-robot-data package (a cmeel prefix)."""
+    import cmeel
+
+    return Path(cmeel.__file__).resolve().parent.parent / "cmeel.prefix/share/example-robot-data/robots"
+
+
+def suggest(name: str, choices) -> str:
+    """`` (did you mean 'x'?)`` for the closest of ``choices``, or an empty string."""
+    close = difflib.get_close_matches(name, list(choices), n=1)
+    return f" (did you mean '{close[0]}'?)" if close else ""
+
+
+class Robot:
+    """A pinocchio model with a free-flyer root, its limits and the joint names of ``Gamma``.
+
+    ``v = (v_b, qd_r)``: the first six velocity coordinates are the base twist in the base
+    frame (pinocchio's free-flyer), the ``n = nv - 6`` others are actuated joints, in the order
+    of ``joint_names``. Limits are arrays over the actuated joints (``inf`` where the model has
+    none): ``tau_max`` [N m], ``qd_max`` [rad/s], ``q_min``/``q_max`` [rad].
+    """
+
+    def __init__(self, model: pin.Model, name: str = "robot", gravity: bool = False):
+        if model.nv < 7 or model.joints[1].shortname() != "JointModelFreeFlyer":
+            raise QpwbcError("expected a model whose first joint is a free flyer", "robot", name)
+        self.model, self.name = model, name
+        self.model.gravity.linear = STANDARD_GRAVITY if gravity else np.zeros(3)
+        self.gravity = gravity
+        self.data = model.createData()
+        self.nq, self.nv, self.n = model.nq, model.nv, model.nv - 6
+        self.joint_names: list[str] = []
+        self.joint_q_index: list[int] = []  # q index of a 1-DOF joint, -1 where nq != 1
+        for joint_id in range(2, model.njoints):
+            joint = model.joints[joint_id]
+            for k in range(joint.nv):
+                self.joint_names.append(model.names[joint_id] + (f"[{k}]" if joint.nv > 1 else ""))
+                self.joint_q_index.append(joint.idx_q if joint.nq == 1 else -1)
+        self.tau_max = self._finite_or_inf(model.effortLimit[6:])
+        self.qd_max = self._finite_or_inf(model.velocityLimit[6:])
+        self.q_min = np.full(self.n, -np.inf)
+        self.q_max = np.full(self.n, np.inf)
+        for i, iq in enumerate(self.joint_q_index):
+            if iq >= 0:
+                lo, hi = model.lowerPositionLimit[iq], model.upperPositionLimit[iq]
+                if np.isfinite(lo) and np.isfinite(hi) and lo < hi and abs(lo) < 1e10 and abs(hi) < 1e10:
+                    self.q_min[i], self.q_max[i] = lo, hi
+
+    @staticmethod
+    def _finite_or_inf(limits) -> np.ndarray:
+        """Model limits with pinocchio's "none" markers (0, huge) replaced by ``inf``."""
+        limits = np.array(limits, dtype=float)
+        limits[(limits <= 0) | (limits > 1e10)] = np.inf
+        return limits
+
+    @classmethod
+    def load(cls, name_or_urdf: str, gravity: bool = False) -> "Robot":
+        """Load ``talos``, ``g1``, ``icub``, ``romeo``, ``sample_humanoid`` or a URDF path.
+
+        The root gets a free-flyer joint (``root_joint``); meshes are not loaded (dynamics only).
+        Gravity is off by default (free space); ``gravity=True`` sets ``g = (0, 0, -9.81)`` m/s^2.
+        """
+        if name_or_urdf == "sample_humanoid":
+            return cls(pin.buildSampleModelHumanoid(), name_or_urdf, gravity)
+        if name_or_urdf in BUILTIN_URDFS:
+            path = example_robot_data_dir() / BUILTIN_URDFS[name_or_urdf]
+        elif str(name_or_urdf).endswith(".urdf"):
+            path = Path(name_or_urdf)
+            if not path.is_file():
+                raise QpwbcError(f"URDF file not found: {path}", "robot")
+        else:
+            raise QpwbcError(
+                f"unknown robot '{name_or_urdf}': expected one of {', '.join(BUILTIN_NAMES)} "
+                f"or a path to a .urdf file{suggest(str(name_or_urdf), BUILTIN_NAMES)}", "robot")
+        try:
+            model = pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer())
+        except (RuntimeError, ValueError) as err:
+            raise QpwbcError(f"cannot parse URDF {path}: {err}", "robot") from None
+        return cls(model, name_or_urdf if name_or_urdf in BUILTIN_URDFS else path.stem, gravity)
+
+    # --- names -----------------------------------------------------------------------------
+    def frame_id(self, name: str, field: str = "frame") -> int:
+        """Index of frame ``name``; a located error with a suggestion when there is none."""
+        if not self.model.existFrame(name):
+            names = [f.name for f in self.model.frames]
+            raise QpwbcError(f"unknown frame '{name}'{suggest(name, names)}", field)
+        return self.model.getFrameId(name)
+
+    def joint_index(self, name: str, field: str = "joint") -> int:
+        """Index of actuated joint ``name`` in ``Gamma`` (and in ``v[6:]``)."""
+        if name not in self.joint_names:
+            raise QpwbcError(f"unknown joint '{name}'{suggest(name, self.joint_names)}", field)
+        return self.joint_names.index(name)
+
+    # --- configurations --------------------------------------------------------------------
+    def neutral(self) -> np.ndarray:
+        """pinocchio's neutral configuration (base at the origin, identity orientation)."""
+        return pin.neutral(self.model)
+
+    def check_configuration(self, q, v) -> tuple[np.ndarray, np.ndarray]:
+        """``(q, v)`` as float arrays; error on wrong size, non-finite or unnormalised quaternion."""
+        q, v = np.asarray(q, dtype=float).ravel(), np.asarray(v, dtype=float).ravel()
+        if q.size != self.nq:
+            raise QpwbcError(f"expected {self.nq} values, got {q.size}", "q")
+        if v.size != self.nv:
+            raise QpwbcError(f"expected {self.nv} values, got {v.size}", "v")
+        require_finite(q, "q")
+        require_finite(v, "v")
+        if abs(np.linalg.norm(q[3:7]) - 1.0) > 1e-6:
+            raise QpwbcError(
+                f"base quaternion q[3:7] must have unit norm, got norm {np.linalg.norm(q[3:7]):.6g}", "q")
+        return q, v
+
+    def state(self, q, v, t: float = 0.0):
+        """All per-step dynamics quantities at ``(q, v)`` and time ``t`` [s]: see :class:`State`."""
+        from .dynamics import State
+
+        return State(self, q, v, t)
+
+    def __repr__(self) -> str:
+        return f"Robot({self.name!r}, nv={self.nv}, gravity={self.gravity})"

@@ -1,0 +1,75 @@
+"""A prioritized stack: strict levels, each one or more tasks whose rows are stacked."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import QpwbcError
+from .tasks import Task, TaskTerms
+
+
+@dataclass
+class LevelTerms:
+    """One level's rows at one state, weighted and reduced to joint torques.
+
+    With ``W = diag(weights)`` the level asks ``W^1/2 (J* A*^-1 Gamma + d) = W^1/2 acc``;
+    ``J_star`` and ``target = acc - d`` are already multiplied by ``W^1/2``.
+    """
+
+    tasks: list[TaskTerms]
+    J_star: np.ndarray
+    target: np.ndarray
+    sqrt_w: np.ndarray
+
+    def achieved(self, qdd: np.ndarray) -> np.ndarray:
+        """Unweighted acceleration error ``J qdd + drift - acc`` of every row."""
+        return np.concatenate([t.J @ qdd + t.drift - t.acc for t in self.tasks])
+
+
+class Level:
+    """Tasks sharing one priority; a task's ``weight`` scales its rows' squared residual."""
+
+    def __init__(self, tasks: list[Task], name: str | None = None):
+        if not tasks:
+            raise QpwbcError("a level needs at least one task", "levels")
+        self.tasks = list(tasks)
+        self.name = name or "+".join(t.name for t in self.tasks)
+
+    def terms(self, state) -> LevelTerms:
+        """Task rows at ``state``, reduced: ``J* = J Sbar``, ``d = c - J_b A_bb^-1 h_b - J* A*^-1 h*``."""
+        terms = [task.compute(state) for task in self.tasks]
+        J = np.vstack([t.J for t in terms])
+        drift = np.concatenate([t.drift for t in terms])
+        acc = np.concatenate([t.acc for t in terms])
+        sqrt_w = np.concatenate([np.full(t.acc.size, np.sqrt(t.weight)) for t in terms])
+        J_star, d = state.reduce(J, drift)
+        return LevelTerms(terms, sqrt_w[:, None] * J_star, sqrt_w * (acc - d), sqrt_w)
+
+    def __repr__(self) -> str:
+        return f"Level({self.name!r})"
+
+
+class Stack:
+    """Priority levels, highest first: ``Stack([hand, [left, torso], posture])``.
+
+    Each item is a :class:`Task` (a level of its own), a list of tasks (one level, rows stacked)
+    or a :class:`Level`.
+    """
+
+    def __init__(self, levels):
+        self.levels = [item if isinstance(item, Level) else Level(item if isinstance(item, (list, tuple)) else [item])
+                       for item in levels]
+        if not self.levels:
+            raise QpwbcError("a stack needs at least one level", "levels")
+
+    @property
+    def tasks(self) -> list[Task]:
+        """Every task, highest level first."""
+        return [task for level in self.levels for task in level.tasks]
+
+    def __len__(self) -> int:
+        return len(self.levels)
+
+    def __repr__(self) -> str:
+        return "Stack(" + " / ".join(level.name for level in self.levels) + ")"

@@ -1,0 +1,256 @@
+"""Task types: each maps the state to ``J qdd + drift = acc`` rows (DESIGN.md conventions).
+
+Every task's desired acceleration is ``acc = acc_ff + Kd (v_des - v) + Kp e`` [task units/s^2],
+with ``e`` the position-level error, ``Kp`` [1/s^2] and ``Kd`` [1/s] per task or per axis
+(``Kd`` defaults to critical damping, ``2 sqrt(Kp)``). Jacobians are full coordinates
+(m x (6+n)), LOCAL_WORLD_ALIGNED unless the task says otherwise.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+import numpy as np
+import pinocchio as pin
+
+from .errors import QpwbcError, require_finite
+
+
+def skew(x: np.ndarray) -> np.ndarray:
+    """Cross-product matrix: ``skew(x) y = x x y``."""
+    return np.array([[0, -x[2], x[1]], [x[2], 0, -x[0]], [-x[1], x[0], 0]])
+
+
+@dataclass
+class TaskTerms:
+    """One task's rows at one state: ``J qdd + drift = acc`` is what the task asks for."""
+
+    name: str
+    J: np.ndarray       # m x nv, full coordinates
+    drift: np.ndarray   # Jdot v (m)
+    acc: np.ndarray     # desired acceleration (m)
+    error: np.ndarray   # position-level error e (m)
+    weight: float = 1.0
+
+
+def at_time(value, t: float):
+    """A target is a constant or a function of time ``t`` [s]."""
+    return value(t) if callable(value) else value
+
+
+class Task:
+    """Base of all tasks: gains, axis mask, weight and the PD law.
+
+    Subclasses implement :meth:`kinematics`, returning the full rows (before the mask):
+    ``(J, drift, error, velocity)`` with ``velocity = J v``.
+    """
+
+    size = 0  # rows before masking
+
+    def __init__(self, name: str, kp=10.0, kd=None, mask=None, weight: float = 1.0,
+                 target_velocity=None, target_acceleration=None):
+        self.name = name
+        self.kp = self._per_axis(kp, "kp")
+        self.kd = 2.0 * np.sqrt(self.kp) if kd is None else self._per_axis(kd, "kd")
+        mask = np.ones(self.size, dtype=bool) if mask is None else np.asarray(mask, dtype=bool).ravel()
+        if mask.size != self.size:
+            raise QpwbcError(f"expected {self.size} mask entries, got {mask.size}", f"{name}.mask")
+        if not mask.any():
+            raise QpwbcError("the mask selects no axis", f"{name}.mask")
+        self.mask = mask
+        if not (np.isfinite(weight) and weight > 0):
+            raise QpwbcError(f"expected a positive finite weight, got {weight}", f"{name}.weight")
+        self.weight = float(weight)
+        self.target_velocity = target_velocity
+        self.target_acceleration = target_acceleration
+
+    def _per_axis(self, gain, field: str) -> np.ndarray:
+        gain = require_finite(gain, f"{self.name}.{field}") * np.ones(self.size)
+        if gain.size != self.size or np.any(gain < 0):
+            raise QpwbcError(f"expected a non-negative gain or {self.size} of them", f"{self.name}.{field}")
+        return gain
+
+    def kinematics(self, state):  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _feedforward(self, value, t: float) -> np.ndarray:
+        if value is None:
+            return np.zeros(self.size)
+        return require_finite(np.asarray(at_time(value, t), dtype=float).ravel() * np.ones(self.size),
+                              f"{self.name}.target")
+
+    def compute(self, state) -> TaskTerms:
+        """Rows ``J qdd + drift = acc_ff + Kd (v_des - J v) + Kp e`` at ``state``, masked."""
+        J, drift, error, velocity = self.kinematics(state)
+        require_finite(error, f"{self.name}.target")
+        v_des = self._feedforward(self.target_velocity, state.t)
+        acc = self._feedforward(self.target_acceleration, state.t) + self.kd * (v_des - velocity) + self.kp * error
+        m = self.mask
+        return TaskTerms(self.name, J[m], drift[m], acc[m], error[m], self.weight)
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.name!r})"
+
+
+class FrameTask(Task):
+    """Pose of ``frame`` (6 rows: linear, angular), in the world or relative to ``reference``.
+
+    World frame: ``J`` is the LOCAL_WORLD_ALIGNED frame Jacobian, ``drift`` the classical
+    acceleration at zero ``qdd``, ``e = (p_des - p, log3(R_des R^T))`` [m, rad].
+
+    Relative to frame ``r`` (pose ``(R_r, p_r)``, twist ``(v_r, w_r)``), with
+    ``D = p_f - p_r``, all rows in ``r``'s axes:
+    ``xd_lin = R_r^T (v_f - v_r - w_r x D)``, ``xd_ang = R_r^T (w_f - w_r)``, target = pose of
+    ``frame`` in ``r``; the drifts add the terms from differentiating ``R_r^T`` and ``D``.
+    """
+
+    size = 6
+    rows = slice(0, 6)
+
+    def __init__(self, frame: str, target, kp=10.0, kd=None, mask=None, weight: float = 1.0,
+                 reference: str | None = None, name: str | None = None, **feedforward):
+        self.frame, self.reference, self.target = frame, reference, target
+        super().__init__(name or frame, kp, kd, mask, weight, **feedforward)
+        self._ids = None
+
+    def bind(self, robot) -> None:
+        """Resolve frame names against ``robot`` (done on first use)."""
+        self._ids = (robot.frame_id(self.frame, f"{self.name}.frame"),
+                     None if self.reference is None else robot.frame_id(self.reference, f"{self.name}.reference"))
+
+    def target_pose(self, t: float) -> pin.SE3:
+        """The desired pose at time ``t`` as an SE3 (subclasses accept partial targets)."""
+        target = at_time(self.target, t)
+        if not isinstance(target, pin.SE3):
+            raise QpwbcError(f"expected a pinocchio.SE3 target, got {type(target).__name__}", f"{self.name}.target")
+        return target
+
+    def current_pose(self, state) -> pin.SE3:
+        """Pose of ``frame`` in the world, or in ``reference`` when one is given."""
+        if self._ids is None:
+            self.bind(state.robot)
+        frame_id, ref_id = self._ids
+        pose = state.frame_placement(frame_id)
+        return pose if ref_id is None else state.frame_placement(ref_id).actInv(pose)
+
+    def kinematics(self, state):
+        if self._ids is None:
+            self.bind(state.robot)
+        frame_id, ref_id = self._ids
+        J_f, c_f, v_f = state.frame_jacobian(frame_id), state.frame_drift(frame_id), state.frame_velocity(frame_id)
+        pose_f = state.frame_placement(frame_id)
+        if ref_id is None:
+            J, drift, velocity, pose = J_f, c_f, v_f, pose_f
+        else:
+            pose_r = state.frame_placement(ref_id)
+            J_r, c_r, v_r = state.frame_jacobian(ref_id), state.frame_drift(ref_id), state.frame_velocity(ref_id)
+            R_t, D, w_r = pose_r.rotation.T, pose_f.translation - pose_r.translation, v_r[3:]
+            dv, dw = v_f[:3] - v_r[:3], v_f[3:] - w_r
+            u = dv - np.cross(w_r, D)
+            J = np.vstack([R_t @ (J_f[:3] - J_r[:3] + skew(D) @ J_r[3:]), R_t @ (J_f[3:] - J_r[3:])])
+            drift = np.concatenate([
+                R_t @ (c_f[:3] - c_r[:3] - np.cross(c_r[3:], D) - np.cross(w_r, dv) - np.cross(w_r, u)),
+                R_t @ (c_f[3:] - c_r[3:] - np.cross(w_r, dw))])
+            velocity = np.concatenate([R_t @ u, R_t @ dw])
+            pose = pose_r.actInv(pose_f)
+        desired = self.target_pose(state.t)
+        error = np.concatenate([desired.translation - pose.translation,
+                                pin.log3(desired.rotation @ pose.rotation.T)])
+        rows = self.rows
+        return J[rows], drift[rows], error[rows], velocity[rows]
+
+
+class PositionTask(FrameTask):
+    """Position of ``frame``'s origin (3 rows) [m]; ``target`` a 3-vector (world or ``reference``)."""
+
+    size = 3
+    rows = slice(0, 3)
+
+    def target_pose(self, t: float) -> pin.SE3:
+        position = require_finite(np.asarray(at_time(self.target, t), dtype=float).ravel(), f"{self.name}.target")
+        if position.size != 3:
+            raise QpwbcError(f"expected a 3-vector position, got {position.size} values", f"{self.name}.target")
+        return pin.SE3(np.eye(3), position)
+
+
+class OrientationTask(FrameTask):
+    """Orientation of ``frame`` (3 rows, angular) [rad]; ``target`` a 3x3 rotation matrix."""
+
+    size = 3
+    rows = slice(3, 6)
+
+    def target_pose(self, t: float) -> pin.SE3:
+        rotation = require_finite(np.asarray(at_time(self.target, t), dtype=float), f"{self.name}.target")
+        if rotation.shape != (3, 3) or not np.allclose(rotation.T @ rotation, np.eye(3), atol=1e-6):
+            raise QpwbcError("expected a 3x3 rotation matrix", f"{self.name}.target")
+        return pin.SE3(rotation, np.zeros(3))
+
+
+class BaseOrientationTask(OrientationTask):
+    """Orientation of the floating base (the ``root_joint`` frame) in the world."""
+
+    def __init__(self, target, kp=10.0, kd=None, mask=None, weight: float = 1.0, name: str = "base_orientation",
+                 **feedforward):
+        super().__init__("root_joint", target, kp, kd, mask, weight, name=name, **feedforward)
+
+
+class JointTask(Task):
+    """Positions of the named joints (one row each): ``J = [0 E]``, ``drift = 0``, ``e = q_des - q``.
+
+    ``joints=None`` means every actuated joint, in ``robot.joint_names`` order (a posture).
+    ``target`` is one position per joint [rad or m].
+    """
+
+    def __init__(self, joints, target, kp=10.0, kd=None, mask=None, weight: float = 1.0,
+                 name: str = "joints", **feedforward):
+        self.joints, self.target = joints, target
+        self.size = len(joints) if joints is not None else np.asarray(at_time(target, 0.0)).size
+        super().__init__(name, kp, kd, mask, weight, **feedforward)
+        self._columns = None
+
+    def bind(self, robot) -> None:
+        """Resolve joint names against ``robot``."""
+        names = robot.joint_names if self.joints is None else self.joints
+        if len(names) != self.size:
+            raise QpwbcError(f"expected {len(names)} target values, got {self.size}", f"{self.name}.target")
+        indices = [robot.joint_index(j, f"{self.name}.joints") for j in names]
+        q_index = [robot.joint_q_index[i] for i in indices]
+        if min(q_index) < 0:
+            raise QpwbcError("joint tasks need one-coordinate joints", f"{self.name}.joints")
+        self._columns, self._q_index = np.array(indices) + 6, np.array(q_index)
+
+    def kinematics(self, state):
+        if self._columns is None:
+            self.bind(state.robot)
+        target = require_finite(np.asarray(at_time(self.target, state.t), dtype=float).ravel(), f"{self.name}.target")
+        if target.size != self.size:
+            raise QpwbcError(f"expected {self.size} target values, got {target.size}", f"{self.name}.target")
+        J = np.zeros((self.size, state.robot.nv))
+        J[np.arange(self.size), self._columns] = 1.0
+        return J, np.zeros(self.size), target - state.q[self._q_index], state.v[self._columns]
+
+
+class PostureTask(JointTask):
+    """All actuated joints (``J = [0 I_n]``, so ``J* = I_n``): the usual lowest level."""
+
+    def __init__(self, target, kp=10.0, kd=None, mask=None, weight: float = 1.0, name: str = "posture",
+                 **feedforward):
+        super().__init__(None, target, kp, kd, mask, weight, name, **feedforward)
+
+
+class ComTask(Task):
+    """Centre of mass position (3 rows, world) [m].
+
+    Declarable but never feasible on a free-floating robot: ``J_com Sbar = 0`` (the CoM moves
+    only with the linear momentum), so controllers report it infeasible and leave it.
+    """
+
+    size = 3
+
+    def __init__(self, target, kp=10.0, kd=None, mask=None, weight: float = 1.0, name: str = "com", **feedforward):
+        self.target = target
+        super().__init__(name, kp, kd, mask, weight, **feedforward)
+
+    def kinematics(self, state):
+        J = state.com_jacobian()
+        target = require_finite(np.asarray(at_time(self.target, state.t), dtype=float).ravel(), f"{self.name}.target")
+        return J, state.com_drift, target - state.com, J @ state.v
+
