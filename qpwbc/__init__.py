@@ -7,7 +7,7 @@ cascade that also enforces hard limits (:class:`QPController`).
 from .analytic import AnalyticController
 from .cascade import QPController
 from .command import Command, ConstraintReport, LevelReport
-from .constraints import TorqueLimits
+from .constraints import JointPositionLimits, JointVelocityLimits, TorqueLimits
 from .errors import QpwbcError
 from .robot import Robot
 from .stack import Level, Stack
@@ -15,7 +15,7 @@ from .tasks import (BaseOrientationTask, ComTask, FrameTask, JointTask, Orientat
                     PostureTask, Task, TaskTerms)
 
 __all__ = [
-    "AnalyticController", "QPController", "Command", "ConstraintReport", "LevelReport", "TorqueLimits",
+    "AnalyticController", "QPController", "Command", "ConstraintReport", "LevelReport", "TorqueLimits", "JointPositionLimits", "JointVelocityLimits",
     "QpwbcError", "Robot", "Level", "Stack", "BaseOrientationTask", "ComTask", "FrameTask", "JointTask",
     "OrientationTask", "PositionTask", "PostureTask", "Task", "TaskTerms",
 ]

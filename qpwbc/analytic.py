@@ -39,7 +39,7 @@ class AnalyticController:
 
     name = "analytic"
 
-    def __init__(self, robot, stack: Stack, eps: float = 1e-8, floor: float = 1e-12, constraints=()):
+    def __init__(self, robot, stack: Stack, constraints=(), eps: float = 1e-8, floor: float = 1e-12):
         self.robot, self.stack, self.eps, self.floor = robot, stack, eps, floor
         self.constraints = list(constraints)
 

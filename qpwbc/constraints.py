@@ -13,10 +13,11 @@ from .errors import QpwbcError, require_finite
 
 
 class Constraint:
-    """Per-joint bounds over the robot's actuated joints, each switchable off by name.
+    """Per-joint bounds over the actuated joints, each joint switchable off by name.
 
-    Subclasses give ``limits(state)``: the bounded quantity's ``(lo, hi)`` per joint, and
-    ``quantity(state, tau, qdd)``: its value under a command, both in natural units.
+    Subclasses give ``bounds_per_joint(state)``, the ``(lo, hi)`` of ``G Gamma`` for every joint
+    (``inf`` where unbounded), ``gamma_rows(state)`` (``G``, n x n) and ``quantity(state, tau,
+    qdd)``: the bounded physical quantity under a command with its limits, for the report.
     ``relaxable``: the least-violation level may widen these bounds when they cannot all hold.
     """
 
@@ -30,38 +31,36 @@ class Constraint:
         for joint in disabled:
             self.enabled[robot.joint_index(joint, f"{self.name}.disabled")] = False
 
-    def _per_joint(self, base: np.ndarray, overrides: dict | None, field: str) -> np.ndarray:
-        values = np.array(base, dtype=float)
+    def _per_joint(self, base, overrides: dict | None, field: str) -> np.ndarray:
+        values = np.array(base, dtype=float) * np.ones(self.robot.n)
         for joint, value in (overrides or {}).items():
             value = float(require_finite(value, f"{self.name}.{field}.{joint}"))
             if value <= 0:
-                raise QpwbcError(f"expected a positive limit, got {value}", f"{self.name}.{field}.{joint}")
+                raise QpwbcError(f"expected a positive value, got {value}", f"{self.name}.{field}.{joint}")
             values[self.robot.joint_index(joint, f"{self.name}.{field}")] = value
         return values
 
-    def rows(self, state) -> np.ndarray:
-        """Joints this constraint bounds: enabled ones with a finite limit."""
-        lo, hi = self.limits(state)
-        return np.flatnonzero(self.enabled & (np.isfinite(lo) | np.isfinite(hi)))
+    def _bounded_rows(self, state):
+        lo, hi = self.bounds_per_joint(state)
+        return lo, hi, np.flatnonzero(self.enabled & (np.isfinite(lo) | np.isfinite(hi)))
 
     def bounds(self, state):
-        """``(G, lo, hi)`` over ``Gamma`` (default: the quantity is a joint acceleration)."""
-        rows = self.rows(state)
-        lo, hi = self.limits(state)
-        offset = state.solve_star(state.h_star)[rows]
-        G = state.solve_star(np.eye(self.robot.n))[rows]
-        return G, lo[rows] + offset, hi[rows] + offset
+        """``(G, lo, hi)``: the rows of the enabled, bounded joints."""
+        lo, hi, rows = self._bounded_rows(state)
+        return self.gamma_rows(state)[rows], lo[rows], hi[rows]
 
     def report(self, state, tau, qdd, tol: float = 1e-6) -> ConstraintReport:
-        """Active (a bound reached within ``tol``) and violated (exceeded by more than ``tol``)."""
-        rows = self.rows(state)
-        lo, hi = self.limits(state)
-        value = self.quantity(state, tau, qdd)
-        excess = np.maximum(lo - value, value - hi)[rows] if rows.size else np.zeros(0)
-        scale = tol * (1 + np.abs(value[rows]))
-        names = [self.robot.joint_names[i] for i in rows[excess > -scale]]
-        worst = float(max(excess.max(), 0.0)) if excess.size else 0.0
-        return ConstraintReport(self.name, bool(np.any(excess > -scale)), bool(np.any(excess > scale)), worst, names)
+        """Active: a row of ``G Gamma`` at its bound; violated: the physical quantity past its limit by > ``tol``."""
+        lo, hi, rows = self._bounded_rows(state)
+        value = self.gamma_rows(state)[rows] @ tau
+        lo, hi = lo[rows], hi[rows]
+        active = (np.abs(value - lo) <= tol * (1 + np.abs(lo))) | (np.abs(value - hi) <= tol * (1 + np.abs(hi)))
+        quantity, q_lo, q_hi = self.quantity(state, tau, qdd)
+        excess = np.where(self.enabled, np.maximum(q_lo - quantity, quantity - q_hi), -np.inf)
+        violated = excess > tol
+        at_bound = sorted(set(rows[active]) | set(np.flatnonzero(violated)))
+        return ConstraintReport(self.name, bool(active.any()), bool(violated.any()),
+                                float(max(excess.max(), 0.0)), [self.robot.joint_names[i] for i in at_bound])
 
 
 class TorqueLimits(Constraint):
@@ -77,14 +76,102 @@ class TorqueLimits(Constraint):
         super().__init__(robot, disabled, name)
         if not (np.isfinite(scale) and scale > 0):
             raise QpwbcError(f"expected a positive scale, got {scale}", f"{self.name}.scale")
-        self.tau_max = scale * self._per_joint(robot.tau_max, overrides, "limits")
+        self.tau_max = scale * self._per_joint(robot.tau_max, overrides, "overrides")
 
-    def limits(self, state):
+    def bounds_per_joint(self, state):
         return -self.tau_max, self.tau_max
 
-    def bounds(self, state):
-        rows = self.rows(state)
-        return np.eye(self.robot.n)[rows], -self.tau_max[rows], self.tau_max[rows]
+    def gamma_rows(self, state):
+        return np.eye(self.robot.n)
 
     def quantity(self, state, tau, qdd):
-        return tau
+        return tau, -self.tau_max, self.tau_max
+
+
+class AccelerationBounds(Constraint):
+    """A constraint that is a bound ``a_lo <= qdd_r <= a_hi`` per joint, turned into rows on ``Gamma``."""
+
+    def __init__(self, robot, dt: float, disabled=(), name=None):
+        super().__init__(robot, disabled, name)
+        if not (np.isfinite(dt) and dt > 0):
+            raise QpwbcError(f"expected a positive control period dt, got {dt}", f"{self.name}.dt")
+        self.dt = float(dt)
+
+    def gamma_rows(self, state):
+        return state.solve_star(np.eye(self.robot.n))
+
+    def bounds_per_joint(self, state):
+        offset = state.solve_star(state.h_star)
+        lo, hi = self.acceleration_bounds(state)
+        return lo + offset, hi + offset
+
+
+class JointVelocityLimits(AccelerationBounds):
+    """``|qd + dt qdd| <= qd_max`` [rad/s] over one control step: ``(-qd_max - qd)/dt <= qdd <= (qd_max - qd)/dt``."""
+
+    name = "joint_velocity_limits"
+
+    def __init__(self, robot, dt: float, overrides: dict | None = None, scale: float = 1.0, disabled=(), name=None):
+        super().__init__(robot, dt, disabled, name)
+        self.qd_max = scale * self._per_joint(robot.qd_max, overrides, "overrides")
+
+    def acceleration_bounds(self, state):
+        qd = state.v[6:]
+        return (-self.qd_max - qd) / self.dt, (self.qd_max - qd) / self.dt
+
+    def quantity(self, state, tau, qdd):
+        return state.v[6:] + self.dt * qdd[6:], -self.qd_max, self.qd_max
+
+
+def viable_acceleration(distance, qd, dt: float, qdd_max):
+    """Largest ``qdd`` after which the joint can still stop before a limit ``distance`` ahead [rad].
+
+    With ``qd_next = qd + dt qdd`` and ``q_next = q + dt qd + dt^2 qdd / 2``, viability is
+    ``qd_next^2 <= 2 qdd_max (q_max - q_next)``: ``a qdd^2 + b qdd + c <= 0`` with ``a = dt^2``,
+    ``b = 2 dt qd + qdd_max dt^2``, ``c = qd^2 - 2 qdd_max (distance - dt qd)``; the bound is the
+    upper root (the vertex ``-b / 2a`` when the state is no longer viable). Combined with the
+    discrete position bound ``q_next <= q_max``, the tightest is returned.
+    """
+    a = dt * dt
+    b = 2 * dt * qd + qdd_max * a
+    c = qd * qd - 2 * qdd_max * (distance - dt * qd)
+    disc = b * b - 4 * a * c
+    viability = np.where(disc >= 0, (-b + np.sqrt(np.maximum(disc, 0.0))) / (2 * a), -b / (2 * a))
+    position = 2 * (distance - dt * qd) / a
+    return np.minimum(viability, position)
+
+
+class JointPositionLimits(AccelerationBounds):
+    """``q_min + margin <= q_next <= q_max - margin`` [rad], plus viability with deceleration ``qdd_max`` [rad/s^2].
+
+    The lower limit mirrors :func:`viable_acceleration`. Joints without finite limits are skipped.
+    """
+
+    name = "joint_position_limits"
+
+    def __init__(self, robot, dt: float, margin: float = 0.0, qdd_max=50.0, overrides: dict | None = None,
+                 disabled=(), name=None):
+        super().__init__(robot, dt, disabled, name)
+        if not (np.isfinite(margin) and margin >= 0):
+            raise QpwbcError(f"expected a non-negative margin, got {margin}", f"{self.name}.margin")
+        self.q_lo, self.q_hi = robot.q_min + margin, robot.q_max - margin
+        if np.any(self.q_lo > self.q_hi):
+            raise QpwbcError("the margin is larger than half a joint's range", f"{self.name}.margin")
+        self.qdd_max = self._per_joint(require_finite(qdd_max, f"{self.name}.qdd_max"), overrides, "qdd_max")
+
+    def acceleration_bounds(self, state):
+        qd = state.v[6:]
+        q = state.q[np.maximum(self.robot.joint_q_index, 0)]
+        finite = np.isfinite(self.q_lo) & np.isfinite(self.q_hi) & (np.array(self.robot.joint_q_index) >= 0)
+        with np.errstate(invalid="ignore"):
+            hi = viable_acceleration(self.q_hi - q, qd, self.dt, self.qdd_max)
+            lo = -viable_acceleration(q - self.q_lo, -qd, self.dt, self.qdd_max)
+        return np.where(finite, lo, -np.inf), np.where(finite, hi, np.inf)
+
+    def quantity(self, state, tau, qdd):
+        """The worse of the current position and the next-step position ``q + dt qd + dt^2 qdd / 2``."""
+        q = state.q[np.maximum(self.robot.joint_q_index, 0)]
+        q_next = q + self.dt * state.v[6:] + 0.5 * self.dt ** 2 * qdd[6:]
+        past_hi, past_lo = np.maximum(q, q_next), np.minimum(q, q_next)
+        worst = np.where(past_hi - self.q_hi > self.q_lo - past_lo, past_hi, past_lo)
+        return worst, self.q_lo, self.q_hi

@@ -1,0 +1,138 @@
+"""The ``qpwbc`` command: run, compare, profile and validate scenarios."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from .errors import QpwbcError
+
+
+def _controller(scenario, name: str, solver: str):
+    from .analytic import AnalyticController
+    from .cascade import QPController
+
+    if name == "analytic":
+        return AnalyticController(scenario.robot, scenario.stack, scenario.constraints)
+    return QPController(scenario.robot, scenario.stack, scenario.constraints, solver=solver)
+
+
+def _write_json(path, payload) -> None:
+    if path:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        Path(path).write_text(json.dumps(payload, indent=2))
+        print(f"wrote {path}")
+
+
+def cmd_run(args) -> int:
+    from .sim import simulate
+    from .spec import DEFAULT_SCENARIO, load_scenario
+    from .stats import format_run, summarize_run
+
+    scenario = load_scenario(args.spec or DEFAULT_SCENARIO)
+    controller = _controller(scenario, args.controller, args.solver)
+    log = simulate(scenario.robot, controller, scenario.q0, scenario.v0, scenario.dt,
+                   args.duration or scenario.duration, scenario.substeps, progress=not args.quiet)
+    summary = summarize_run(log, scenario, controller)
+    print(format_run(summary))
+    _write_json(args.json, summary)
+    if args.plot:
+        from .plots import plot_run
+
+        plot_run(log, scenario, args.plot)
+        print(f"wrote {args.plot}")
+    return 0
+
+
+def cmd_compare(args) -> int:
+    from .compare import compare, format_compare
+    from .spec import DEFAULT_SCENARIO, load_scenario
+
+    scenario = load_scenario(args.spec or DEFAULT_SCENARIO)
+    if args.duration:
+        scenario.duration = args.duration
+    result = compare(scenario, args.solver, progress=not args.quiet)
+    print(format_compare(result))
+    _write_json(args.json, result)
+    if args.plot:
+        from .plots import plot_compare
+
+        plot_compare(result, args.plot)
+        print(f"wrote {args.plot}")
+    return 0
+
+
+def cmd_validate(args) -> int:
+    from .spec import load_scenario
+
+    failed = 0
+    results = []
+    for path in args.specs:
+        try:
+            scenario = load_scenario(path)
+        except QpwbcError as err:
+            failed += 1
+            print(str(err), file=sys.stderr)
+            results.append({"file": path, "ok": False, "error": str(err)})
+            continue
+        levels = " / ".join(level.name for level in scenario.stack.levels)
+        print(f"{path}: ok ({scenario.robot.name}, {len(scenario.stack.levels)} levels: {levels}; "
+              f"{len(scenario.constraints)} constraints)")
+        results.append({"file": path, "ok": True})
+    _write_json(args.json, {"files": results})
+    return 2 if failed else 0
+
+
+def cmd_profile(args) -> int:
+    from .profiling import main as profile_main
+
+    return profile_main(args)
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="qpwbc", description="Whole-body control of free-floating robots.")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    def common(sp, spec_help="task file (default: tasks/free_space_reach.yaml)"):
+        sp.add_argument("spec", nargs="?", help=spec_help)
+        sp.add_argument("--json", metavar="PATH", help="write the machine-readable result here")
+        sp.add_argument("--solver", default="proxsuite", help="QP backend: proxsuite, osqp or a qpsolvers name")
+        sp.add_argument("--duration", type=float, help="override the scenario's duration [s]")
+        sp.add_argument("--quiet", action="store_true", help="no progress bar")
+        return sp
+
+    run = common(sub.add_parser("run", help="closed loop; no SPEC runs the built-in default"))
+    run.add_argument("--controller", choices=("qp", "analytic"), default="qp")
+    run.add_argument("--plot", metavar="PATH.png", help="task errors, torques against limits, momentum")
+    run.set_defaults(func=cmd_run)
+    cmp_ = common(sub.add_parser("compare", help="analytic vs QP from the same state, step by step"))
+    cmp_.add_argument("--plot", metavar="PATH.png")
+    cmp_.set_defaults(func=cmd_compare)
+    prof = common(sub.add_parser("profile", help="solve time per stage, per level and per QP backend"))
+    prof.add_argument("--solvers", help="comma-separated backends (default: every installed one)")
+    prof.add_argument("--states", type=int, help="profile N random states instead of the closed loop")
+    prof.add_argument("--plot", metavar="PATH.png")
+    prof.add_argument("--vs", choices=("placo",), help="also time PlaCo's DynamicsSolver on the same states")
+    prof.set_defaults(func=cmd_profile)
+    val = sub.add_parser("validate", help="parse and check task files")
+    val.add_argument("specs", nargs="+", metavar="SPEC")
+    val.add_argument("--json", metavar="PATH")
+    val.set_defaults(func=cmd_validate)
+    return p
+
+
+def main(argv=None) -> int:
+    """Entry point: exit 0 on success, 2 with one line per error on bad input."""
+    args = parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except QpwbcError as err:
+        print(str(err), file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

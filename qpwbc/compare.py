@@ -1,0 +1,86 @@
+"""Analytic vs QP cascade: from the same initial state, and on the same states along one trajectory."""
+from __future__ import annotations
+
+import numpy as np
+from tqdm import tqdm
+
+from .analytic import AnalyticController
+from .cascade import QPController
+from .sim import integrate, simulate
+from .stats import summarize_run
+
+
+def compare(scenario, solver: str = "proxsuite", progress: bool = True) -> dict:
+    """Both controllers on ``scenario``.
+
+    ``same_states``: along the QP's closed-loop trajectory, both commands at every state:
+    ``|tau_qp - tau_analytic|`` split by whether a QP constraint was active, and which limits
+    the analytic command breaks (it imposes none). ``closed_loop``: each controller's own run
+    from the same initial state (its task errors and constraint violations).
+    """
+    robot = scenario.robot
+    qp = QPController(robot, scenario.stack, scenario.constraints, solver=solver)
+    analytic = AnalyticController(robot, scenario.stack, scenario.constraints)
+    if not hasattr(robot, "plant_data"):
+        robot.plant_data = robot.model.createData()
+    q, v = scenario.q0.copy(), scenario.v0.copy()
+    diff, active, broken, violation = [], [], {}, 0.0
+    for k in tqdm(range(scenario.steps), desc="same states", disable=not progress, leave=False, unit="step"):
+        state = robot.state(q, v, k * scenario.dt)
+        cmd_qp, cmd_an = qp.solve(state), analytic.solve(state)
+        diff.append(float(np.max(np.abs(cmd_qp.tau - cmd_an.tau))))
+        active.append(any(c.active for c in cmd_qp.constraints) or any(lv.qp for lv in cmd_qp.levels))
+        for c in cmd_an.constraints:
+            if c.violated:
+                broken[c.name] = broken.get(c.name, 0) + 1
+                violation = max(violation, c.violation)
+        for _ in range(scenario.substeps):
+            q, v = integrate(robot, q, v, cmd_qp.tau, scenario.dt / scenario.substeps)
+    diff, active = np.array(diff), np.array(active)
+    runs = {}
+    for ctrl in (qp, analytic):
+        log = simulate(robot, ctrl, scenario.q0, scenario.v0, scenario.dt, scenario.duration, scenario.substeps,
+                       progress=progress, desc=f"closed loop {ctrl.name}")
+        runs[ctrl.name] = summarize_run(log, scenario, ctrl)
+    inactive = diff[~active]
+    return {
+        "scenario": str(scenario.path),
+        "steps": int(diff.size),
+        "solver": solver,
+        "same_states": {
+            "tau_diff_max": float(diff.max()),
+            "tau_diff_median": float(np.median(diff)),
+            "tau_diff_max_no_active_constraint": float(inactive.max()) if inactive.size else 0.0,
+            "tau_diff_max_active_constraint": float(diff[active].max()) if active.any() else 0.0,
+            "steps_with_active_constraint": int(active.sum()),
+            "analytic_broken_limits": broken,
+            "analytic_max_violation": violation,
+            "tau_diff": diff.tolist(),
+            "active": active.tolist(),
+        },
+        "closed_loop": runs,
+    }
+
+
+def format_compare(result: dict) -> str:
+    """Human summary of :func:`compare`."""
+    s = result["same_states"]
+    lines = [f"{result['scenario']}: analytic vs QP ({result['solver']}), {result['steps']} steps",
+             "  on the same states (the QP's trajectory): max |tau_qp - tau_analytic| [N m]",
+             f"    steps with no active constraint   {s['tau_diff_max_no_active_constraint']:.3e}"
+             f"  ({result['steps'] - s['steps_with_active_constraint']} steps)",
+             f"    steps with an active constraint   {s['tau_diff_max_active_constraint']:.3e}"
+             f"  ({s['steps_with_active_constraint']} steps)"]
+    if s["analytic_broken_limits"]:
+        broken = ", ".join(f"{name} on {n} steps" for name, n in s["analytic_broken_limits"].items())
+        lines.append(f"  the analytic command breaks: {broken} (worst excess {s['analytic_max_violation']:.3e})")
+    else:
+        lines.append("  the analytic command breaks no limit")
+    lines.append(f"  closed loop from the same initial state:  {'task':<22}{'qp final':>11}{'analytic final':>16}")
+    qp, an = result["closed_loop"]["qp"], result["closed_loop"]["analytic"]
+    for name in qp["tasks"]:
+        lines.append(f"  {'':<41}{name:<22}{qp['tasks'][name]['final_error']:>11.3e}"
+                     f"{an['tasks'][name]['final_error']:>16.3e}")
+    lines.append(f"  {'':<41}{'max limit violation':<22}{qp['max_constraint_violation']:>11.3e}"
+                 f"{an['max_constraint_violation']:>16.3e}")
+    return "\n".join(lines)

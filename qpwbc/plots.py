@@ -1,0 +1,57 @@
+"""Figures for ``--plot``: a run, a comparison, a profile (matplotlib, written to PNG)."""
+from __future__ import annotations
+
+import numpy as np
+
+
+def _figure(rows: int, height: float = 2.6):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(rows, 1, figsize=(9, height * rows), constrained_layout=True)
+    return plt, fig, np.atleast_1d(axes)
+
+
+def plot_run(log, scenario, path) -> None:
+    """Task errors, torques over their limits, momentum and CoM drift against time."""
+    from .constraints import TorqueLimits
+
+    plt, fig, (ax_err, ax_tau, ax_mom) = _figure(3)
+    t = log.arrays("t")
+    for name, errors in log.task_errors.items():
+        ax_err.semilogy(t, np.maximum(errors, 1e-12), label=name)
+    ax_err.set_ylabel("task error |e|")
+    ax_err.legend(fontsize=7, loc="upper right")
+    ax_err.set_title(f"{scenario.name}: {scenario.robot.name}")
+    limits = next((c.tau_max for c in scenario.constraints if isinstance(c, TorqueLimits)), scenario.robot.tau_max)
+    ratio = np.abs(log.arrays("tau")) / limits
+    ax_tau.plot(t, ratio, lw=0.7)
+    ax_tau.axhline(1.0, color="k", ls="--", lw=1)
+    ax_tau.set_ylabel("|tau| / tau_max")
+    momentum, com = log.arrays("momentum"), log.arrays("com")
+    ax_mom.semilogy(t, np.maximum(np.linalg.norm(momentum[:, :3] - momentum[0, :3], axis=1), 1e-16), label="linear momentum drift")
+    ax_mom.semilogy(t, np.maximum(np.linalg.norm(momentum[:, 3:] - momentum[0, 3:], axis=1), 1e-16), label="angular momentum drift")
+    ax_mom.semilogy(t, np.maximum(np.linalg.norm(com - com[0], axis=1), 1e-16), label="CoM drift [m]")
+    ax_mom.set_xlabel("time [s]")
+    ax_mom.legend(fontsize=7)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_compare(result: dict, path) -> None:
+    """``max |tau_qp - tau_analytic|`` per step on the same states, active-constraint steps shaded."""
+    plt, fig, (ax,) = _figure(1, 3.2)
+    s = result["same_states"]
+    diff, active = np.array(s["tau_diff"]), np.array(s["active"], dtype=bool)
+    steps = np.arange(diff.size)
+    ax.semilogy(steps, np.maximum(diff, 1e-16), lw=0.8, label="max |tau_qp - tau_analytic| [N m]")
+    if active.any():
+        ax.fill_between(steps, 1e-16, diff.max() * 10, where=active, color="tab:red", alpha=0.15,
+                        label="QP constraint active")
+    ax.set_xlabel("control step")
+    ax.set_title(f"{result['scenario']}: analytic vs QP ({result['solver']})")
+    ax.legend(fontsize=8)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

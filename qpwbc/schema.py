@@ -1,0 +1,123 @@
+"""The schema of task (scenario) and constraint files, as pydantic models.
+
+Every model forbids unknown keys and non-finite numbers; defaults and units are in the field
+descriptions (the README's reference table is this file, rendered).
+"""
+from __future__ import annotations
+
+from typing import Annotated, Literal, Union
+
+from pydantic import BaseModel, ConfigDict, Field
+
+Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+Vec6 = Annotated[list[float], Field(min_length=6, max_length=6)]
+Gain = Union[Annotated[float, Field(ge=0)], list[Annotated[float, Field(ge=0)]]]
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+
+class PoseTarget(Strict):
+    """A position and/or orientation target; what is not given holds its initial value."""
+
+    position: Vec3 | None = Field(None, description="absolute position [m] (world, or in the reference frame)")
+    offset: Vec3 | None = Field(None, description="displacement from the initial position [m]")
+    rpy: Vec3 | None = Field(None, description="absolute orientation, roll-pitch-yaw [rad]")
+    rpy_offset: Vec3 | None = Field(None, description="rotation applied to the initial orientation, rpy [rad]")
+
+
+class TaskBase(Strict):
+    name: str | None = Field(None, description="label in reports (default: the frame or type)")
+    kp: Gain = Field(10.0, description="stiffness [1/s^2], one value or one per axis")
+    kd: Gain | None = Field(None, description="damping [1/s]; default 2 sqrt(kp)")
+    weight: float = Field(1.0, gt=0, description="weight of the task's rows inside its level")
+    mask: list[bool] | None = Field(None, description="axes kept (linear then angular), default all")
+
+
+class FrameTaskSpec(TaskBase):
+    type: Literal["frame", "position", "orientation"]
+    frame: str = Field(description="frame name in the model")
+    reference: str | None = Field(None, description="express the task relative to this frame (default: world)")
+    target: PoseTarget = Field(default_factory=PoseTarget)
+
+
+class BaseOrientationSpec(TaskBase):
+    type: Literal["base_orientation"]
+    target: PoseTarget = Field(default_factory=PoseTarget)
+
+
+class JointsSpec(TaskBase):
+    type: Literal["joints", "posture"]
+    joints: dict[str, float] = Field(default_factory=dict,
+                                     description="joint targets [rad]; 'joints' tasks act on these joints only, "
+                                                 "'posture' on all (the others hold their initial value)")
+    offset: bool = Field(False, description="targets are offsets from the initial positions")
+
+
+class ComSpec(TaskBase):
+    type: Literal["com"]
+    target: PoseTarget = Field(default_factory=PoseTarget)
+
+
+TaskSpec = Annotated[Union[FrameTaskSpec, BaseOrientationSpec, JointsSpec, ComSpec], Field(discriminator="type")]
+
+
+class LevelSpec(Strict):
+    name: str | None = None
+    tasks: list[TaskSpec] = Field(min_length=1)
+
+
+class InitialSpec(Strict):
+    joints: dict[str, float] = Field(default_factory=dict, description="joint positions [rad], others 0")
+    base_position: Vec3 = Field([0.0, 0.0, 0.0], description="[m]")
+    base_rpy: Vec3 = Field([0.0, 0.0, 0.0], description="[rad]")
+    base_velocity: Vec6 = Field([0.0] * 6, description="base twist (linear, angular) in the base frame [m/s, rad/s]")
+    joint_velocities: dict[str, float] = Field(default_factory=dict, description="[rad/s], others 0")
+
+
+class ScenarioSpec(Strict):
+    description: str = ""
+    robot: str = Field(description="talos, g1, icub, romeo, sample_humanoid or a URDF path")
+    gravity: bool = Field(False, description="g = -9.81 m/s^2 along z; off: free space")
+    dt: float = Field(0.002, gt=0, le=0.1, description="control period [s]")
+    substeps: int = Field(1, ge=1, le=100, description="integrator steps per control period")
+    duration: float = Field(2.0, gt=0, le=600, description="simulated time [s]")
+    constraints: list[str] | str | None = Field(None, description="constraint files: names in constraints/ or paths")
+    initial: InitialSpec = Field(default_factory=InitialSpec)
+    levels: list[LevelSpec] = Field(min_length=1, description="priority levels, highest first")
+
+
+class TorqueLimitsSpec(Strict):
+    type: Literal["torque_limits"]
+    scale: float = Field(1.0, gt=0, description="factor on the model's effort limits")
+    overrides: dict[str, Annotated[float, Field(gt=0)]] = Field(default_factory=dict, description="[N m] per joint")
+    disabled: list[str] = Field(default_factory=list, description="joints left unbounded")
+
+
+class VelocityLimitsSpec(Strict):
+    type: Literal["joint_velocity_limits"]
+    scale: float = Field(1.0, gt=0, description="factor on the model's velocity limits")
+    overrides: dict[str, Annotated[float, Field(gt=0)]] = Field(default_factory=dict, description="[rad/s] per joint")
+    disabled: list[str] = Field(default_factory=list)
+
+
+class PositionLimitsSpec(Strict):
+    type: Literal["joint_position_limits"]
+    margin: float = Field(0.0, ge=0, description="distance kept inside the URDF limits [rad]")
+    qdd_max: float = Field(50.0, gt=0, description="deceleration assumed for viability [rad/s^2]")
+    overrides: dict[str, Annotated[float, Field(gt=0)]] = Field(default_factory=dict,
+                                                               description="qdd_max per joint [rad/s^2]")
+    disabled: list[str] = Field(default_factory=list)
+
+
+ConstraintSpec = Annotated[Union[TorqueLimitsSpec, VelocityLimitsSpec, PositionLimitsSpec], Field(discriminator="type")]
+
+
+class ConstraintFileSpec(Strict):
+    description: str = ""
+    constraints: list[ConstraintSpec] = Field(default_factory=list)
+
+
+TAGS = {"frame", "position", "orientation", "base_orientation", "joints", "posture", "com",
+        "torque_limits", "joint_velocity_limits", "joint_position_limits"}

@@ -1,0 +1,98 @@
+"""Closed-loop simulation of the free-floating plant: ``A qdd + h = S^T Gamma``, base unactuated.
+
+The controller runs every ``dt`` and holds its torques (zero-order hold) over ``substeps``
+integrator steps; the plant's accelerations come from pinocchio's ABA and the state moves on
+the configuration manifold with ``pinocchio.integrate``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+from tqdm import tqdm
+
+INTEGRATORS = ("rk4", "euler")
+
+
+@dataclass
+class Log:
+    """Per control step: time [s], state, command, task errors, momentum, CoM, reports, timings."""
+
+    t: list = field(default_factory=list)
+    q: list = field(default_factory=list)
+    v: list = field(default_factory=list)
+    tau: list = field(default_factory=list)
+    task_errors: dict = field(default_factory=dict)      # task name -> [||e||]
+    levels: list = field(default_factory=list)           # [LevelReport per level]
+    constraints: list = field(default_factory=list)      # [ConstraintReport per constraint]
+    momentum: list = field(default_factory=list)         # spatial momentum about the world origin (6)
+    com: list = field(default_factory=list)
+    base_wrench: list = field(default_factory=list)      # ||rnea(q, v, qdd)[:6]|| of the command
+    step_time_us: list = field(default_factory=list)
+
+    def arrays(self, name: str) -> np.ndarray:
+        """A logged list as a numpy array."""
+        return np.asarray(getattr(self, name))
+
+
+def plant_acceleration(robot, q, v, tau) -> np.ndarray:
+    """``qdd = ABA(q, v, S^T Gamma)``: forward dynamics with a zero base wrench."""
+    return pin.aba(robot.model, robot.plant_data, q, v, np.concatenate([np.zeros(6), tau]))
+
+
+def integrate(robot, q, v, tau, h: float, integrator: str = "rk4"):
+    """One step of length ``h`` [s] under constant torques.
+
+    ``euler``: semi-implicit, ``v+ = v + h qdd``, ``q+ = q (+) h v+``. ``rk4``: classical
+    Runge-Kutta on ``(q, v)`` with configuration stages ``q (+) c h v_i`` (pinocchio's exp map).
+    """
+    model = robot.model
+    if integrator == "euler":
+        v_next = v + h * plant_acceleration(robot, q, v, tau)
+        return pin.integrate(model, q, h * v_next), v_next
+    a1 = plant_acceleration(robot, q, v, tau)
+    v2 = v + 0.5 * h * a1
+    a2 = plant_acceleration(robot, pin.integrate(model, q, 0.5 * h * v), v2, tau)
+    v3 = v + 0.5 * h * a2
+    a3 = plant_acceleration(robot, pin.integrate(model, q, 0.5 * h * v2), v3, tau)
+    v4 = v + h * a3
+    a4 = plant_acceleration(robot, pin.integrate(model, q, h * v3), v4, tau)
+    q_next = pin.integrate(model, q, h / 6 * (v + 2 * v2 + 2 * v3 + v4))
+    return q_next, v + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
+
+
+def simulate(robot, controller, q0, v0, dt: float, duration: float, substeps: int = 1,
+             integrator: str = "rk4", progress: bool = True, desc: str = "simulating") -> Log:
+    """Run ``controller`` in closed loop for ``duration`` [s] at period ``dt`` [s]; returns the :class:`Log`."""
+    if integrator not in INTEGRATORS:
+        raise ValueError(f"integrator: expected one of {INTEGRATORS}")
+    if not hasattr(robot, "plant_data"):
+        robot.plant_data = robot.model.createData()
+    q, v = np.array(q0, dtype=float), np.array(v0, dtype=float)
+    log = Log()
+    steps = int(round(duration / dt))
+    for k in tqdm(range(steps), desc=desc, disable=not progress, leave=False, unit="step"):
+        state = robot.state(q, v, k * dt)
+        cmd = controller.solve(state)
+        record(log, robot, state, controller, cmd)
+        for _ in range(substeps):
+            q, v = integrate(robot, q, v, cmd.tau, dt / substeps, integrator)
+    return log
+
+
+def record(log: Log, robot, state, controller, cmd) -> None:
+    """Append one control step to ``log``."""
+    log.t.append(state.t)
+    log.q.append(state.q.copy())
+    log.v.append(state.v.copy())
+    log.tau.append(cmd.tau.copy())
+    for task in controller.stack.tasks:
+        log.task_errors.setdefault(task.name, []).append(float(np.linalg.norm(task.compute(state).error)))
+    log.levels.append(cmd.levels)
+    log.constraints.append(cmd.constraints)
+    log.momentum.append(state.world_momentum())
+    log.com.append(state.com.copy())
+    wrench = pin.rnea(robot.model, robot.plant_data, state.q, state.v, cmd.qdd)[:6]
+    log.base_wrench.append(float(np.linalg.norm(wrench)))
+    log.step_time_us.append(cmd.timings["total"])
