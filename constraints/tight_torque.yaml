@@ -1,6 +1,7 @@
 description: >
-  Torques at 2 % of the URDF effort limits (e.g. 2 N m on Talos's shoulders): the reach
-  saturates them, and the cascade gives up the posture before the hand.
+  Torques at 10 % of the URDF effort limits, with the URDF velocity limits: the reach
+  saturates the torques, and the cascade gives up the posture before the hand.
 constraints:
   - type: torque_limits
-    scale: 0.02
+    scale: 0.1
+  - type: joint_velocity_limits

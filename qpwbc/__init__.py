@@ -9,13 +9,13 @@ from .cascade import QPController
 from .command import Command, ConstraintReport, LevelReport
 from .constraints import JointPositionLimits, JointVelocityLimits, TorqueLimits
 from .errors import QpwbcError
-from .robot import Robot
+from .robot import Robot, single_threaded_blas
 from .stack import Level, Stack
 from .tasks import (BaseOrientationTask, ComTask, FrameTask, JointTask, OrientationTask, PositionTask,
                     PostureTask, Task, TaskTerms)
 
 __all__ = [
     "AnalyticController", "QPController", "Command", "ConstraintReport", "LevelReport", "TorqueLimits", "JointPositionLimits", "JointVelocityLimits",
-    "QpwbcError", "Robot", "Level", "Stack", "BaseOrientationTask", "ComTask", "FrameTask", "JointTask",
+    "QpwbcError", "Robot", "single_threaded_blas", "Level", "Stack", "BaseOrientationTask", "ComTask", "FrameTask", "JointTask",
     "OrientationTask", "PositionTask", "PostureTask", "Task", "TaskTerms",
 ]

@@ -16,10 +16,11 @@ class ProxsuiteBackend:
 
     name = "proxsuite"
 
-    def __init__(self, eps_abs: float = 1e-9):
+    def __init__(self, eps_abs: float = 1e-9, max_iter: int = 1000, primal_tol: float = 1e-7):
         from proxsuite import proxqp
 
-        self._proxqp, self.eps_abs, self._solvers = proxqp, eps_abs, {}
+        self._proxqp, self._solvers = proxqp, {}
+        self.eps_abs, self.max_iter, self.primal_tol = eps_abs, max_iter, primal_tol
 
     def solve(self, H, g, C, lo, hi, key=None):
         proxqp = self._proxqp
@@ -28,7 +29,9 @@ class ProxsuiteBackend:
         if qp is None:
             qp = proxqp.dense.QP(H.shape[0], 0, C.shape[0])
             qp.settings.eps_abs, qp.settings.eps_rel = self.eps_abs, 0.0
-            qp.settings.max_iter = 10000
+            qp.settings.max_iter = self.max_iter
+            # the default 1e-4 declares feasible but ill-conditioned levels infeasible
+            qp.settings.eps_primal_inf = qp.settings.eps_dual_inf = 1e-10
             qp.settings.verbose = False
             qp.init(H, g, None, None, C, lo, hi)
             qp.solve()
@@ -38,7 +41,10 @@ class ProxsuiteBackend:
         else:
             qp.update(H, g, None, None, C, lo, hi)
             qp.solve()
-        if qp.results.info.status != proxqp.QPSolverOutput.PROXQP_SOLVED:
+        info = qp.results.info
+        # out of iterations but primal feasible: a slightly suboptimal, usable answer
+        usable = info.status == proxqp.QPSolverOutput.PROXQP_MAX_ITER_REACHED and info.pri_res < self.primal_tol
+        if info.status != proxqp.QPSolverOutput.PROXQP_SOLVED and not usable:
             del self._solvers[shape]   # do not warm-start the next step from a failure
             return None
         return qp.results.x.copy()

@@ -5,11 +5,15 @@ level held at its optimum and every hard constraint ``lo <= G Gamma <= hi`` sati
 level minimises ``Gamma^T A*^-1 Gamma`` (Gauss's principle). The base wrench is zero by
 construction: ``Gamma`` enters only through ``A* qdd_r + h* = Gamma``.
 
-Levels are held by moving into the null space of the levels above (``Gamma = Gamma_0 + Z y``,
-``Z`` orthonormal), so each level is a small least squares; the QP backend is called only when
-that least-squares solution breaks an inequality. If the hard constraints cannot all hold,
-a least-violation level above the tasks relaxes the relaxable ones (never the torque limits)
-by as little as possible, and the cascade runs again inside the relaxed bounds.
+The levels are solved in the coordinates ``x = qdd_r = A*^-1 (Gamma - h*)``, a bijection
+onto ``Gamma``: a level's matrix is then ``J*`` rather than ``J* A*^-1`` (whose squared
+condition number stalls QP solvers), joint-acceleration bounds are plain rows of the identity
+and only the torque rows carry ``A*``. Levels are held by moving into the null space of the
+levels above (``x = x_0 + Z y``, ``Z`` orthonormal), so each level is a small least squares;
+the QP backend is called only when that least-squares solution breaks an inequality. If the
+hard constraints cannot all hold, a least-violation level above the tasks relaxes the
+relaxable ones (never the torque limits) by as little as possible, and the cascade runs again
+inside the relaxed bounds.
 """
 from __future__ import annotations
 
@@ -43,20 +47,24 @@ class QPController:
             raise QpwbcError(f"expected one of {REGULARISERS}, got '{regulariser}'", "regulariser")
         self.robot, self.stack, self.constraints = robot, stack, list(constraints)
         self.solver, self.backend = solver, make_backend(solver)
+        #: dense active-set solver tried when the backend fails on a degenerate level
+        self.fallback = None if solver == "daqp" else make_backend("daqp")
         self.eps, self.regulariser, self.always_qp, self.tol = eps, regulariser, always_qp, tol
 
     # --- assembly ----------------------------------------------------------------------------
     def inequalities(self, state):
-        """Stacked hard constraints ``lo <= G Gamma <= hi`` and which rows may be relaxed."""
+        """Hard constraints as ``lo <= G qdd_r <= hi``, rows scaled to unit norm, and which may be relaxed."""
         n = self.robot.n
-        blocks = [(c.bounds(state), c.relaxable) for c in self.constraints]
+        blocks = [(c.acceleration_rows(state), c.relaxable) for c in self.constraints]
         if not blocks:
             return np.zeros((0, n)), np.zeros(0), np.zeros(0), np.zeros(0, dtype=bool)
         G = np.vstack([b[0] for b, _ in blocks])
         lo = np.concatenate([b[1] for b, _ in blocks])
         hi = np.concatenate([b[2] for b, _ in blocks])
         relaxable = np.concatenate([np.full(b[1].size, r) for b, r in blocks])
-        return G, lo, hi, relaxable
+        norms = np.linalg.norm(G, axis=1)
+        norms[norms == 0] = 1.0
+        return G / norms[:, None], lo / norms, hi / norms, relaxable
 
     # --- solving -----------------------------------------------------------------------------
     def solve(self, state) -> Command:
@@ -72,12 +80,14 @@ class QPController:
         outcome = self._cascade(state, levels, G, lo, hi, timings)
         if outcome is None:  # the hard constraints cannot all hold: least violation first
             tick = time.perf_counter_ns()
-            lo, hi = self._least_violation(state, G, lo, hi, relaxable, timings)
+            x_least, lo, hi = self._least_violation(state, G, lo, hi, relaxable, timings)
             timings["least_violation"] = (time.perf_counter_ns() - tick) / 1e3
-            outcome = self._cascade(state, levels, G, lo, hi, timings)
-            if outcome is None:
-                raise RuntimeError("QP cascade failed inside the least-violation bounds")
-        tau, info = outcome
+            # inside the relaxed bounds the cascade is feasible (x_least is a point of them); should
+            # the solvers still fail, the least-violation point itself is a safe command
+            outcome = self._cascade(state, levels, G, lo, hi, timings) or (
+                x_least, [(0, 0.0, np.inf, True, True)] * len(levels))
+        qdd_r, info = outcome
+        tau = state.A_star @ qdd_r + state.h_star
         qdd = state.joint_acceleration(tau)
         reports = [LevelReport(level.name, t.target.size, rank, s_min, cond,
                                float(np.linalg.norm(t.achieved(qdd))), rank == t.target.size, limited, qp)
@@ -86,95 +96,111 @@ class QPController:
         timings["total"] = (time.perf_counter_ns() - start) / 1e3 + state.timings["dynamics"]
         return Command(tau, qdd, reports, timings, constraint_reports)
 
-    def _violates(self, G, lo, hi, tau) -> bool:
+    def _violates(self, G, lo, hi, x) -> bool:
         if G.shape[0] == 0:
             return False
-        value = G @ tau
+        value = G @ x
         return bool(np.any(value < lo - self.tol * (1 + np.abs(lo))) or np.any(value > hi + self.tol * (1 + np.abs(hi))))
 
-    def _qp(self, H, g, G, Z, lo, hi, tau, key, timings):
+    def _solve_qp(self, H, g, C, lo, hi, key, timings):
+        """The backend's solution, objective scaled to unit size; if it fails, the active-set fallback's."""
         tick = time.perf_counter_ns()
-        y = self.backend.solve(H, g, G @ Z, lo - G @ tau, hi - G @ tau, key=key)
-        timings["qp"] += (time.perf_counter_ns() - tick) / 1e3
+        scale = max(1.0, float(np.abs(H).max()))
+        y = self.backend.solve(H / scale, g / scale, C, lo, hi, key=key)
         timings["qp_solves"] += 1
+        if y is None and self.fallback is not None:
+            y = self.fallback.solve(H / scale, g / scale, C, lo, hi)
+            timings["fallback_solves"] = timings.get("fallback_solves", 0) + 1
+        timings["qp"] += (time.perf_counter_ns() - tick) / 1e3
         return y
 
+    def _qp(self, H, g, G, Z, lo, hi, x, key, timings):
+        """``min 1/2 y^T H y + g^T y`` s.t. ``lo <= G (x + Z y) <= hi``."""
+        return self._solve_qp(H, g, G @ Z, lo - G @ x, hi - G @ x, key, timings)
+
     def _cascade(self, state, levels, G, lo, hi, timings):
-        """``(tau, [(rank, s_min, cond, limited, qp) per level])``, or ``None`` if the inequalities are infeasible."""
+        """``(qdd_r, [(rank, s_min, cond, limited, qp) per level])``, or ``None`` if the inequalities are infeasible."""
         n = self.robot.n
-        tau, Z = np.zeros(n), np.eye(n)
+        x, Z = np.zeros(n), np.eye(n)
+        free_acc = state.solve_star(state.h_star)          # A*^-1 h*: -qdd_r at Gamma = 0
         info, first_qp = [], True
         for k, terms in enumerate(levels):
             tick = time.perf_counter_ns()
-            C = state.solve_star(terms.J_star.T).T              # W^1/2 J* A*^-1
-            CZ, r = C @ Z, terms.target - C @ tau
             if Z.shape[1] == 0:
                 info.append((0, 0.0, np.inf, False, False))
                 timings[f"level[{k}]"] = (time.perf_counter_ns() - tick) / 1e3
                 continue
+            # W^1/2 (J* A*^-1 Gamma - (a - d)) = W^1/2 J* x - r0 with r0 = W^1/2 (a - d) - W^1/2 J* A*^-1 h*
+            CZ, r = terms.J_star @ Z, terms.target - terms.J_star @ (free_acc + x)
             U, S, Vt = np.linalg.svd(CZ, full_matrices=True)
             rank = int(np.sum(S > self.eps * S[0])) if S.size and S[0] > 1e-14 else 0
             y = Vt[:rank].T @ ((U[:, :rank].T @ r) / S[:rank])
             limited = qp = False
-            if rank and (self.always_qp or self._violates(G, lo, hi, tau + Z @ y)):
+            if rank and (self.always_qp or self._violates(G, lo, hi, x + Z @ y)):
                 qp = True
-                y_qp = self._qp(CZ.T @ CZ, -CZ.T @ r, G, Z, lo, hi, tau, k, timings)
+                y_qp = self._qp(CZ.T @ CZ, -CZ.T @ r, G, Z, lo, hi, x, k, timings)
                 if y_qp is None and first_qp:
                     return None
                 y_ls, y = y, (np.zeros(Z.shape[1]) if y_qp is None else y_qp)
                 limited = np.linalg.norm(CZ @ y - r) > np.linalg.norm(CZ @ y_ls - r) + 1e-6 * (1 + np.linalg.norm(r))
                 first_qp = False
-            tau = tau + Z @ y
+            x = x + Z @ y
+            if qp and G.shape[0]:  # keep what was achieved feasible for the levels below (solver tolerance)
+                lo, hi = np.minimum(lo, G @ x), np.maximum(hi, G @ x)
             Z = Z @ Vt[rank:].T
             info.append((rank, float(S[rank - 1]) if rank else 0.0, float(S[0] / S[rank - 1]) if rank else np.inf,
                          bool(limited), qp))
             timings[f"level[{k}]"] = (time.perf_counter_ns() - tick) / 1e3
         if Z.shape[1]:
             tick = time.perf_counter_ns()
-            tau = self._regularise(state, tau, Z, G, lo, hi, timings, first_qp)
-            if tau is None:
+            x = self._regularise(state, x, Z, G, lo, hi, timings, first_qp)
+            if x is None:
                 return None
             timings["regulariser"] = (time.perf_counter_ns() - tick) / 1e3
-        return tau, info
+        return x, info
 
-    def _regularise(self, state, tau, Z, G, lo, hi, timings, first_qp):
-        """Final level over the remaining freedom: ``min Gamma^T A*^-1 Gamma`` (or ``||Gamma||^2``)."""
-        MZ = state.solve_star(Z) if self.regulariser == "inertia" else Z
-        H, g = Z.T @ MZ, MZ.T @ tau
+    def _regularise(self, state, x, Z, G, lo, hi, timings, first_qp):
+        """Final level over the remaining freedom, with ``Gamma = A* x + h*``:
+
+        ``inertia``: ``min Gamma^T A*^-1 Gamma``, i.e. ``H = Z^T A* Z``, ``g = Z^T Gamma_0``;
+        ``euclidean``: ``min ||Gamma||^2``, i.e. ``H = Z^T A*^2 Z``, ``g = Z^T A* Gamma_0``.
+        """
+        AZ = state.A_star @ Z
+        tau = state.A_star @ x + state.h_star
+        H, g = (Z.T @ AZ, Z.T @ tau) if self.regulariser == "inertia" else (AZ.T @ AZ, AZ.T @ tau)
         y = -np.linalg.solve(H, g)
-        if self.always_qp or self._violates(G, lo, hi, tau + Z @ y):
-            y_qp = self._qp(H, g, G, Z, lo, hi, tau, len(self.stack.levels), timings)
+        if self.always_qp or self._violates(G, lo, hi, x + Z @ y):
+            y_qp = self._qp(H, g, G, Z, lo, hi, x, len(self.stack.levels), timings)
             if y_qp is None and first_qp:
                 return None
             y = np.zeros(Z.shape[1]) if y_qp is None else y_qp
-        return tau + Z @ y
+        return x + Z @ y
 
     def _least_violation(self, state, G, lo, hi, relaxable, timings):
-        """Bounds relaxed by the least squared violation: over ``(Gamma, s)``, ``s >= 0`` on relaxable rows,
+        """Bounds relaxed by the least squared violation: over ``(x, s)``, ``s >= 0`` on relaxable rows,
 
-            minimise 1/2 ||s||^2 + 1/2 mu Gamma^T A*^-1 Gamma
-            subject to lo - s <= G Gamma <= hi + s   (s = 0 on torque limits)
+            minimise 1/2 ||s||^2 + 1/2 mu x^T A* x
+            subject to lo - s <= G x <= hi + s   (s = 0 on torque limits)
 
-        and returns ``(min(lo, G Gamma*), max(hi, G Gamma*))``.
+        and returns ``x*`` with the bounds ``(min(lo, G x*), max(hi, G x*))`` (relaxable rows only).
         """
         n, rows = self.robot.n, np.flatnonzero(relaxable)
         k = rows.size
         E = np.zeros((G.shape[0], k))
         E[rows, np.arange(k)] = 1.0
-        mu = 1e-8
+        mu = 1e-6
         H = np.zeros((n + k, n + k))
-        H[:n, :n] = mu * state.solve_star(np.eye(n))
+        H[:n, :n] = mu * state.A_star / max(1.0, float(np.abs(state.A_star).max()))
         H[n:, n:] = np.eye(k)
         C = np.block([[G, E], [G, -E], [np.zeros((k, n)), np.eye(k)]])
         inf = np.full(G.shape[0], np.inf)
         C_lo = np.concatenate([lo, -inf, np.zeros(k)])
         C_hi = np.concatenate([inf, hi, np.full(k, np.inf)])
-        tick = time.perf_counter_ns()
-        x = self.backend.solve(H, np.zeros(n + k), C, C_lo, C_hi, key="least_violation")
-        timings["qp"] += (time.perf_counter_ns() - tick) / 1e3
-        timings["qp_solves"] += 1
-        if x is None:
-            raise RuntimeError("least-violation QP failed: the torque limits alone are infeasible")
-        value = G @ x[:n]
-        margin = 10 * self.tol * (1 + np.abs(value))
-        return np.minimum(lo, value - margin), np.maximum(hi, value + margin)
+        solution = self._solve_qp(H, np.zeros(n + k), C, C_lo, C_hi, "least_violation", timings)
+        if solution is None:  # cannot happen with a torque box around zero; keep Gamma = 0 inside it
+            solution = np.concatenate([-state.solve_star(state.h_star), np.zeros(k)])
+        x = solution[:n]
+        value = G @ x
+        margin = 1e-9 * (1 + np.abs(value))
+        return (x, np.where(relaxable, np.minimum(lo, value - margin), lo),
+                np.where(relaxable, np.maximum(hi, value + margin), hi))

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from .errors import QpwbcError
+from .robot import single_threaded_blas
 
 
 def _controller(scenario, name: str, solver: str):
@@ -125,6 +126,7 @@ def parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     """Entry point: exit 0 on success, 2 with one line per error on bad input."""
     args = parser().parse_args(argv)
+    single_threaded_blas()
     try:
         return args.func(args)
     except QpwbcError as err:

@@ -21,8 +21,6 @@ def compare(scenario, solver: str = "proxsuite", progress: bool = True) -> dict:
     robot = scenario.robot
     qp = QPController(robot, scenario.stack, scenario.constraints, solver=solver)
     analytic = AnalyticController(robot, scenario.stack, scenario.constraints)
-    if not hasattr(robot, "plant_data"):
-        robot.plant_data = robot.model.createData()
     q, v = scenario.q0.copy(), scenario.v0.copy()
     diff, active, broken, violation = [], [], {}, 0.0
     for k in tqdm(range(scenario.steps), desc="same states", disable=not progress, leave=False, unit="step"):

@@ -49,6 +49,12 @@ class Constraint:
         lo, hi, rows = self._bounded_rows(state)
         return self.gamma_rows(state)[rows], lo[rows], hi[rows]
 
+    def acceleration_rows(self, state):
+        """The same rows on ``qdd_r`` (``Gamma = A* qdd_r + h*``): ``lo - G h* <= G A* qdd_r <= hi - G h*``."""
+        G, lo, hi = self.bounds(state)
+        offset = G @ state.h_star
+        return G @ state.A_star, lo - offset, hi - offset
+
     def report(self, state, tau, qdd, tol: float = 1e-6) -> ConstraintReport:
         """Active: a row of ``G Gamma`` at its bound; violated: the physical quantity past its limit by > ``tol``."""
         lo, hi, rows = self._bounded_rows(state)
@@ -64,7 +70,7 @@ class Constraint:
 
 
 class TorqueLimits(Constraint):
-    """``-tau_max <= Gamma <= tau_max`` [N m]: the model's effort limits, per-joint overrides, times ``scale``.
+    """``-tau_max <= Gamma <= tau_max`` [N m]: ``scale`` times the model's effort limits, or per-joint overrides [N m].
 
     Never relaxed: a motor cannot exceed them.
     """
@@ -76,7 +82,7 @@ class TorqueLimits(Constraint):
         super().__init__(robot, disabled, name)
         if not (np.isfinite(scale) and scale > 0):
             raise QpwbcError(f"expected a positive scale, got {scale}", f"{self.name}.scale")
-        self.tau_max = scale * self._per_joint(robot.tau_max, overrides, "overrides")
+        self.tau_max = self._per_joint(scale * robot.tau_max, overrides, "overrides")
 
     def bounds_per_joint(self, state):
         return -self.tau_max, self.tau_max
@@ -105,15 +111,23 @@ class AccelerationBounds(Constraint):
         lo, hi = self.acceleration_bounds(state)
         return lo + offset, hi + offset
 
+    def acceleration_rows(self, state):
+        """``a_lo <= qdd_r <= a_hi`` directly: rows of the identity."""
+        lo, hi = self.acceleration_bounds(state)
+        rows = np.flatnonzero(self.enabled & (np.isfinite(lo) | np.isfinite(hi)))
+        return np.eye(self.robot.n)[rows], lo[rows], hi[rows]
+
 
 class JointVelocityLimits(AccelerationBounds):
-    """``|qd + dt qdd| <= qd_max`` [rad/s] over one control step: ``(-qd_max - qd)/dt <= qdd <= (qd_max - qd)/dt``."""
+    """``|qd + dt qdd| <= qd_max`` [rad/s] over one control step: ``(-qd_max - qd)/dt <= qdd <= (qd_max - qd)/dt``.
+
+    ``qd_max`` is ``scale`` times the model's velocity limits, or per-joint overrides [rad/s]."""
 
     name = "joint_velocity_limits"
 
     def __init__(self, robot, dt: float, overrides: dict | None = None, scale: float = 1.0, disabled=(), name=None):
         super().__init__(robot, dt, disabled, name)
-        self.qd_max = scale * self._per_joint(robot.qd_max, overrides, "overrides")
+        self.qd_max = self._per_joint(scale * robot.qd_max, overrides, "overrides")
 
     def acceleration_bounds(self, state):
         qd = state.v[6:]

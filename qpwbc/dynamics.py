@@ -20,9 +20,10 @@ class State:
     - ``A* = A_rr - A_br^T A_bb^-1 A_br`` (Schur complement), ``h* = h_r - A_br^T A_bb^-1 h_b``
     - ``A* qdd_r + h* = Gamma`` and ``qdd_b = -A_bb^-1 (A_br qdd_r + h_b)``
 
-    ``A_bb`` and ``A*`` are Cholesky-factored once; the full ``A`` is never inverted. Kinematics
-    are left in ``robot.data`` with zero joint acceleration, so frame accelerations read from
-    it are the drifts ``Jdot v``.
+    ``A_bb`` and ``A*`` are Cholesky-factored once (``A*^-1``, n x n, is formed from its
+    factor and reused); the full ``A`` is never inverted. Kinematics
+    are kept in the state's own ``data`` with zero joint acceleration, so frame accelerations
+    read from it are the drifts ``Jdot v``.
     """
 
     def __init__(self, robot, q, v, t: float = 0.0):
@@ -30,7 +31,8 @@ class State:
         self.robot = robot
         self.q, self.v = robot.check_configuration(q, v)
         self.t = float(t)
-        model, data = robot.model, robot.data
+        model = robot.model
+        self.data = data = model.createData()
         self.n = robot.n
         q, v = self.q, self.v
         M = pin.crba(model, data, q)
@@ -45,12 +47,14 @@ class State:
         pin.updateFramePlacements(model, data)
 
         A_bb, self.A_br, A_rr = self.A[:6, :6], self.A[:6, 6:], self.A[6:, 6:]
-        self.chol_bb = cho_factor(A_bb)
-        self.Abb_inv_Abr = cho_solve(self.chol_bb, self.A_br)          # A_bb^-1 A_br (6 x n)
-        self.Abb_inv_hb = cho_solve(self.chol_bb, self.h[:6])          # A_bb^-1 h_b
+        chol_bb = cho_factor(A_bb, check_finite=False)
+        rhs = cho_solve(chol_bb, np.column_stack([self.A_br, self.h[:6]]), check_finite=False)
+        self.Abb_inv_Abr, self.Abb_inv_hb = rhs[:, :-1], rhs[:, -1]     # A_bb^-1 A_br, A_bb^-1 h_b
         A_star = A_rr - self.A_br.T @ self.Abb_inv_Abr
         self.A_star = 0.5 * (A_star + A_star.T)
-        self.chol_star = cho_factor(self.A_star)
+        # A*^-1 (n x n, never the full A^-1) from its Cholesky factor, reused by every level
+        A_star_inv = cho_solve(cho_factor(self.A_star, check_finite=False), np.eye(self.n), check_finite=False)
+        self.A_star_inv = 0.5 * (A_star_inv + A_star_inv.T)
         self.h_star = self.h[6:] - self.A_br.T @ self.Abb_inv_hb
         self.Sbar = np.vstack([-self.Abb_inv_Abr, np.eye(self.n)])
         #: spatial momentum of the whole robot in base coordinates, p_b = A_bb v_b + A_br qd_r
@@ -59,8 +63,8 @@ class State:
 
     # --- reduction ---------------------------------------------------------------------------
     def solve_star(self, x: np.ndarray) -> np.ndarray:
-        """``A*^-1 x`` from the Cholesky factor of ``A*`` (x: n or n x k)."""
-        return cho_solve(self.chol_star, x)
+        """``A*^-1 x`` (x: n or n x k)."""
+        return self.A_star_inv @ x
 
     def reduce(self, J: np.ndarray, drift: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Task Jacobian and drift in terms of ``Gamma``: ``xdd = J* A*^-1 Gamma + d``.
@@ -82,23 +86,23 @@ class State:
     # --- kinematics --------------------------------------------------------------------------
     def frame_placement(self, frame_id: int) -> pin.SE3:
         """World placement of a frame."""
-        return self.robot.data.oMf[frame_id]
+        return self.data.oMf[frame_id]
 
     def frame_jacobian(self, frame_id: int) -> np.ndarray:
         """6 x nv frame Jacobian, LOCAL_WORLD_ALIGNED: rows (linear, angular) in world axes."""
-        return pin.getFrameJacobian(self.robot.model, self.robot.data, frame_id, LWA)
+        return pin.getFrameJacobian(self.robot.model, self.data, frame_id, LWA)
 
     def frame_velocity(self, frame_id: int) -> np.ndarray:
         """Frame twist (linear, angular) in world axes, at the frame origin [m/s, rad/s]."""
-        return pin.getFrameVelocity(self.robot.model, self.robot.data, frame_id, LWA).vector
+        return pin.getFrameVelocity(self.robot.model, self.data, frame_id, LWA).vector
 
     def frame_drift(self, frame_id: int) -> np.ndarray:
         """``Jdot v`` of :meth:`frame_jacobian`: the classical acceleration at zero ``qdd``."""
-        return pin.getFrameClassicalAcceleration(self.robot.model, self.robot.data, frame_id, LWA).vector
+        return pin.getFrameClassicalAcceleration(self.robot.model, self.data, frame_id, LWA).vector
 
     def com_jacobian(self) -> np.ndarray:
         """3 x nv CoM Jacobian (world axes); its drift is ``self.com_drift``."""
-        return pin.jacobianCenterOfMass(self.robot.model, self.robot.data, self.q, False)
+        return pin.jacobianCenterOfMass(self.robot.model, self.data, self.q, False)
 
     def world_momentum(self) -> np.ndarray:
         """Total spatial momentum about the world origin, world axes: ``(p, L_com + c x p)``."""

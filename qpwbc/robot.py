@@ -20,6 +20,18 @@ BUILTIN_NAMES = (*BUILTIN_URDFS, "sample_humanoid")
 STANDARD_GRAVITY = np.array([0.0, 0.0, -9.81])
 
 
+def single_threaded_blas():
+    """Limit NumPy's BLAS to one thread (process-wide) and return the limiter.
+
+    A control step is a few hundred small (n ~ 30) dense operations; OpenBLAS's thread
+    wake-ups cost more than the operations themselves (a 32x32 Cholesky solve: 176 us with
+    threads, 56 us without, measured here). The CLI calls this; call it in your own loop too.
+    """
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(limits=1, user_api="blas")
+
+
 def example_robot_data_dir() -> Path:
     """The ``robots/`` folder of the installed example-robot-data package (a cmeel prefix)."""
     import cmeel

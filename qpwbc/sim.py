@@ -12,6 +12,8 @@ import numpy as np
 import pinocchio as pin
 from tqdm import tqdm
 
+from .errors import QpwbcError
+
 INTEGRATORS = ("rk4", "euler")
 
 
@@ -38,14 +40,15 @@ class Log:
 
 def plant_acceleration(robot, q, v, tau) -> np.ndarray:
     """``qdd = ABA(q, v, S^T Gamma)``: forward dynamics with a zero base wrench."""
-    return pin.aba(robot.model, robot.plant_data, q, v, np.concatenate([np.zeros(6), tau]))
+    return pin.aba(robot.model, robot.data, q, v, np.concatenate([np.zeros(6), tau]))
 
 
 def integrate(robot, q, v, tau, h: float, integrator: str = "rk4"):
     """One step of length ``h`` [s] under constant torques.
 
-    ``euler``: semi-implicit, ``v+ = v + h qdd``, ``q+ = q (+) h v+``. ``rk4``: classical
-    Runge-Kutta on ``(q, v)`` with configuration stages ``q (+) c h v_i`` (pinocchio's exp map).
+    ``euler``: semi-implicit, ``v+ = v + h qdd``, ``q+ = q (+) h v+`` (first order). ``rk4``:
+    Runge-Kutta-Munthe-Kaas on ``(q, v)``, stages ``q (+) c h v_i`` (pinocchio's exp map), the
+    base increment corrected by ``h^2/12 [v_1, v_4]`` (fourth order).
     """
     model = robot.model
     if integrator == "euler":
@@ -58,17 +61,17 @@ def integrate(robot, q, v, tau, h: float, integrator: str = "rk4"):
     a3 = plant_acceleration(robot, pin.integrate(model, q, 0.5 * h * v2), v3, tau)
     v4 = v + h * a3
     a4 = plant_acceleration(robot, pin.integrate(model, q, h * v3), v4, tau)
-    q_next = pin.integrate(model, q, h / 6 * (v + 2 * v2 + 2 * v3 + v4))
-    return q_next, v + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
+    step = h / 6 * (v + 2 * v2 + 2 * v3 + v4)
+    # Munthe-Kaas correction on the base's SE(3): without it the scheme is second order there
+    step[:6] += h * h / 12 * pin.Motion(v[:6]).cross(pin.Motion(v4[:6])).vector
+    return pin.integrate(model, q, step), v + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
 
 
 def simulate(robot, controller, q0, v0, dt: float, duration: float, substeps: int = 1,
              integrator: str = "rk4", progress: bool = True, desc: str = "simulating") -> Log:
     """Run ``controller`` in closed loop for ``duration`` [s] at period ``dt`` [s]; returns the :class:`Log`."""
     if integrator not in INTEGRATORS:
-        raise ValueError(f"integrator: expected one of {INTEGRATORS}")
-    if not hasattr(robot, "plant_data"):
-        robot.plant_data = robot.model.createData()
+        raise QpwbcError(f"expected one of {INTEGRATORS}, got '{integrator}'", "integrator")
     q, v = np.array(q0, dtype=float), np.array(v0, dtype=float)
     log = Log()
     steps = int(round(duration / dt))
@@ -93,6 +96,6 @@ def record(log: Log, robot, state, controller, cmd) -> None:
     log.constraints.append(cmd.constraints)
     log.momentum.append(state.world_momentum())
     log.com.append(state.com.copy())
-    wrench = pin.rnea(robot.model, robot.plant_data, state.q, state.v, cmd.qdd)[:6]
+    wrench = pin.rnea(robot.model, robot.data, state.q, state.v, cmd.qdd)[:6]
     log.base_wrench.append(float(np.linalg.norm(wrench)))
     log.step_time_us.append(cmd.timings["total"])

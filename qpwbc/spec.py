@@ -73,8 +73,8 @@ def _field_path(loc) -> str:
             parts.append(f"[{item}]")
         elif item in schema.TAGS and i and isinstance(loc[i - 1], int):
             continue  # the discriminator pydantic inserts after a list index
-        elif "[" in str(item) or "function-" in str(item):
-            continue
+        elif "[" in str(item) or "-" in str(item):
+            continue  # pydantic's names for union members (constrained-float, list[...], function-...)
         else:
             parts.append(("." if parts else "") + str(item))
     return "".join(parts)
@@ -97,8 +97,10 @@ def validate_file(model, data: dict, source: str):
     try:
         return model.model_validate(data)
     except pydantic.ValidationError as err:
-        lines = [str(QpwbcError(_reason(e), _field_path(e["loc"]), source)) for e in err.errors()]
-        raise QpwbcError("\n".join(lines)) from None
+        first = {}  # one line per field: a union reports once per alternative
+        for e in err.errors():
+            first.setdefault(_field_path(e["loc"]), _reason(e))
+        raise QpwbcError("\n".join(str(QpwbcError(reason, field, source)) for field, reason in first.items())) from None
 
 
 def resolve(name: str, folder: str, relative_to: Path | None) -> Path:
@@ -215,8 +217,10 @@ def load_scenario(path=DEFAULT_SCENARIO) -> Scenario:
             where = f"levels[{i}].tasks[{j}]"
             try:
                 task = build_task(task_spec, robot, state0)
-            except QpwbcError as err:
-                raise QpwbcError(err.reason, f"{where}.{err.field.split('.')[-1]}", source) from None
+            except QpwbcError as err:  # task classes prefix fields with the task's name: drop it
+                label = task_spec.name or getattr(task_spec, "frame", None) or task_spec.type
+                field = err.field[len(label) + 1:] if err.field.startswith(label + ".") else err.field
+                raise QpwbcError(err.reason, f"{where}.{field}", source) from None
             if task.name in names:
                 raise QpwbcError(f"duplicate task name '{task.name}' (set 'name')", f"{where}.name", source)
             names.add(task.name)

@@ -19,6 +19,14 @@ def skew(x: np.ndarray) -> np.ndarray:
     return np.array([[0, -x[2], x[1]], [x[2], 0, -x[0]], [-x[1], x[0], 0]])
 
 
+def check_rotation(R, field: str) -> np.ndarray:
+    """``R`` if it is a finite 3x3 rotation (``R^T R = I``, ``det R = +1``), else a located error."""
+    R = require_finite(R, field)
+    if R.shape != (3, 3) or not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+        raise QpwbcError("expected a 3x3 rotation matrix (orthonormal, det +1)", field)
+    return R
+
+
 @dataclass
 class TaskTerms:
     """One task's rows at one state: ``J qdd + drift = acc`` is what the task asks for."""
@@ -63,7 +71,8 @@ class Task:
         self.target_acceleration = target_acceleration
 
     def _per_axis(self, gain, field: str) -> np.ndarray:
-        gain = require_finite(gain, f"{self.name}.{field}") * np.ones(self.size)
+        gain = require_finite(gain, f"{self.name}.{field}").ravel()
+        gain = np.full(self.size, gain[0]) if gain.size == 1 else gain
         if gain.size != self.size or np.any(gain < 0):
             raise QpwbcError(f"expected a non-negative gain or {self.size} of them", f"{self.name}.{field}")
         return gain
@@ -74,8 +83,10 @@ class Task:
     def _feedforward(self, value, t: float) -> np.ndarray:
         if value is None:
             return np.zeros(self.size)
-        return require_finite(np.asarray(at_time(value, t), dtype=float).ravel() * np.ones(self.size),
-                              f"{self.name}.target")
+        value = require_finite(np.asarray(at_time(value, t), dtype=float).ravel(), f"{self.name}.target")
+        if value.size not in (1, self.size):
+            raise QpwbcError(f"expected {self.size} feedforward values, got {value.size}", f"{self.name}.target")
+        return np.full(self.size, value[0]) if value.size == 1 else value
 
     def compute(self, state) -> TaskTerms:
         """Rows ``J qdd + drift = acc_ff + Kd (v_des - J v) + Kp e`` at ``state``, masked."""
@@ -121,6 +132,7 @@ class FrameTask(Task):
         target = at_time(self.target, t)
         if not isinstance(target, pin.SE3):
             raise QpwbcError(f"expected a pinocchio.SE3 target, got {type(target).__name__}", f"{self.name}.target")
+        check_rotation(target.rotation, f"{self.name}.target")
         return target
 
     def current_pose(self, state) -> pin.SE3:
@@ -178,10 +190,8 @@ class OrientationTask(FrameTask):
     rows = slice(3, 6)
 
     def target_pose(self, t: float) -> pin.SE3:
-        rotation = require_finite(np.asarray(at_time(self.target, t), dtype=float), f"{self.name}.target")
-        if rotation.shape != (3, 3) or not np.allclose(rotation.T @ rotation, np.eye(3), atol=1e-6):
-            raise QpwbcError("expected a 3x3 rotation matrix", f"{self.name}.target")
-        return pin.SE3(rotation, np.zeros(3))
+        rotation = np.asarray(at_time(self.target, t), dtype=float)
+        return pin.SE3(check_rotation(rotation, f"{self.name}.target"), np.zeros(3))
 
 
 class BaseOrientationTask(OrientationTask):
