@@ -97,10 +97,13 @@ class QPController:
         return Command(tau, qdd, reports, timings, constraint_reports)
 
     def _violates(self, G, lo, hi, x) -> bool:
+        """Whether ``G x`` leaves ``[lo, hi]`` by more than ``tol`` (relative)."""
         if G.shape[0] == 0:
             return False
         value = G @ x
-        return bool(np.any(value < lo - self.tol * (1 + np.abs(lo))) or np.any(value > hi + self.tol * (1 + np.abs(hi))))
+        below = lo - value - self.tol * (1 + np.abs(lo))
+        above = value - hi - self.tol * (1 + np.abs(hi))
+        return bool(max(below.max(), above.max()) > 0)
 
     def _solve_qp(self, H, g, C, lo, hi, key, timings):
         """The backend's solution, objective scaled to unit size; if it fails, the active-set fallback's."""

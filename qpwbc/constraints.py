@@ -16,8 +16,10 @@ class Constraint:
     """Per-joint bounds over the actuated joints, each joint switchable off by name.
 
     Subclasses give ``bounds_per_joint(state)``, the ``(lo, hi)`` of ``G Gamma`` for every joint
-    (``inf`` where unbounded), ``gamma_rows(state)`` (``G``, n x n) and ``quantity(state, tau,
-    qdd)``: the bounded physical quantity under a command with its limits, for the report.
+    (``inf`` where unbounded), ``gamma_rows(state)`` (``G``, n x n), ``bounded_value(state, tau,
+    qdd)``: the per-joint value the inequality bounds directly (torque or joint acceleration)
+    with its bounds, and ``quantity(state, tau, qdd)``: the physical quantity under a command
+    with its limits (torque, next-step velocity or position), for the report.
     ``relaxable``: the least-violation level may widen these bounds when they cannot all hold.
     """
 
@@ -56,17 +58,15 @@ class Constraint:
         return G @ state.A_star, lo - offset, hi - offset
 
     def report(self, state, tau, qdd, tol: float = 1e-6) -> ConstraintReport:
-        """Active: a row of ``G Gamma`` at its bound; violated: the physical quantity past its limit by > ``tol``."""
-        lo, hi, rows = self._bounded_rows(state)
-        value = self.gamma_rows(state)[rows] @ tau
-        lo, hi = lo[rows], hi[rows]
-        active = (np.abs(value - lo) <= tol * (1 + np.abs(lo))) | (np.abs(value - hi) <= tol * (1 + np.abs(hi)))
+        """Active: a bound reached within ``tol`` (relative); violated: the physical quantity past its limit by > ``tol``."""
+        value, lo, hi = self.bounded_value(state, tau, qdd)
+        bounded = self.enabled & (np.isfinite(lo) | np.isfinite(hi))
+        active = bounded & ((np.abs(value - lo) <= tol * (1 + np.abs(lo))) | (np.abs(value - hi) <= tol * (1 + np.abs(hi))))
         quantity, q_lo, q_hi = self.quantity(state, tau, qdd)
         excess = np.where(self.enabled, np.maximum(q_lo - quantity, quantity - q_hi), -np.inf)
         violated = excess > tol
-        at_bound = sorted(set(rows[active]) | set(np.flatnonzero(violated)))
-        return ConstraintReport(self.name, bool(active.any()), bool(violated.any()),
-                                float(max(excess.max(), 0.0)), [self.robot.joint_names[i] for i in at_bound])
+        return ConstraintReport(self.name, bool(active.any()), bool(violated.any()), float(max(excess.max(), 0.0)),
+                                [self.robot.joint_names[i] for i in np.flatnonzero(active | violated)])
 
 
 class TorqueLimits(Constraint):
@@ -93,6 +93,8 @@ class TorqueLimits(Constraint):
     def quantity(self, state, tau, qdd):
         return tau, -self.tau_max, self.tau_max
 
+    bounded_value = quantity
+
 
 class AccelerationBounds(Constraint):
     """A constraint that is a bound ``a_lo <= qdd_r <= a_hi`` per joint, turned into rows on ``Gamma``."""
@@ -108,12 +110,23 @@ class AccelerationBounds(Constraint):
 
     def bounds_per_joint(self, state):
         offset = state.solve_star(state.h_star)
-        lo, hi = self.acceleration_bounds(state)
+        lo, hi = self.acceleration_limits(state)
         return lo + offset, hi + offset
+
+    def acceleration_limits(self, state):
+        """``(a_lo, a_hi)`` of :meth:`acceleration_bounds`, computed once per state."""
+        key = ("acceleration_limits", id(self))
+        if key not in state.cache:
+            state.cache[key] = self.acceleration_bounds(state)
+        return state.cache[key]
+
+    def bounded_value(self, state, tau, qdd):
+        lo, hi = self.acceleration_limits(state)
+        return qdd[6:], lo, hi
 
     def acceleration_rows(self, state):
         """``a_lo <= qdd_r <= a_hi`` directly: rows of the identity."""
-        lo, hi = self.acceleration_bounds(state)
+        lo, hi = self.acceleration_limits(state)
         rows = np.flatnonzero(self.enabled & (np.isfinite(lo) | np.isfinite(hi)))
         return np.eye(self.robot.n)[rows], lo[rows], hi[rows]
 

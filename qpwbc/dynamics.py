@@ -5,7 +5,6 @@ import time
 
 import numpy as np
 import pinocchio as pin
-from scipy.linalg import cho_factor, cho_solve
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
@@ -21,45 +20,71 @@ class State:
     - ``A* qdd_r + h* = Gamma`` and ``qdd_b = -A_bb^-1 (A_br qdd_r + h_b)``
 
     ``A_bb`` and ``A*`` are Cholesky-factored once (``A*^-1``, n x n, is formed from its
-    factor and reused); the full ``A`` is never inverted. Kinematics
-    are kept in the state's own ``data`` with zero joint acceleration, so frame accelerations
-    read from it are the drifts ``Jdot v``.
+    factor and reused); the full ``A`` is never inverted. Kinematics are kept in a pinocchio
+    ``Data`` the state holds for its lifetime (borrowed from the robot's pool), with zero joint
+    acceleration, so frame accelerations read from it are the drifts ``Jdot v``.
+    ``timings`` has the stages ``crba``, ``nle``, ``kinematics``, ``factorisation`` and their
+    sum ``dynamics`` [us].
     """
 
     def __init__(self, robot, q, v, t: float = 0.0):
-        start = time.perf_counter_ns()
+        tick = start = time.perf_counter_ns()
         self.robot = robot
         self.q, self.v = robot.check_configuration(q, v)
         self.t = float(t)
         model = robot.model
-        self.data = data = model.createData()
-        self.n = robot.n
+        self.data = data = robot.acquire_data()
+        self.n = n = robot.n
         q, v = self.q, self.v
-        M = pin.crba(model, data, q)
-        self.A = np.triu(M) + np.triu(M, 1).T
+        self.timings = {}
+        #: per-step values other modules compute once from this state (constraint bounds)
+        self.cache = {}
+
+        def lap(stage):
+            nonlocal tick
+            now = time.perf_counter_ns()
+            self.timings[stage] = (now - tick) / 1e3
+            tick = now
+
+        A = pin.crba(model, data, q).copy()            # upper triangle filled
+        A[robot.lower_triangle] = A.T[robot.lower_triangle]
+        self.A = A
+        lap("crba")
         self.h = pin.nonLinearEffects(model, data, q, v).copy()
+        lap("nle")
         #: centroidal momentum (linear; angular about the CoM), world axes [kg m/s, kg m^2/s]
         self.centroidal_momentum = pin.computeCentroidalMomentum(model, data, q, v).copy()
         # forward kinematics with a = 0, so that frame accelerations are Jdot v; also the CoM
-        self.com = pin.centerOfMass(model, data, q, v, np.zeros(robot.nv)).copy()
+        self.com = pin.centerOfMass(model, data, q, v, robot.zero_velocity).copy()
         self.com_drift = data.acom[0].copy()
         pin.computeJointJacobians(model, data)
         pin.updateFramePlacements(model, data)
+        lap("kinematics")
 
-        A_bb, self.A_br, A_rr = self.A[:6, :6], self.A[:6, 6:], self.A[6:, 6:]
-        chol_bb = cho_factor(A_bb, check_finite=False)
-        rhs = cho_solve(chol_bb, np.column_stack([self.A_br, self.h[:6]]), check_finite=False)
+        A_bb, self.A_br, A_rr = A[:6, :6], A[:6, 6:], A[6:, 6:]
+        L_bb_inv = np.linalg.inv(np.linalg.cholesky(A_bb))
+        rhs = L_bb_inv.T @ (L_bb_inv @ np.column_stack([self.A_br, self.h[:6]]))
         self.Abb_inv_Abr, self.Abb_inv_hb = rhs[:, :-1], rhs[:, -1]     # A_bb^-1 A_br, A_bb^-1 h_b
         A_star = A_rr - self.A_br.T @ self.Abb_inv_Abr
         self.A_star = 0.5 * (A_star + A_star.T)
-        # A*^-1 (n x n, never the full A^-1) from its Cholesky factor, reused by every level
-        A_star_inv = cho_solve(cho_factor(self.A_star, check_finite=False), np.eye(self.n), check_finite=False)
-        self.A_star_inv = 0.5 * (A_star_inv + A_star_inv.T)
+        # A*^-1 = L^-T L^-1 (n x n, never the full A^-1) from the Cholesky factor, reused by every level
+        L_inv = np.linalg.inv(np.linalg.cholesky(self.A_star))
+        self.A_star_inv = L_inv.T @ L_inv
         self.h_star = self.h[6:] - self.A_br.T @ self.Abb_inv_hb
-        self.Sbar = np.vstack([-self.Abb_inv_Abr, np.eye(self.n)])
         #: spatial momentum of the whole robot in base coordinates, p_b = A_bb v_b + A_br qd_r
-        self.base_momentum = self.A[:6] @ v
-        self.timings = {"dynamics": (time.perf_counter_ns() - start) / 1e3}
+        self.base_momentum = A[:6] @ v
+        lap("factorisation")
+        self.timings["dynamics"] = (tick - start) / 1e3
+
+    def __del__(self):
+        data = getattr(self, "data", None)
+        if data is not None:
+            self.robot.release_data(data)
+
+    @property
+    def Sbar(self) -> np.ndarray:
+        """``Sbar = [-A_bb^-1 A_br ; I_n]``, the dynamically consistent inverse of ``S``."""
+        return np.vstack([-self.Abb_inv_Abr, np.eye(self.n)])
 
     # --- reduction ---------------------------------------------------------------------------
     def solve_star(self, x: np.ndarray) -> np.ndarray:

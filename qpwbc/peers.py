@@ -61,3 +61,171 @@ def placo_joint_torques(peer, q, v, qdd_r) -> np.ndarray:
     if not result.success:
         raise RuntimeError("placo DynamicsSolver failed")
     return np.array(result.tau[6:])
+
+
+#: Stand-in for "no limit" in placo, which reads limits straight from its model (0 would mean 0).
+NO_LIMIT = 1e9
+#: Soft weight of qpwbc level ``k >= 1`` in placo: ``SOFT_WEIGHT_RATIO ** (k - 1)`` times the task weight.
+SOFT_WEIGHT_RATIO = 0.1
+
+
+class PlacoStack:
+    """A placo ``DynamicsSolver`` mirroring a qpwbc :class:`~qpwbc.stack.Stack` and constraint list.
+
+    Built by :func:`placo_stack`. ``peer`` is the placo robot, ``solver`` the DynamicsSolver,
+    ``tasks`` maps each qpwbc task name to its placo tasks, ``priorities`` each task name to
+    ``("hard", 1.0)`` or ``("soft", weight)``. One step is :meth:`set_state` then :meth:`solve`
+    (``update_kinematics()`` + ``solve(False)``: placo's own model update and QP).
+    """
+
+    def __init__(self, peer, solver, tasks: dict, priorities: dict, settings: dict):
+        self.peer, self.solver, self.tasks, self.priorities, self.settings = peer, solver, tasks, priorities, settings
+
+    def set_state(self, q, v) -> None:
+        """Copy ``(q, v)`` (qpwbc/pinocchio layout, the same as placo's) into ``peer.state``."""
+        self.peer.state.q = np.asarray(q, dtype=float)
+        self.peer.state.qd = np.asarray(v, dtype=float)
+
+    def solve(self):
+        """``update_kinematics()`` then ``solver.solve(False)`` (no integration); placo's Result."""
+        self.peer.update_kinematics()
+        return self.solver.solve(False)
+
+    def hard_residual(self, qdd) -> float:
+        """``max |A qdd - b|`` over the hard tasks' rows [task units/s^2], at the last solve's state."""
+        rows = [np.abs(np.asarray(t.A) @ qdd - np.asarray(t.b).ravel()).max()
+                for name, (priority, _) in self.priorities.items() if priority == "hard" for t in self.tasks[name]]
+        return float(max(rows, default=0.0))
+
+
+def _uniform(gain, field: str) -> float:
+    """placo gains are one scalar per task: the qpwbc per-axis gains must all be equal."""
+    gain = np.asarray(gain, dtype=float).ravel()
+    if not np.allclose(gain, gain[0]):
+        raise QpwbcError("placo needs the same gain on every axis of a frame task", field)
+    return float(gain[0])
+
+
+def _at(value, t: float):
+    """A constant or time-dependent target, feedforward or gain evaluated at ``t`` [s]."""
+    from .tasks import at_time
+
+    return None if value is None else np.asarray(at_time(value, t), dtype=float)
+
+
+def placo_stack(robot, stack, constraints=(), dt: float = 0.001, peer=None, t: float = 0.0,
+                weight_ratio: float = SOFT_WEIGHT_RATIO, torque_cost: float = 1e-6) -> PlacoStack:
+    """A placo ``DynamicsSolver`` with the tasks of ``stack`` and the limits of ``constraints``.
+
+    Priorities: placo has one hard level (equality constraints of its QP) and one weighted
+    least-squares soft level, not strict priorities. qpwbc level 0 becomes ``"hard"``; level
+    ``k >= 1`` becomes ``"soft"`` with weight ``weight_ratio ** (k - 1) * task.weight`` (placo's
+    weight multiplies the squared residual ``|A qdd - b|^2`` [(m/s^2)^2 or (rad/s^2)^2]). The
+    soft term ``torque_cost |tau[6:]|^2`` that placo always adds is set well below the lowest
+    task weight, as a regulariser. Free-floating base: no contact, ``tau[:6] = 0`` (placo's
+    default, ``mask_fbase(False)``); gravity is the robot's; targets are taken at time ``t`` [s].
+
+    Tasks (the PD law ``a = kp e + kd (v_des - v) + a_ff`` is the same as qpwbc's):
+    ``FrameTask`` -> ``add_frame_task`` (position and orientation sub-tasks), ``PositionTask`` ->
+    ``add_position_task``, ``OrientationTask`` -> ``add_orientation_task``, ``JointTask`` /
+    ``PostureTask`` -> ``add_joints_task`` (one per distinct ``(kp, kd)`` pair). Axis masks,
+    relative frames and per-axis gains that differ within a frame task are refused.
+
+    Constraints: ``TorqueLimits`` -> ``enable_torque_limits`` with ``set_torque_limit``;
+    ``JointVelocityLimits`` -> ``enable_velocity_limits`` with the peer's velocity limits
+    (``|qd + dt qdd| <= qd_max``, the same bound); ``JointPositionLimits`` ->
+    ``enable_joint_limits`` with the peer's position limits shrunk by the margin and
+    ``qdd_safe = qdd_max``. placo's position bound is ``qd + dt qdd <= sqrt(2 qdd_safe (q_max - q))``,
+    close to but not the same as qpwbc's discrete viability bound. ``dt`` [s] is the solver's.
+    """
+    import placo
+
+    from .constraints import JointPositionLimits, JointVelocityLimits, TorqueLimits
+    from .tasks import FrameTask, JointTask, OrientationTask, PositionTask
+
+    peer = placo_robot(robot) if peer is None else peer
+    solver = placo.DynamicsSolver(peer)
+    solver.dt = float(dt)
+    solver.mask_fbase(False)
+    solver.torque_cost = float(torque_cost)
+    names = robot.joint_names
+    tasks, priorities = {}, {}
+    for k, level in enumerate(stack.levels):
+        for task in level.tasks:
+            priority, weight = ("hard", 1.0) if k == 0 else ("soft", weight_ratio ** (k - 1) * task.weight)
+            if not np.all(task.mask):
+                raise QpwbcError("placo_stack does not mirror axis masks", f"{task.name}.mask")
+            if getattr(task, "reference", None) is not None:
+                raise QpwbcError("placo_stack does not mirror relative frame tasks", f"{task.name}.reference")
+            v_ff, a_ff = (None if x is None else np.broadcast_to(x.ravel(), (task.size,))
+                          for x in (_at(task.target_velocity, t), _at(task.target_acceleration, t)))
+            if isinstance(task, FrameTask):  # also PositionTask, OrientationTask, BaseOrientationTask
+                pose = task.target_pose(t)
+                full = not isinstance(task, (PositionTask, OrientationTask))
+                made = []
+                if full or isinstance(task, PositionTask):
+                    p = solver.add_position_task(task.frame, pose.translation)
+                    rows = slice(0, 3)
+                    p.kp, p.kd = _uniform(task.kp[rows], f"{task.name}.kp"), _uniform(task.kd[rows], f"{task.name}.kd")
+                    if v_ff is not None:
+                        p.dtarget_world = v_ff[rows]
+                    if a_ff is not None:
+                        p.ddtarget_world = a_ff[rows]
+                    made.append(p)
+                if full or isinstance(task, OrientationTask):
+                    o = solver.add_orientation_task(task.frame, pose.rotation)
+                    rows = slice(3, 6) if full else slice(0, 3)
+                    o.kp, o.kd = _uniform(task.kp[rows], f"{task.name}.kp"), _uniform(task.kd[rows], f"{task.name}.kd")
+                    if v_ff is not None:
+                        o.omega_world = v_ff[rows]
+                    if a_ff is not None:
+                        o.domega_world = a_ff[rows]
+                    made.append(o)
+                for j, sub in enumerate(made):
+                    sub.configure(task.name + (f"[{j}]" if len(made) > 1 else ""), priority, weight)
+            elif isinstance(task, JointTask):
+                joints = names if task.joints is None else list(task.joints)
+                target = _at(task.target, t).ravel()
+                v_ff = np.zeros(len(joints)) if v_ff is None else v_ff
+                a_ff = np.zeros(len(joints)) if a_ff is None else a_ff
+                groups: dict = {}
+                for i, joint in enumerate(joints):
+                    groups.setdefault((float(task.kp[i]), float(task.kd[i])), []).append(i)
+                made = []
+                for (kp, kd), members in groups.items():
+                    jt = solver.add_joints_task()
+                    jt.kp, jt.kd = kp, kd
+                    for i in members:
+                        jt.set_joint(joints[i], float(target[i]), float(v_ff[i]), float(a_ff[i]))
+                    jt.configure(task.name + (f"[{len(made)}]" if len(groups) > 1 else ""), priority, weight)
+                    made.append(jt)
+            else:
+                raise QpwbcError(f"placo_stack cannot mirror a {type(task).__name__}", task.name)
+            tasks[task.name], priorities[task.name] = made, (priority, weight)
+
+    def limit(value, enabled):
+        return float(value) if enabled and np.isfinite(value) else NO_LIMIT
+
+    kinds = set()
+    for c in constraints:
+        if isinstance(c, TorqueLimits):
+            solver.enable_torque_limits(True)
+            for name, value, on in zip(names, c.tau_max, c.enabled):
+                solver.set_torque_limit(name, limit(value, on))
+        elif isinstance(c, JointVelocityLimits):
+            solver.enable_velocity_limits(True)
+            for name, value, on in zip(names, c.qd_max, c.enabled):
+                peer.set_velocity_limit(name, limit(value, on))
+        elif isinstance(c, JointPositionLimits):
+            solver.enable_joint_limits(True)
+            for i, name in enumerate(names):
+                finite = c.enabled[i] and np.isfinite(c.q_lo[i]) and np.isfinite(c.q_hi[i])
+                lo, hi = (c.q_lo[i], c.q_hi[i]) if finite else (-NO_LIMIT, NO_LIMIT)
+                peer.set_joint_limits(name, float(lo), float(hi))
+                solver.set_qdd_safe(name, float(c.qdd_max[i]))
+        else:
+            raise QpwbcError(f"placo_stack cannot mirror a {type(c).__name__}", "constraints")
+        kinds.add(c.name)
+    settings = {"dt": float(dt), "weight_ratio": weight_ratio, "torque_cost": torque_cost,
+                "limits": sorted(kinds), "priorities": {k: list(v) for k, v in priorities.items()}}
+    return PlacoStack(peer, solver, tasks, priorities, settings)

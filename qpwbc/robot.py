@@ -60,8 +60,11 @@ class Robot:
         self.model, self.name = model, name
         self.model.gravity.linear = STANDARD_GRAVITY if gravity else np.zeros(3)
         self.gravity = gravity
-        self.data = model.createData()
+        self.data = model.createData()   # scratch for callers (the simulator); states use the pool
+        self._data_pool: list = []
         self.nq, self.nv, self.n = model.nq, model.nv, model.nv - 6
+        self.lower_triangle = np.tril_indices(self.nv, -1)
+        self.zero_velocity = np.zeros(self.nv)
         self.joint_names: list[str] = []
         self.joint_q_index: list[int] = []  # q index of a 1-DOF joint, -1 where nq != 1
         for joint_id in range(2, model.njoints):
@@ -124,6 +127,14 @@ class Robot:
         if name not in self.joint_names:
             raise QpwbcError(f"unknown joint '{name}'{suggest(name, self.joint_names)}", field)
         return self.joint_names.index(name)
+
+    def acquire_data(self) -> pin.Data:
+        """A pinocchio ``Data`` no live :class:`State` uses (creating one costs ~0.2 ms on Talos)."""
+        return self._data_pool.pop() if self._data_pool else self.model.createData()
+
+    def release_data(self, data: pin.Data) -> None:
+        """Give back a ``Data`` from :meth:`acquire_data` (a state does it when it is freed)."""
+        self._data_pool.append(data)
 
     # --- configurations --------------------------------------------------------------------
     def neutral(self) -> np.ndarray:

@@ -118,8 +118,9 @@ class FrameTask(Task):
 
     def __init__(self, frame: str, target, kp=10.0, kd=None, mask=None, weight: float = 1.0,
                  reference: str | None = None, name: str | None = None, **feedforward):
-        self.frame, self.reference, self.target = frame, reference, target
+        self.frame, self.reference = frame, reference
         super().__init__(name or frame, kp, kd, mask, weight, **feedforward)
+        self.target = target
         self._ids = None
 
     def bind(self, robot) -> None:
@@ -127,9 +128,26 @@ class FrameTask(Task):
         self._ids = (robot.frame_id(self.frame, f"{self.name}.frame"),
                      None if self.reference is None else robot.frame_id(self.reference, f"{self.name}.reference"))
 
+    @property
+    def target(self):
+        """The target: a constant, or a function of time ``t`` [s]; a constant is checked once, when set."""
+        return self._target
+
+    @target.setter
+    def target(self, value) -> None:
+        self._target = value
+        self._constant = None if value is None or callable(value) else self.as_pose(value)
+
     def target_pose(self, t: float) -> pin.SE3:
-        """The desired pose at time ``t`` as an SE3 (subclasses accept partial targets)."""
-        target = at_time(self.target, t)
+        """The desired pose at time ``t`` as an SE3."""
+        if self._constant is not None:
+            return self._constant
+        if self._target is None:
+            raise QpwbcError("no target set", f"{self.name}.target")
+        return self.as_pose(self._target(t))
+
+    def as_pose(self, target) -> pin.SE3:
+        """A target value as an SE3, checked (subclasses accept a position or a rotation)."""
         if not isinstance(target, pin.SE3):
             raise QpwbcError(f"expected a pinocchio.SE3 target, got {type(target).__name__}", f"{self.name}.target")
         check_rotation(target.rotation, f"{self.name}.target")
@@ -176,8 +194,8 @@ class PositionTask(FrameTask):
     size = 3
     rows = slice(0, 3)
 
-    def target_pose(self, t: float) -> pin.SE3:
-        position = require_finite(np.asarray(at_time(self.target, t), dtype=float).ravel(), f"{self.name}.target")
+    def as_pose(self, target) -> pin.SE3:
+        position = require_finite(np.asarray(target, dtype=float).ravel(), f"{self.name}.target")
         if position.size != 3:
             raise QpwbcError(f"expected a 3-vector position, got {position.size} values", f"{self.name}.target")
         return pin.SE3(np.eye(3), position)
@@ -189,8 +207,8 @@ class OrientationTask(FrameTask):
     size = 3
     rows = slice(3, 6)
 
-    def target_pose(self, t: float) -> pin.SE3:
-        rotation = np.asarray(at_time(self.target, t), dtype=float)
+    def as_pose(self, target) -> pin.SE3:
+        rotation = np.asarray(target, dtype=float)
         return pin.SE3(check_rotation(rotation, f"{self.name}.target"), np.zeros(3))
 
 
