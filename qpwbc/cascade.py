@@ -86,6 +86,7 @@ class QPController:
             # the solvers still fail, the least-violation point itself is a safe command
             outcome = self._cascade(state, levels, G, lo, hi, timings) or (
                 x_least, [(0, 0.0, np.inf, True, True)] * len(levels))
+        tick = time.perf_counter_ns()
         qdd_r, info = outcome
         tau = state.A_star @ qdd_r + state.h_star
         qdd = state.joint_acceleration(tau)
@@ -93,6 +94,7 @@ class QPController:
                                float(np.linalg.norm(t.achieved(qdd))), rank == t.target.size, limited, qp)
                    for level, t, (rank, s_min, cond, limited, qp) in zip(self.stack.levels, levels, info)]
         constraint_reports = [c.report(state, tau, qdd) for c in self.constraints]
+        timings["reports"] = (time.perf_counter_ns() - tick) / 1e3
         timings["total"] = (time.perf_counter_ns() - start) / 1e3 + state.timings["dynamics"]
         return Command(tau, qdd, reports, timings, constraint_reports)
 
@@ -131,7 +133,7 @@ class QPController:
             tick = time.perf_counter_ns()
             if Z.shape[1] == 0:
                 info.append((0, 0.0, np.inf, False, False))
-                timings[f"level[{k}]"] = (time.perf_counter_ns() - tick) / 1e3
+                timings[f"level[{k}]"] = timings.get(f"level[{k}]", 0.0) + (time.perf_counter_ns() - tick) / 1e3
                 continue
             # W^1/2 (J* A*^-1 Gamma - (a - d)) = W^1/2 J* x - r0 with r0 = W^1/2 (a - d) - W^1/2 J* A*^-1 h*
             CZ, r = terms.J_star @ Z, terms.target - terms.J_star @ (free_acc + x)
@@ -153,13 +155,13 @@ class QPController:
             Z = Z @ Vt[rank:].T
             info.append((rank, float(S[rank - 1]) if rank else 0.0, float(S[0] / S[rank - 1]) if rank else np.inf,
                          bool(limited), qp))
-            timings[f"level[{k}]"] = (time.perf_counter_ns() - tick) / 1e3
+            timings[f"level[{k}]"] = timings.get(f"level[{k}]", 0.0) + (time.perf_counter_ns() - tick) / 1e3
         if Z.shape[1]:
             tick = time.perf_counter_ns()
             x = self._regularise(state, x, Z, G, lo, hi, timings, first_qp)
             if x is None:
                 return None
-            timings["regulariser"] = (time.perf_counter_ns() - tick) / 1e3
+            timings["regulariser"] = timings.get("regulariser", 0.0) + (time.perf_counter_ns() - tick) / 1e3
         return x, info
 
     def _regularise(self, state, x, Z, G, lo, hi, timings, first_qp):

@@ -19,8 +19,8 @@ class State:
     - ``A* = A_rr - A_br^T A_bb^-1 A_br`` (Schur complement), ``h* = h_r - A_br^T A_bb^-1 h_b``
     - ``A* qdd_r + h* = Gamma`` and ``qdd_b = -A_bb^-1 (A_br qdd_r + h_b)``
 
-    ``A_bb`` and ``A*`` are Cholesky-factored once (``A*^-1``, n x n, is formed from its
-    factor and reused); the full ``A`` is never inverted. Kinematics are kept in a pinocchio
+    ``A_bb`` is Cholesky-factored once; ``A*^-1`` (n x n, reused by every level) is the joint
+    block of ``A^-1``, from pinocchio's ``computeMinverse``; no dense inverse of ``A`` is formed. Kinematics are kept in a pinocchio
     ``Data`` the state holds for its lifetime (borrowed from the robot's pool), with zero joint
     acceleration, so frame accelerations read from it are the drifts ``Jdot v``.
     ``timings`` has the stages ``crba``, ``nle``, ``kinematics``, ``factorisation`` and their
@@ -46,9 +46,8 @@ class State:
             self.timings[stage] = (now - tick) / 1e3
             tick = now
 
-        A = pin.crba(model, data, q).copy()            # upper triangle filled
-        A[robot.lower_triangle] = A.T[robot.lower_triangle]
-        self.A = A
+        M = pin.crba(model, data, q)                   # upper triangle filled
+        self.A = A = np.where(robot.lower_triangle, M.T, M)
         lap("crba")
         self.h = pin.nonLinearEffects(model, data, q, v).copy()
         lap("nle")
@@ -62,14 +61,15 @@ class State:
         lap("kinematics")
 
         A_bb, self.A_br, A_rr = A[:6, :6], A[:6, 6:], A[6:, 6:]
-        L_bb_inv = np.linalg.inv(np.linalg.cholesky(A_bb))
+        L_bb_inv = np.linalg.inv(np.linalg.cholesky(A_bb))             # A_bb = L L^T, 6 x 6
         rhs = L_bb_inv.T @ (L_bb_inv @ np.column_stack([self.A_br, self.h[:6]]))
         self.Abb_inv_Abr, self.Abb_inv_hb = rhs[:, :-1], rhs[:, -1]     # A_bb^-1 A_br, A_bb^-1 h_b
         A_star = A_rr - self.A_br.T @ self.Abb_inv_Abr
         self.A_star = 0.5 * (A_star + A_star.T)
-        # A*^-1 = L^-T L^-1 (n x n, never the full A^-1) from the Cholesky factor, reused by every level
-        L_inv = np.linalg.inv(np.linalg.cholesky(self.A_star))
-        self.A_star_inv = L_inv.T @ L_inv
+        # A*^-1 is the joint block of A^-1 (block inversion), which pinocchio's O(n^2) ABA-based
+        # computeMinverse gives without any dense factorisation of A or A*
+        M_inv = pin.computeMinverse(model, data, q)[6:, 6:]
+        self.A_star_inv = np.where(robot.lower_triangle[6:, 6:], M_inv.T, M_inv)
         self.h_star = self.h[6:] - self.A_br.T @ self.Abb_inv_hb
         #: spatial momentum of the whole robot in base coordinates, p_b = A_bb v_b + A_br qd_r
         self.base_momentum = A[:6] @ v

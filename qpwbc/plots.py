@@ -55,3 +55,30 @@ def plot_compare(result: dict, path) -> None:
     ax.legend(fontsize=8)
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def plot_profile(result: dict, path) -> None:
+    """Stacked median stage times per controller, and the distribution of step times per backend."""
+    from .profiling import SOLVE_STAGES, STATE_STAGES
+
+    plt, fig, (ax_bar, ax_box) = _figure(2, 3.4)
+    names = list(result["controllers"])
+    bottom = np.zeros(len(names))
+    stages = [*STATE_STAGES, "tasks", "constraints"]
+    stages += sorted({s for c in result["controllers"].values() for s in c if s.startswith("level[")})
+    stages += [s for s in SOLVE_STAGES if s not in stages]
+    for stage in stages:
+        heights = np.array([c.get(stage, {}).get("median", 0.0) if isinstance(c.get(stage), dict) else 0.0
+                            for c in result["controllers"].values()])
+        if heights.any():
+            ax_bar.bar(names, heights, bottom=bottom, label=stage)
+            bottom += heights
+    ax_bar.set_ylabel("median time per step [us]")
+    ax_bar.legend(fontsize=7, ncol=4)
+    ax_bar.set_title(f"{result['scenario']}: {result['robot']} (nv={result['nv']}), {result['states']} states")
+    samples = [result["controllers"][n].get("total_samples", []) for n in names]
+    ax_box.boxplot(samples, showfliers=False)
+    ax_box.set_xticks(range(1, len(names) + 1), names)
+    ax_box.set_ylabel("step time [us]")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

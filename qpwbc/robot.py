@@ -63,7 +63,7 @@ class Robot:
         self.data = model.createData()   # scratch for callers (the simulator); states use the pool
         self._data_pool: list = []
         self.nq, self.nv, self.n = model.nq, model.nv, model.nv - 6
-        self.lower_triangle = np.tril_indices(self.nv, -1)
+        self.lower_triangle = np.tril(np.ones((self.nv, self.nv), dtype=bool), -1)
         self.zero_velocity = np.zeros(self.nv)
         self.joint_names: list[str] = []
         self.joint_q_index: list[int] = []  # q index of a 1-DOF joint, -1 where nq != 1

@@ -63,7 +63,7 @@ class Task:
             raise QpwbcError(f"expected {self.size} mask entries, got {mask.size}", f"{name}.mask")
         if not mask.any():
             raise QpwbcError("the mask selects no axis", f"{name}.mask")
-        self.mask = mask
+        self.mask, self.mask_all = mask, bool(mask.all())
         if not (np.isfinite(weight) and weight > 0):
             raise QpwbcError(f"expected a positive finite weight, got {weight}", f"{name}.weight")
         self.weight = float(weight)
@@ -80,9 +80,9 @@ class Task:
     def kinematics(self, state):  # pragma: no cover - abstract
         raise NotImplementedError
 
-    def _feedforward(self, value, t: float) -> np.ndarray:
+    def _feedforward(self, value, t: float):
         if value is None:
-            return np.zeros(self.size)
+            return 0.0
         value = require_finite(np.asarray(at_time(value, t), dtype=float).ravel(), f"{self.name}.target")
         if value.size not in (1, self.size):
             raise QpwbcError(f"expected {self.size} feedforward values, got {value.size}", f"{self.name}.target")
@@ -91,9 +91,10 @@ class Task:
     def compute(self, state) -> TaskTerms:
         """Rows ``J qdd + drift = acc_ff + Kd (v_des - J v) + Kp e`` at ``state``, masked."""
         J, drift, error, velocity = self.kinematics(state)
-        require_finite(error, f"{self.name}.target")
         v_des = self._feedforward(self.target_velocity, state.t)
         acc = self._feedforward(self.target_acceleration, state.t) + self.kd * (v_des - velocity) + self.kp * error
+        if self.mask_all:
+            return TaskTerms(self.name, J, drift, acc, error, self.weight)
         m = self.mask
         return TaskTerms(self.name, J[m], drift[m], acc[m], error[m], self.weight)
 
@@ -151,6 +152,7 @@ class FrameTask(Task):
         if not isinstance(target, pin.SE3):
             raise QpwbcError(f"expected a pinocchio.SE3 target, got {type(target).__name__}", f"{self.name}.target")
         check_rotation(target.rotation, f"{self.name}.target")
+        require_finite(target.translation, f"{self.name}.target")
         return target
 
     def current_pose(self, state) -> pin.SE3:

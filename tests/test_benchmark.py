@@ -1,0 +1,74 @@
+"""examples/benchmark.py runs and writes every field (a smoke test: no timing assertion).
+
+Torque agreement with PlaCo where the solution is unique is in tests/test_placo.py; here the
+benchmark's own sanity numbers are checked against what holds by construction: the right hand
+is a hard task in PlaCo (residual ~0), PlaCo's base wrench is zero, and the QP and analytic
+controllers agree when no limit is active.
+"""
+import importlib.util
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("placo")
+
+SCRIPT = Path(__file__).resolve().parent.parent / "examples" / "benchmark.py"
+
+
+@pytest.fixture(scope="module")
+def benchmark():
+    spec = importlib.util.spec_from_file_location("qpwbc_benchmark", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def result(benchmark, tmp_path_factory):
+    path = tmp_path_factory.mktemp("bench") / "bench.json"
+    assert benchmark.main(["--steps", "5", "--repeats", "1", "--warmup", "1", "--no-progress",
+                           "--json", str(path)]) == 0
+    return json.loads(path.read_text())
+
+
+def positive(x) -> bool:
+    return isinstance(x, (int, float)) and math.isfinite(x) and x > 0
+
+
+def test_fields(result):
+    assert result["steps"] == 5 and result["repeats"] == 1
+    assert result["nv"] == 38 and len(result["levels"]) == 4
+    assert set(result["constraints"]) == {"torque_limits", "joint_velocity_limits", "joint_position_limits"}
+    assert set(result["placo"]["limits"]) == set(result["constraints"])
+    assert result["placo"]["priorities"]["right_hand"][0] == "hard"
+    assert all(p[0] == "soft" for name, p in result["placo"]["priorities"].items() if name != "right_hand")
+
+
+def test_timings_finite_and_positive(result):
+    for name in ("qp", "analytic", "placo"):
+        c = result["controllers"][name]
+        assert all(positive(c[key]) for key in ("median", "p95", "max", "mean"))
+        assert len(c["per_repeat"]) == 1 and all(positive(v) for v in c["per_repeat"][0].values())
+        assert len(result["times_us"][name]) == 1 and len(result["times_us"][name][0]) == 5
+        assert all(positive(t) for t in result["times_us"][name][0])
+    for key in ("qp/placo", "analytic/placo"):
+        r = result["ratios"][key]
+        numbers = [r["ratio_of_medians"], *r["ci95"], *r["per_step"].values(),
+                   r["across_repeats"]["min"], r["across_repeats"]["max"]]
+        assert all(positive(x) for x in numbers)
+        assert r["ci95"][0] <= r["ratio_of_medians"] <= r["ci95"][1]
+
+
+def test_sanity(result):
+    z = result["sanity"]
+    assert z["steps"] == 5 and z["all_torques_finite"]
+    assert z["placo_success_steps"] == 5
+    assert z["placo_hard_residual_max"] < 1e-8
+    assert z["placo_base_torque_max"] < 1e-8
+    assert 0 <= z["qp_solve_steps"] <= 5
+    assert set(z["constraint_active_steps"]) == set(result["constraints"])
+    if z["any_constraint_active_steps"] == 0:  # no limit active: both qpwbc controllers give the same torques
+        assert z["tau_qp_vs_analytic_max_rel"] < 1e-6
+    assert all(math.isfinite(v) for v in z["final_task_errors"].values())
