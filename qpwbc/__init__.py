@@ -10,12 +10,13 @@ from .command import Command, ConstraintReport, LevelReport
 from .constraints import JointPositionLimits, JointVelocityLimits, TorqueLimits
 from .errors import QpwbcError
 from .robot import Robot, single_threaded_blas
+from .spec import Scenario, load_constraints, load_scenario
 from .stack import Level, Stack
 from .tasks import (BaseOrientationTask, ComTask, FrameTask, JointTask, OrientationTask, PositionTask,
                     PostureTask, Task, TaskTerms)
 
 __all__ = [
     "AnalyticController", "QPController", "Command", "ConstraintReport", "LevelReport", "TorqueLimits", "JointPositionLimits", "JointVelocityLimits",
-    "QpwbcError", "Robot", "single_threaded_blas", "Level", "Stack", "BaseOrientationTask", "ComTask", "FrameTask", "JointTask",
+    "QpwbcError", "Robot", "Scenario", "load_constraints", "load_scenario", "single_threaded_blas", "Level", "Stack", "BaseOrientationTask", "ComTask", "FrameTask", "JointTask",
     "OrientationTask", "PositionTask", "PostureTask", "Task", "TaskTerms",
 ]
