@@ -103,7 +103,8 @@ def make_backend(solver: str):
 
 
 def available_solvers() -> list[str]:
-    """Every backend name that :func:`make_backend` accepts on this machine."""
+    """Every backend name that :func:`make_backend` accepts on this machine: proxsuite and OSQP
+    used directly, and every solver qpsolvers has installed (``proxqp`` is proxsuite through qpsolvers)."""
     import qpsolvers
 
-    return ["proxsuite", "osqp", *[s for s in qpsolvers.available_solvers if s not in ("proxqp", "osqp")]]
+    return ["proxsuite", "osqp", *[s for s in qpsolvers.available_solvers if s != "osqp"]]

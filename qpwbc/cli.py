@@ -26,42 +26,59 @@ def _write_json(path, payload) -> None:
         print(f"wrote {path}")
 
 
-def cmd_run(args) -> int:
-    from .sim import simulate
-    from .spec import DEFAULT_SCENARIO, load_scenario
-    from .stats import format_run, summarize_run
-
-    scenario = load_scenario(args.spec or DEFAULT_SCENARIO)
-    controller = _controller(scenario, args.controller, args.solver)
-    log = simulate(scenario.robot, controller, scenario.q0, scenario.v0, scenario.dt,
-                   args.duration or scenario.duration, scenario.substeps, progress=not args.quiet)
-    summary = summarize_run(log, scenario, controller)
-    print(format_run(summary))
-    _write_json(args.json, summary)
-    if args.plot:
-        from .plots import plot_run
-
-        plot_run(log, scenario, args.plot)
+def _report(args, summary: str, result, plot=None) -> int:
+    """Print the human summary, then write ``--json`` and ``--plot`` (``plot(path)``) if asked."""
+    print(summary)
+    _write_json(args.json, result)
+    if getattr(args, "plot", None) and plot is not None:
+        plot(args.plot)
         print(f"wrote {args.plot}")
     return 0
 
 
-def cmd_compare(args) -> int:
-    from .compare import compare, format_compare
+def _scenario(args):
     from .spec import DEFAULT_SCENARIO, load_scenario
 
     scenario = load_scenario(args.spec or DEFAULT_SCENARIO)
     if args.duration:
         scenario.duration = args.duration
-    result = compare(scenario, args.solver, progress=not args.quiet)
-    print(format_compare(result))
-    _write_json(args.json, result)
-    if args.plot:
-        from .plots import plot_compare
+    return scenario
 
-        plot_compare(result, args.plot)
-        print(f"wrote {args.plot}")
-    return 0
+
+def cmd_run(args) -> int:
+    from .plots import plot_run
+    from .sim import simulate
+    from .stats import format_run, summarize_run
+
+    scenario = _scenario(args)
+    controller = _controller(scenario, args.controller, args.solver)
+    log = simulate(scenario.robot, controller, scenario.q0, scenario.v0, scenario.dt, scenario.duration,
+                   scenario.substeps, progress=not args.quiet)
+    summary = summarize_run(log, scenario, controller)
+    return _report(args, format_run(summary), summary, lambda path: plot_run(log, scenario, path))
+
+
+def cmd_compare(args) -> int:
+    from .compare import compare, format_compare
+    from .plots import plot_compare
+
+    result = compare(_scenario(args), args.solver, progress=not args.quiet)
+    return _report(args, format_compare(result), result, lambda path: plot_compare(result, path))
+
+
+def cmd_profile(args) -> int:
+    from .backends import available_solvers
+    from .plots import plot_profile
+    from .profiling import format_profile, profile_scenario
+
+    scenario = _scenario(args)
+    installed = available_solvers()
+    solvers = args.solvers.split(",") if args.solvers else installed
+    for name in solvers:
+        if name not in installed:
+            raise QpwbcError(f"unknown or uninstalled solver '{name}'; installed: {', '.join(installed)}", "--solvers")
+    result = profile_scenario(scenario, solvers, args.states, progress=not args.quiet)
+    return _report(args, format_profile(result), result, lambda path: plot_profile(result, path))
 
 
 def cmd_validate(args) -> int:
@@ -83,12 +100,6 @@ def cmd_validate(args) -> int:
         results.append({"file": path, "ok": True})
     _write_json(args.json, {"files": results})
     return 2 if failed else 0
-
-
-def cmd_profile(args) -> int:
-    from .profiling import main as profile_main
-
-    return profile_main(args)
 
 
 def parser() -> argparse.ArgumentParser:
@@ -114,7 +125,6 @@ def parser() -> argparse.ArgumentParser:
     prof.add_argument("--solvers", help="comma-separated backends (default: every installed one)")
     prof.add_argument("--states", type=int, help="profile N random states instead of the closed loop")
     prof.add_argument("--plot", metavar="PATH.png")
-    prof.add_argument("--vs", choices=("placo",), help="also time PlaCo's DynamicsSolver on the same states")
     prof.set_defaults(func=cmd_profile)
     val = sub.add_parser("validate", help="parse and check task files")
     val.add_argument("specs", nargs="+", metavar="SPEC")

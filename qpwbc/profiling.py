@@ -2,7 +2,8 @@
 
 A :class:`Profiler` aggregates the ``cmd.timings`` of any loop (stages in microseconds, from
 ``time.perf_counter_ns``); :func:`profile_scenario` runs a scenario's closed loop (or random
-states) once, then times every backend on the same states. ``qpwbc profile`` prints and plots it.
+states) once, then times every backend on the same states. ``qpwbc profile`` prints and plots
+it; ``examples/benchmark.py`` compares against PlaCo.
 """
 from __future__ import annotations
 
@@ -148,33 +149,3 @@ def format_profile(result: dict) -> str:
     lines.append(f"  {'active-set changes':<18}" + "".join(f"{controllers[c]['active_set_changes']:>{width}d}"
                                                           for c in controllers))
     return "\n".join(lines)
-
-
-def main(args) -> int:
-    """``qpwbc profile``: see :func:`profile_scenario`."""
-    from .backends import available_solvers
-    from .cli import _write_json
-    from .errors import QpwbcError
-    from .spec import DEFAULT_SCENARIO, load_scenario
-
-    scenario = load_scenario(args.spec or DEFAULT_SCENARIO)
-    if args.duration:
-        scenario.duration = args.duration
-    installed = available_solvers()
-    solvers = args.solvers.split(",") if args.solvers else installed
-    for name in solvers:
-        if name not in installed:
-            raise QpwbcError(f"unknown or uninstalled solver '{name}'; installed: {', '.join(installed)}", "--solvers")
-    result = profile_scenario(scenario, solvers, args.states, progress=not args.quiet)
-    if args.vs == "placo":
-        from .peers import profile_placo
-
-        result["controllers"]["placo"] = profile_placo(scenario, args.states, progress=not args.quiet)
-    print(format_profile(result))
-    _write_json(args.json, result)
-    if args.plot:
-        from .plots import plot_profile
-
-        plot_profile(result, args.plot)
-        print(f"wrote {args.plot}")
-    return 0
