@@ -75,7 +75,11 @@ class OsqpBackend:
 
 
 class QpsolversBackend:
-    """Any solver name ``qpsolvers`` knows (``daqp``, ``quadprog``, ``cvxopt``, ...)."""
+    """Any solver name ``qpsolvers`` knows (``daqp``, ``proxqp``, ``quadprog``, ...), at tight tolerances."""
+
+    #: qpsolvers' defaults stop iterative solvers around 1e-5; these match the direct backends
+    SETTINGS = {"proxqp": {"eps_abs": 1e-9, "eps_rel": 0.0}, "clarabel": {"tol_gap_abs": 1e-10, "tol_feas": 1e-10},
+                "scs": {"eps_abs": 1e-9, "eps_rel": 1e-9}}
 
     def __init__(self, name: str):
         import qpsolvers
@@ -89,7 +93,8 @@ class QpsolversBackend:
         upper, lower = np.isfinite(hi), np.isfinite(lo)
         G = np.vstack([C[upper], -C[lower]])
         h = np.concatenate([hi[upper], -lo[lower]])
-        x = self._qpsolvers.solve_qp(H, g, G if h.size else None, h if h.size else None, solver=self.name)
+        x = self._qpsolvers.solve_qp(H, g, G if h.size else None, h if h.size else None, solver=self.name,
+                                     **self.SETTINGS.get(self.name, {}))
         return None if x is None else np.asarray(x, dtype=float)
 
 

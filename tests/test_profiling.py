@@ -1,0 +1,73 @@
+"""Profiler: stage times partition the measured step; JSON fields; every backend agrees with proxsuite."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from qpwbc import QPController, TorqueLimits, load_scenario
+from qpwbc.backends import available_solvers
+from qpwbc.profiling import Profiler, profile_scenario
+
+ROOT = Path(__file__).resolve().parent.parent
+#: documented torque tolerance of each backend relative to proxsuite (README, "exactly when they agree")
+TOLERANCE = {"osqp": 2e-3}
+
+
+@pytest.fixture(scope="module")
+def bench():
+    scenario = load_scenario(ROOT / "tasks" / "bench_talos.yaml")
+    scenario.duration = 0.03
+    return scenario
+
+
+def test_stage_times_add_up_to_the_total(bench):
+    """The partition stages (state, tasks, constraints, levels, regulariser, reports) leave less than
+    10 % of a step's measured total (perf_counter_ns around the whole solve) unaccounted for."""
+    result = profile_scenario(bench, ["proxsuite"], progress=False)
+    for name, stats in result["controllers"].items():
+        assert stats["steps"] == 30
+        assert 0 <= stats["unaccounted_median"] < 0.1 * stats["total"]["median"], name
+        for stage in ("crba", "nle", "kinematics", "factorisation", "tasks", "level[0]", "level[3]", "reports"):
+            assert stats[stage]["median"] > 0
+            assert stats[stage]["median"] <= stats[stage]["p95"] <= stats[stage]["max"]
+
+
+def test_profiler_counts_qp_solves_and_active_set_changes(bench):
+    """Two commands whose active joints differ count one change; qp solves add up."""
+    controller = QPController(bench.robot, bench.stack, [TorqueLimits(bench.robot, scale=0.01)])
+    profiler = Profiler()
+    state = bench.robot.state(bench.q0, bench.v0)
+    cmd = controller.solve(state)
+    profiler.add(cmd)
+    assert profiler.qp_solves == cmd.timings["qp_solves"] > 0
+    relaxed = QPController(bench.robot, bench.stack, [TorqueLimits(bench.robot, scale=1e3)]).solve(state)
+    profiler.add(relaxed)
+    assert profiler.active_set_changes == 1 and profiler.steps == 2
+
+
+@pytest.mark.parametrize("solver", [s for s in available_solvers() if s != "proxsuite"])
+def test_every_backend_matches_proxsuite(talos, solver):
+    """Constraints present but inactive, the backend forced at every level: same torques."""
+    scenario = load_scenario(ROOT / "tasks" / "free_space_reach.yaml")
+    state = talos.state(scenario.q0, scenario.v0)
+    limits = [TorqueLimits(talos, scale=1e3)]
+    reference = QPController(talos, scenario.stack, limits, always_qp=True).solve(state).tau
+    tau = QPController(talos, scenario.stack, limits, solver=solver, always_qp=True).solve(state).tau
+    assert np.linalg.norm(tau - reference) <= TOLERANCE.get(solver, 1e-6) * np.linalg.norm(reference)
+
+
+def test_profile_command_json(tmp_path):
+    out = tmp_path / "profile.json"
+    run = subprocess.run([sys.executable, "-m", "qpwbc.cli", "profile", str(ROOT / "tasks" / "bench_talos.yaml"),
+                          "--duration", "0.01", "--solvers", "proxsuite,daqp", "--json", str(out), "--quiet"],
+                         capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert run.returncode == 0, run.stderr
+    result = json.loads(out.read_text())
+    assert set(result["controllers"]) == {"analytic", "qp/proxsuite", "qp/daqp"}
+    for stats in result["controllers"].values():
+        assert {"total", "qp_solves", "active_set_changes", "steps", "tasks"} <= set(stats)
+        assert set(stats["total"]) == {"median", "p95", "max"}
+    assert "level[0]" in run.stdout and "total median" in run.stdout
