@@ -1,7 +1,8 @@
 description: >
-  The right hand reaches far up and out while the URDF limits (constraints/model_limits.yaml)
-  hold: the elbow runs into its position limit and stops there (viability bound), the hand gets
-  as close as the limits allow.
+  The right hand reaches forward while a joint task below it asks for a straight elbow, past
+  the URDF limit (arm_right_4_joint <= 0): with constraints/model_limits.yaml the elbow
+  decelerates in time (viability bound) and stops 0.05 rad inside its limit; the hand still
+  reaches its target, the elbow task gives up what the limit forbids.
 robot: talos
 dt: 0.002
 duration: 2.0
@@ -11,6 +12,8 @@ initial:
            leg_left_4_joint: 0.3, leg_right_4_joint: 0.3, gripper_left_joint: -0.3, gripper_right_joint: -0.3}
 levels:
   - tasks:
-      - {type: position, name: right_hand, frame: gripper_right_base_link, target: {offset: [0.6, -0.05, 0.45]}, kp: 25}
+      - {type: position, name: right_hand, frame: gripper_right_base_link, target: {offset: [0.3, -0.05, 0.25]}, kp: 25}
+  - tasks:
+      - {type: joints, name: straight_elbow, joints: {arm_right_4_joint: 0.5}, kp: 25}
   - tasks:
       - {type: posture, kp: 4}
