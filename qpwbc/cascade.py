@@ -29,6 +29,11 @@ from .stack import Stack
 REGULARISERS = ("inertia", "euclidean")
 
 
+def add_time(timings: dict, stage: str, tick: int) -> None:
+    """Add the microseconds since ``tick`` (``perf_counter_ns``) to ``timings[stage]``."""
+    timings[stage] = timings.get(stage, 0.0) + (time.perf_counter_ns() - tick) / 1e3
+
+
 class QPController:
     """Strict-priority cascade of least squares / QPs over ``Gamma``.
 
@@ -127,13 +132,13 @@ class QPController:
         """``(qdd_r, [(rank, s_min, cond, limited, qp) per level])``, or ``None`` if the inequalities are infeasible."""
         n = self.robot.n
         x, Z = np.zeros(n), np.eye(n)
-        free_acc = state.solve_star(state.h_star)          # A*^-1 h*: -qdd_r at Gamma = 0
+        free_acc = state.free_acceleration                 # A*^-1 h*: -qdd_r at Gamma = 0
         info, first_qp = [], True
         for k, terms in enumerate(levels):
             tick = time.perf_counter_ns()
             if Z.shape[1] == 0:
                 info.append((0, 0.0, np.inf, False, False))
-                timings[f"level[{k}]"] = timings.get(f"level[{k}]", 0.0) + (time.perf_counter_ns() - tick) / 1e3
+                add_time(timings, f"level[{k}]", tick)
                 continue
             # W^1/2 (J* A*^-1 Gamma - (a - d)) = W^1/2 J* x - r0 with r0 = W^1/2 (a - d) - W^1/2 J* A*^-1 h*
             CZ, r = terms.J_star @ Z, terms.target - terms.J_star @ (free_acc + x)
@@ -155,13 +160,13 @@ class QPController:
             Z = Z @ Vt[rank:].T
             info.append((rank, float(S[rank - 1]) if rank else 0.0, float(S[0] / S[rank - 1]) if rank else np.inf,
                          bool(limited), qp))
-            timings[f"level[{k}]"] = timings.get(f"level[{k}]", 0.0) + (time.perf_counter_ns() - tick) / 1e3
+            add_time(timings, f"level[{k}]", tick)
         if Z.shape[1]:
             tick = time.perf_counter_ns()
             x = self._regularise(state, x, Z, G, lo, hi, timings, first_qp)
             if x is None:
                 return None
-            timings["regulariser"] = timings.get("regulariser", 0.0) + (time.perf_counter_ns() - tick) / 1e3
+            add_time(timings, "regulariser", tick)
         return x, info
 
     def _regularise(self, state, x, Z, G, lo, hi, timings, first_qp):
@@ -203,7 +208,7 @@ class QPController:
         C_hi = np.concatenate([inf, hi, np.full(k, np.inf)])
         solution = self._solve_qp(H, np.zeros(n + k), C, C_lo, C_hi, "least_violation", timings)
         if solution is None:  # cannot happen with a torque box around zero; keep Gamma = 0 inside it
-            solution = np.concatenate([-state.solve_star(state.h_star), np.zeros(k)])
+            solution = np.concatenate([-state.free_acceleration, np.zeros(k)])
         x = solution[:n]
         value = G @ x
         margin = 1e-9 * (1 + np.abs(value))

@@ -109,7 +109,7 @@ class AccelerationBounds(Constraint):
         return state.solve_star(np.eye(self.robot.n))
 
     def bounds_per_joint(self, state):
-        offset = state.solve_star(state.h_star)
+        offset = state.free_acceleration
         lo, hi = self.acceleration_limits(state)
         return lo + offset, hi + offset
 

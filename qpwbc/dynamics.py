@@ -71,6 +71,8 @@ class State:
         M_inv = pin.computeMinverse(model, data, q)[6:, 6:]
         self.A_star_inv = np.where(robot.lower_triangle[6:, 6:], M_inv.T, M_inv)
         self.h_star = self.h[6:] - self.A_br.T @ self.Abb_inv_hb
+        #: A*^-1 h*: minus the joint accelerations at zero torque [rad/s^2]
+        self.free_acceleration = self.A_star_inv @ self.h_star
         #: spatial momentum of the whole robot in base coordinates, p_b = A_bb v_b + A_br qd_r
         self.base_momentum = A[:6] @ v
         lap("factorisation")
@@ -99,12 +101,12 @@ class State:
         """
         J_b = J[:, :6]
         J_star = J[:, 6:] - J_b @ self.Abb_inv_Abr
-        d = drift - J_b @ self.Abb_inv_hb - J_star @ self.solve_star(self.h_star)
+        d = drift - J_b @ self.Abb_inv_hb - J_star @ self.free_acceleration
         return J_star, d
 
     def joint_acceleration(self, tau: np.ndarray) -> np.ndarray:
         """Full ``qdd`` (6+n) produced by joint torques ``Gamma``: ``qdd_r = A*^-1 (Gamma - h*)``."""
-        qdd_r = self.solve_star(tau - self.h_star)
+        qdd_r = self.A_star_inv @ tau - self.free_acceleration
         qdd_b = -self.Abb_inv_Abr @ qdd_r - self.Abb_inv_hb
         return np.concatenate([qdd_b, qdd_r])
 

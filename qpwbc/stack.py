@@ -39,6 +39,9 @@ class Level:
     def terms(self, state) -> LevelTerms:
         """Task rows at ``state``, reduced: ``J* = J Sbar``, ``d = c - J_b A_bb^-1 h_b - J* A*^-1 h*``."""
         terms = [task.compute(state) for task in self.tasks]
+        if len(terms) == 1 and terms[0].weight == 1.0:  # the common case: nothing to stack or weight
+            J_star, d = state.reduce(terms[0].J, terms[0].drift)
+            return LevelTerms(terms, J_star, terms[0].acc - d, np.ones(d.size))
         J = np.vstack([t.J for t in terms])
         drift = np.concatenate([t.drift for t in terms])
         acc = np.concatenate([t.acc for t in terms])
