@@ -2,8 +2,9 @@
 
 In one process, step by step on the same states of one closed-loop trajectory, this times
 
-- ``qpwbc QP``: ``robot.state(q, v, t)`` + ``QPController.solve`` (proxsuite backend),
-- ``qpwbc analytic``: ``robot.state(q, v, t)`` + ``AnalyticController.solve``,
+- ``qpwbc QP``: ``robot.state(q, v, t)`` + ``QPController.solve`` (proxsuite, or ``--solver``),
+- ``qpwbc analytic``: ``robot.state(q, v, t)`` + ``AnalyticController.solve`` (it enforces no
+  limit, only evaluates and reports them, so its torques differ from the QP's once one is active),
 - ``PlaCo``: ``update_kinematics()`` + ``DynamicsSolver.solve(False)`` (placo 0.10.2),
 
 each including its own model update, with the same tasks and limits (``tasks/bench_talos.yaml``:
@@ -11,7 +12,9 @@ Talos, 38 velocity DOF, gravity off; right hand pose / left hand position / tors
 posture; torque, velocity and joint position limits). The trajectory is closed by integrating
 the plant under the QP's torques (``qpwbc.sim.integrate``). At every state the three are timed
 in rotating order (step ``k`` starts with controller ``k mod 3``) so that drift and noise spread
-evenly; the whole trajectory is measured ``--repeats`` times.
+evenly; the whole trajectory is measured ``--repeats`` times. A repeat stops after a step on which a
+controller took longer than ``--step-limit`` seconds (reported, and the numbers then cover the
+steps measured), so that a pathological solve cannot hang the benchmark.
 
 PlaCo has one hard level plus one weighted soft level, not strict priorities: qpwbc's level 0
 becomes PlaCo's hard tasks and level ``k >= 1`` a soft task of weight ``0.1 ** (k - 1)``
@@ -47,7 +50,7 @@ from qpwbc.spec import load_scenario
 
 SCENARIO = Path(__file__).resolve().parent.parent / "tasks" / "bench_talos.yaml"
 NAMES = ("qp", "analytic", "placo")
-LABELS = {"qp": "qpwbc QP (proxsuite)", "analytic": "qpwbc analytic", "placo": "PlaCo DynamicsSolver"}
+LABELS = {"qp": "qpwbc QP", "analytic": "qpwbc analytic", "placo": "PlaCo DynamicsSolver"}
 BOOTSTRAP = 2000
 
 
@@ -102,8 +105,13 @@ class Bench:
             for name in NAMES:
                 self.step(name, self.scn.q0, self.scn.v0, 0.0)
 
-    def trajectory(self, steps: int, offset: int = 0, progress: bool = True, desc: str = "benchmark") -> dict:
-        """Time the three controllers on each state of one closed loop of ``steps`` control steps."""
+    def trajectory(self, steps: int, offset: int = 0, progress: bool = True, desc: str = "benchmark",
+                   step_limit_us: float = np.inf) -> dict:
+        """Time the three controllers on each state of one closed loop of ``steps`` control steps.
+
+        Stops after the first step on which a controller took longer than ``step_limit_us``
+        (that step is kept): ``stopped`` then names the controller, the step and its time.
+        """
         scn, robot = self.scn, self.robot
         q, v = np.array(scn.q0, dtype=float), np.array(scn.v0, dtype=float)
         times = {name: np.zeros(steps) for name in NAMES}
@@ -113,6 +121,7 @@ class Bench:
                "placo_base_torque": np.zeros(steps), "finite": np.zeros(steps, dtype=bool),
                "tau_diff_placo": np.zeros(steps), "tau_diff_analytic": np.zeros(steps),
                "tau_scale": np.zeros(steps)}
+        stopped = None
         for k in tqdm(range(steps), desc=desc, disable=not progress, unit="step", leave=False):
             t = k * scn.dt
             out = {}
@@ -132,11 +141,20 @@ class Bench:
             rec["tau_diff_placo"][k] = np.abs(cmd.tau - tau_p[6:]).max()
             rec["tau_diff_analytic"][k] = np.abs(cmd.tau - ana.tau).max()
             rec["tau_scale"][k] = np.abs(cmd.tau).max()
+            slow = max(NAMES, key=lambda name: times[name][k])
+            if times[slow][k] > step_limit_us:
+                stopped = {"controller": slow, "step": k, "time_us": float(times[slow][k])}
+                steps = k + 1
+                break
             for _ in range(scn.substeps):
                 q, v = integrate(robot, q, v, cmd.tau, scn.dt / scn.substeps)
+        if stopped is not None:  # keep the steps measured
+            times = {name: x[:steps] for name, x in times.items()}
+            rec = {key: ({n: a[:steps] for n, a in x.items()} if isinstance(x, dict) else x[:steps])
+                   for key, x in rec.items()}
         rec["final_errors"] = {task.name: float(np.linalg.norm(task.compute(robot.state(q, v, steps * scn.dt)).error))
                                for task in scn.stack.tasks}
-        return {"times": times, "record": rec}
+        return {"times": times, "record": rec, "stopped": stopped}
 
 
 def versions() -> dict:
@@ -164,6 +182,11 @@ def summarize(runs: list, bench: Bench, args, seed: int = 0) -> dict:
         ratios[f"{name}/placo"] = entry
     rec = runs[0]["record"]   # the states are the same in every repeat
     steps = len(rec["qp_solves"])
+    qp_steps = np.concatenate([r["record"]["qp_solves"] > 0 for r in runs])
+    # "steps" counts step samples over all repeats
+    split = {part: {"steps": int(mask.sum()), **{name: float(np.median(pooled[name][mask])) if mask.any() else None
+                                                 for name in NAMES}}
+             for part, mask in (("without_qp_solve", ~qp_steps), ("with_qp_solve", qp_steps))}
     scale = np.maximum(rec["tau_scale"], 1e-12)
     sanity = {
         "steps": steps,
@@ -186,26 +209,37 @@ def summarize(runs: list, bench: Bench, args, seed: int = 0) -> dict:
         "scenario": str(scn.path), "robot": scn.robot.name, "nv": scn.robot.nv, "dt": scn.dt,
         "levels": [level.name for level in scn.stack.levels],
         "constraints": [c.name for c in scn.constraints],
-        "steps": steps, "repeats": len(runs), "warmup": args.warmup, "qp_solver": args.solver,
+        "steps": steps, "steps_requested": args.steps_requested, "repeats": len(runs),
+        "steps_per_repeat": [len(r["times"]["qp"]) for r in runs], "stopped": [r["stopped"] for r in runs],
+        "step_limit_s": args.step_limit, "warmup": args.warmup, "qp_solver": args.solver,
         "placo": bench.placo.settings, "versions": versions(),
-        "controllers": {name: {"label": LABELS[name], **stats(pooled[name]),
-                               "per_repeat": [p[name] for p in per_repeat]} for name in NAMES},
-        "ratios": ratios, "sanity": sanity,
+        "controllers": {name: {"label": LABELS[name] + (f" ({args.solver})" if name == "qp" else ""),
+                               **stats(pooled[name]), "per_repeat": [p[name] for p in per_repeat]}
+                        for name in NAMES},
+        "ratios": ratios, "median_by_qp_use": split, "sanity": sanity,
         "times_us": {name: [r["times"][name].tolist() for r in runs] for name in NAMES},
     }
 
 
 def format_table(s: dict) -> str:
     """The human summary of :func:`summarize`."""
+    label = {name: c["label"] for name, c in s["controllers"].items()}
     lines = [f"{Path(s['scenario']).name}: {s['robot']} (nv={s['nv']}), {len(s['levels'])} levels "
              f"({' / '.join(s['levels'])}), limits: {', '.join(s['constraints'])}",
-             f"{s['steps']} closed-loop steps x {s['repeats']} repeats at dt = {s['dt'] * 1e3:g} ms, one BLAS thread, "
-             f"interleaved in rotating order; each step includes its own model update", "",
+             f"{'/'.join(str(n) for n in sorted(set(s['steps_per_repeat']), reverse=True))} closed-loop steps "
+             f"x {s['repeats']} repeats at dt = {s['dt'] * 1e3:g} ms, one BLAS thread, "
+             f"interleaved in rotating order; each step includes its own model update"]
+    for r, stop in enumerate(s["stopped"]):
+        if stop is not None:
+            lines.append(f"STOPPED repeat {r + 1} after step {stop['step']} of {s['steps_requested']}: "
+                         f"{label[stop['controller']]} took {stop['time_us'] / 1e6:.3g} s on it "
+                         f"(> --step-limit {s['step_limit_s']:g} s); the numbers below cover the steps measured")
+    lines += ["",
              f"{'controller':<24}{'median us':>11}{'p95 us':>10}{'max us':>10}   median per repeat (min..max)"]
     for name in NAMES:
         c = s["controllers"][name]
         meds = [p["median"] for p in c["per_repeat"]]
-        lines.append(f"{c['label']:<24}{c['median']:>11.1f}{c['p95']:>10.1f}{c['max']:>10.0f}   "
+        lines.append(f"{label[name]:<24}{c['median']:>11.1f}{c['p95']:>10.1f}{c['max']:>10.0f}   "
                      f"{min(meds):.1f}..{max(meds):.1f}")
     lines += ["", f"{'ratio':<18}{'of medians':>11}{'bootstrap 95%':>17}{'per-step median [IQR]':>26}"
                   f"{'across repeats':>18}"]
@@ -215,6 +249,12 @@ def format_table(s: dict) -> str:
         per_step = f"{p['median']:.2f} [{p['p25']:.2f}, {p['p75']:.2f}]"
         across = f"{a['min']:.2f}..{a['max']:.2f}"
         lines.append(f"{key:<18}{r['ratio_of_medians']:>11.2f}{ci:>17}{per_step:>26}{across:>18}")
+    lines.append("")
+    for part, m in s["median_by_qp_use"].items():
+        if m["steps"]:
+            lines.append(f"median on steps {part.replace('_', ' ') + ':':<22}{m['steps']:>6} samples  "
+                         + "  ".join(f"{name} {m[name]:.0f} us" for name in NAMES)
+                         + f"  (qp/placo {m['qp'] / m['placo']:.1f}, analytic/placo {m['analytic'] / m['placo']:.1f})")
     z = s["sanity"]
     active = ", ".join(f"{k} {v}" for k, v in z["constraint_active_steps"].items())
     lines += ["",
@@ -238,6 +278,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--repeats", type=int, default=3, help="times the whole trajectory is measured (default 3)")
     p.add_argument("--warmup", type=int, default=20, help="untimed solves per controller first (default 20)")
     p.add_argument("--solver", default="proxsuite", help="QP backend of the QP controller (default proxsuite)")
+    p.add_argument("--step-limit", type=float, default=5.0, metavar="S",
+                   help="stop a repeat after a step on which a controller took more than S seconds (default 5; 0: never)")
     p.add_argument("--json", metavar="PATH", help="write every number (and the raw per-step times) here")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
@@ -251,10 +293,15 @@ def run(argv=None) -> dict:
     steps = scn.steps if args.steps is None else args.steps
     if steps < 1 or args.repeats < 1:
         raise SystemExit("--steps and --repeats must be at least 1")
+    args.steps_requested = steps
+    limit_us = args.step_limit * 1e6 if args.step_limit > 0 else np.inf
     bench = Bench(scn, args.solver)
     bench.warm_up(args.warmup)
-    runs = [bench.trajectory(steps, offset=r, progress=not args.no_progress, desc=f"repeat {r + 1}/{args.repeats}")
-            for r in range(args.repeats)]
+    runs = []
+    for r in range(args.repeats):   # a stopped repeat shortens the ones after it (same states)
+        runs.append(bench.trajectory(steps, offset=r, progress=not args.no_progress,
+                                     desc=f"repeat {r + 1}/{args.repeats}", step_limit_us=limit_us))
+        steps = len(runs[-1]["times"]["qp"])
     summary = summarize(runs, bench, args)
     if args.json:
         Path(args.json).write_text(json.dumps(summary, indent=1))

@@ -12,15 +12,21 @@ from .errors import QpwbcError
 
 
 class ProxsuiteBackend:
-    """proxsuite's dense ProxQP, one solver object per problem shape, warm-started from its last result."""
+    """proxsuite's dense ProxQP, one solver object per problem shape, warm-started from its last result.
+
+    Its work is capped (``max_iter`` outer times ``max_iter_in`` inner iterations): on the
+    degenerate levels of a saturated robot (a rank-3 Hessian in 23 dimensions, bounds active at
+    the start) ProxQP otherwise spends seconds (measured: 9-19 s for one solve); a capped-out
+    solve returns ``None`` and the cascade's active-set fallback (DAQP) takes over.
+    """
 
     name = "proxsuite"
 
-    def __init__(self, eps_abs: float = 1e-9, max_iter: int = 1000, primal_tol: float = 1e-7):
+    def __init__(self, eps_abs: float = 1e-9, max_iter: int = 50, max_iter_in: int = 20):
         from proxsuite import proxqp
 
         self._proxqp, self._solvers = proxqp, {}
-        self.eps_abs, self.max_iter, self.primal_tol = eps_abs, max_iter, primal_tol
+        self.eps_abs, self.max_iter, self.max_iter_in = eps_abs, max_iter, max_iter_in
 
     def solve(self, H, g, C, lo, hi, key=None):
         proxqp = self._proxqp
@@ -29,7 +35,7 @@ class ProxsuiteBackend:
         if qp is None:
             qp = proxqp.dense.QP(H.shape[0], 0, C.shape[0])
             qp.settings.eps_abs, qp.settings.eps_rel = self.eps_abs, 0.0
-            qp.settings.max_iter = self.max_iter
+            qp.settings.max_iter, qp.settings.max_iter_in = self.max_iter, self.max_iter_in
             # the default 1e-4 declares feasible but ill-conditioned levels infeasible
             qp.settings.eps_primal_inf = qp.settings.eps_dual_inf = 1e-10
             qp.settings.verbose = False
@@ -41,10 +47,7 @@ class ProxsuiteBackend:
         else:
             qp.update(H, g, None, None, C, lo, hi)
             qp.solve()
-        info = qp.results.info
-        # out of iterations but primal feasible: a slightly suboptimal, usable answer
-        usable = info.status == proxqp.QPSolverOutput.PROXQP_MAX_ITER_REACHED and info.pri_res < self.primal_tol
-        if info.status != proxqp.QPSolverOutput.PROXQP_SOLVED and not usable:
+        if qp.results.info.status != proxqp.QPSolverOutput.PROXQP_SOLVED:
             del self._solvers[shape]   # do not warm-start the next step from a failure
             return None
         return qp.results.x.copy()

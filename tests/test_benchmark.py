@@ -72,3 +72,44 @@ def test_sanity(result):
     if z["any_constraint_active_steps"] == 0:  # no limit active: both qpwbc controllers give the same torques
         assert z["tau_qp_vs_analytic_max_rel"] < 1e-6
     assert all(math.isfinite(v) for v in z["final_task_errors"].values())
+
+
+def test_step_limit_stops_a_repeat(benchmark, tmp_path):
+    path = tmp_path / "stopped.json"
+    benchmark.main(["--steps", "5", "--repeats", "2", "--warmup", "0", "--no-progress", "--step-limit", "1e-9",
+                    "--json", str(path)])
+    result = json.loads(path.read_text())
+    assert result["steps_requested"] == 5 and result["steps_per_repeat"] == [1, 1]
+    assert all(stop is not None and stop["step"] == 0 and positive(stop["time_us"]) for stop in result["stopped"])
+
+
+def test_placo_stack_matches_qp_when_the_problems_coincide():
+    """One hard level and one soft level, no limits: placo's weighted problem is qpwbc's cascade.
+
+    With the right hand hard and the posture (``J* = I``) the only soft task, both minimise
+    ``|qdd_r - a_posture|`` subject to the hand rows (placo's torque cost is made negligible),
+    so the torques agree; this checks the task mapping (frames, targets, gains) of ``placo_stack``.
+    """
+    import numpy as np
+    import pinocchio as pin
+
+    from qpwbc import QPController, Stack
+    from qpwbc.peers import placo_stack
+    from qpwbc.spec import load_scenario
+
+    scn = load_scenario(SCRIPT.parent.parent / "tasks" / "bench_talos.yaml")
+    robot = scn.robot
+    hand, left, torso, posture = scn.stack.tasks
+    rng = np.random.default_rng(3)
+    for stack in (Stack([hand, posture]), Stack([[hand, left, torso], posture])):
+        peer, qp = placo_stack(robot, stack, dt=scn.dt, torque_cost=1e-12), QPController(robot, stack)
+        for _ in range(3):
+            q = scn.q0.copy()
+            q[7:] = np.clip(q[7:] + rng.uniform(-0.2, 0.2, robot.n), robot.q_min, robot.q_max)
+            q[3:7] = pin.Quaternion(pin.rpy.rpyToMatrix(*rng.uniform(-1, 1, 3))).coeffs()
+            v = 0.5 * rng.normal(size=robot.nv)
+            tau = qp.solve(robot.state(q, v)).tau
+            peer.set_state(q, v)
+            result = peer.solve()
+            assert result.success
+            assert np.abs(tau - np.asarray(result.tau)[6:]).max() <= 1e-6 * np.abs(tau).max()
