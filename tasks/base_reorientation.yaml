@@ -6,7 +6,7 @@ dt: 0.002
 duration: 3.0
 initial:
   joints: {arm_right_2_joint: -0.3, arm_right_4_joint: -1.2, arm_left_2_joint: 0.3, arm_left_4_joint: -1.2,
-           leg_left_4_joint: 0.3, leg_right_4_joint: 0.3}
+           leg_left_4_joint: 0.3, leg_right_4_joint: 0.3, gripper_left_joint: -0.3, gripper_right_joint: -0.3}
 levels:
   - name: hands
     tasks:

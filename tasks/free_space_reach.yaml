@@ -15,6 +15,8 @@ initial:
     arm_left_4_joint: -1.2
     leg_left_4_joint: 0.3
     leg_right_4_joint: 0.3
+    gripper_left_joint: -0.3    # off the URDF limit (0), so model_limits' margin holds
+    gripper_right_joint: -0.3
 levels:
   - name: reach
     tasks:

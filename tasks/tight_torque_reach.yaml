@@ -8,7 +8,7 @@ duration: 2.0
 constraints: tight_torque
 initial:
   joints: {arm_right_2_joint: -0.3, arm_right_4_joint: -1.2, arm_left_2_joint: 0.3, arm_left_4_joint: -1.2,
-           leg_left_4_joint: 0.3, leg_right_4_joint: 0.3}
+           leg_left_4_joint: 0.3, leg_right_4_joint: 0.3, gripper_left_joint: -0.3, gripper_right_joint: -0.3}
 levels:
   - tasks:
       - {type: position, name: right_hand, frame: gripper_right_base_link, target: {offset: [0.25, -0.1, 0.25]}, kp: 25}
