@@ -102,3 +102,14 @@ def random_rotation(rng: np.random.Generator) -> np.ndarray:
     """A uniformly random rotation matrix."""
     quat = random_unit_quaternion(rng)
     return pin.Quaternion(quat[3], quat[0], quat[1], quat[2]).toRotationMatrix()
+
+
+def position_rows(robot, q, v, frame: str):
+    """``(J, Jdot v, p, J v)`` of a frame's origin, world axes, from pinocchio."""
+    model, data = robot.model, robot.model.createData()
+    fid = model.getFrameId(frame)
+    pin.forwardKinematics(model, data, q, v, np.zeros(model.nv))
+    pin.updateFramePlacements(model, data)
+    J = pin.computeFrameJacobian(model, data, q, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:3]
+    drift = pin.getFrameClassicalAcceleration(model, data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED).linear
+    return J, drift, data.oMf[fid].translation.copy(), J @ v

@@ -31,7 +31,7 @@ import pinocchio as pin
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from conftest import FRAMES, ROBOT_NAMES, random_posture, random_state
+from conftest import FRAMES, ROBOT_NAMES, position_rows, random_posture, random_state
 from qpwbc import (AnalyticController, FrameTask, PositionTask, PostureTask, QPController, Stack,
                    TorqueLimits)
 
@@ -82,17 +82,6 @@ def aba_qdd(robot, q, v, tau) -> np.ndarray:
     """Accelerations the joint torques produce, from pinocchio's ABA (base unactuated)."""
     model = robot.model
     return pin.aba(model, model.createData(), q, v, np.concatenate([np.zeros(6), tau]))
-
-
-def position_rows(robot, q, v, frame: str):
-    """``(J, Jdot v, p, J v)`` of a frame's origin, world axes, from pinocchio."""
-    model, data = robot.model, robot.model.createData()
-    fid = model.getFrameId(frame)
-    pin.forwardKinematics(model, data, q, v, np.zeros(model.nv))
-    pin.updateFramePlacements(model, data)
-    J = pin.computeFrameJacobian(model, data, q, fid, LWA)[:3]
-    drift = pin.getFrameClassicalAcceleration(model, data, fid, LWA).linear
-    return J, drift, data.oMf[fid].translation.copy(), J @ v
 
 
 # --- default controllers: least squares, no QP call ----------------------------------------------

@@ -50,14 +50,13 @@ import pinocchio as pin
 import pytest
 from scipy.optimize import linprog
 
-from conftest import FRAMES, ROBOT_NAMES, random_posture, random_state
+from conftest import FRAMES, ROBOT_NAMES, position_rows, random_posture, random_state
 from qpwbc import (AnalyticController, FrameTask, JointPositionLimits, JointTask, JointVelocityLimits,
                    PositionTask, PostureTask, QPController, Stack, TorqueLimits)
 from qpwbc.sim import integrate, simulate
 
 pytestmark = pytest.mark.filterwarnings("ignore:The default value of raise_error:PendingDeprecationWarning")
 
-LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 DT = 0.002
 ELBOW = "arm_right_4_joint"   # Talos right elbow, range [-2.356, 0] rad, 17.86 N m, 4.58 rad/s
 TOL = 1e-6
@@ -178,17 +177,6 @@ def placement(robot, q, frame: str) -> pin.SE3:
     model, data = robot.model, robot.model.createData()
     pin.framesForwardKinematics(model, data, q)
     return data.oMf[model.getFrameId(frame)].copy()
-
-
-def position_rows(robot, q, v, frame: str):
-    """``(J, Jdot v, p, J v)`` of a frame's origin, world axes, from pinocchio."""
-    model, data = robot.model, robot.model.createData()
-    fid = model.getFrameId(frame)
-    pin.forwardKinematics(model, data, q, v, np.zeros(model.nv))
-    pin.updateFramePlacements(model, data)
-    J = pin.computeFrameJacobian(model, data, q, fid, LWA)[:3]
-    drift = pin.getFrameClassicalAcceleration(model, data, fid, LWA).linear
-    return J, drift, data.oMf[fid].translation.copy(), J @ v
 
 
 def report(cmd, name: str):
