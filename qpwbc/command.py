@@ -62,7 +62,8 @@ class Command:
         """A table of each level's rank, conditioning and residual (and the constraint report)."""
         lines = [f"{'level':<28}{'rows':>5}{'rank':>5}{'min eig':>11}{'cond':>11}{'residual':>11}  status"]
         for i, lv in enumerate(self.levels):
-            status = ("ok" if lv.feasible else "INFEASIBLE") + (" limited" if lv.limited else "")
+            status = ("ok" if lv.feasible else f"partial ({lv.rank}/{lv.rows} directions)" if lv.rank
+                      else "INFEASIBLE") + (" limited" if lv.limited else "")
             lines.append(f"{i}:{lv.name[:26]:<26}{lv.rows:>5}{lv.rank:>5}{lv.min_eigenvalue:>11.3g}"
                          f"{lv.condition:>11.3g}{lv.residual:>11.3g}  {status}")
         for c in self.constraints:
