@@ -67,7 +67,6 @@ class AnalyticController:
         reports = [LevelReport(level.name, t.target.size, r, s, c, float(np.linalg.norm(t.achieved(qdd))),
                                r == t.target.size)
                    for level, t, (r, s, c) in zip(self.stack.levels, levels, ranks)]
-        constraint_reports = [c.report(state, tau, qdd) for c in self.constraints]
         timings["reports"] = (time.perf_counter_ns() - tick) / 1e3
         timings["total"] = (time.perf_counter_ns() - start) / 1e3 + state.timings["dynamics"]
-        return Command(tau, qdd, reports, timings, constraint_reports)
+        return Command(tau, qdd, reports, timings, lambda: [c.report(state, tau, qdd) for c in self.constraints])

@@ -98,10 +98,9 @@ class QPController:
         reports = [LevelReport(level.name, t.target.size, rank, s_min, cond,
                                float(np.linalg.norm(t.achieved(qdd))), rank == t.target.size, limited, qp)
                    for level, t, (rank, s_min, cond, limited, qp) in zip(self.stack.levels, levels, info)]
-        constraint_reports = [c.report(state, tau, qdd) for c in self.constraints]
         timings["reports"] = (time.perf_counter_ns() - tick) / 1e3
         timings["total"] = (time.perf_counter_ns() - start) / 1e3 + state.timings["dynamics"]
-        return Command(tau, qdd, reports, timings, constraint_reports)
+        return Command(tau, qdd, reports, timings, lambda: [c.report(state, tau, qdd) for c in self.constraints])
 
     def _violates(self, G, lo, hi, x) -> bool:
         """Whether ``G x`` leaves ``[lo, hi]`` by more than ``tol`` (relative)."""

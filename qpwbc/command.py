@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
@@ -46,17 +47,26 @@ class ConstraintReport:
         return dict(self.__dict__)
 
 
-@dataclass
 class Command:
     """``tau`` (n) joint torques [N m], ``qdd`` (6+n) the accelerations they produce [m/s^2, rad/s^2],
     ``levels`` one :class:`LevelReport` per priority level, ``constraints`` one
-    :class:`ConstraintReport` per hard constraint, ``timings`` per stage [us]."""
+    :class:`ConstraintReport` per hard constraint, ``timings`` per stage [us].
 
-    tau: np.ndarray
-    qdd: np.ndarray
-    levels: list[LevelReport]
-    timings: dict[str, float]
-    constraints: list[ConstraintReport] = field(default_factory=list)
+    The constraint reports are computed on first access (``report`` is called once), so a loop
+    that never reads them does not pay for them.
+    """
+
+    def __init__(self, tau: np.ndarray, qdd: np.ndarray, levels: list[LevelReport], timings: dict[str, float],
+                 report: Callable[[], list[ConstraintReport]] = list):
+        self.tau, self.qdd, self.levels, self.timings = tau, qdd, levels, timings
+        self._report, self._constraints = report, None
+
+    @property
+    def constraints(self) -> list[ConstraintReport]:
+        """One :class:`ConstraintReport` per hard constraint."""
+        if self._constraints is None:
+            self._constraints, self._report = self._report(), None   # and let go of the state
+        return self._constraints
 
     def dump_status(self) -> str:
         """A table of each level's rank, conditioning and residual (and the constraint report)."""
