@@ -22,7 +22,7 @@ class ProxsuiteBackend:
 
     name = "proxsuite"
 
-    def __init__(self, eps_abs: float = 1e-9, max_iter: int = 50, max_iter_in: int = 20):
+    def __init__(self, eps_abs: float = 1e-9, max_iter: int = 30, max_iter_in: int = 10):
         from proxsuite import proxqp
 
         self._proxqp, self._solvers = proxqp, {}
