@@ -162,25 +162,22 @@ def placo_stack(robot, stack, constraints=(), dt: float = 0.001, peer=None, t: f
             if isinstance(task, FrameTask):  # also PositionTask, OrientationTask, BaseOrientationTask
                 pose = task.target_pose(t)
                 full = not isinstance(task, (PositionTask, OrientationTask))
-                made = []
+                parts = []  # (placo adder, target, rows of the qpwbc task, velocity and acceleration attributes)
                 if full or isinstance(task, PositionTask):
-                    p = solver.add_position_task(task.frame, pose.translation)
-                    rows = slice(0, 3)
-                    p.kp, p.kd = _uniform(task.kp[rows], f"{task.name}.kp"), _uniform(task.kd[rows], f"{task.name}.kd")
-                    if v_ff is not None:
-                        p.dtarget_world = v_ff[rows]
-                    if a_ff is not None:
-                        p.ddtarget_world = a_ff[rows]
-                    made.append(p)
+                    parts.append((solver.add_position_task, pose.translation, slice(0, 3),
+                                  "dtarget_world", "ddtarget_world"))
                 if full or isinstance(task, OrientationTask):
-                    o = solver.add_orientation_task(task.frame, pose.rotation)
-                    rows = slice(3, 6) if full else slice(0, 3)
-                    o.kp, o.kd = _uniform(task.kp[rows], f"{task.name}.kp"), _uniform(task.kd[rows], f"{task.name}.kd")
+                    parts.append((solver.add_orientation_task, pose.rotation, slice(3, 6) if full else slice(0, 3),
+                                  "omega_world", "domega_world"))
+                made = []
+                for add, target, rows, velocity, acceleration in parts:
+                    sub = add(task.frame, target)
+                    sub.kp, sub.kd = _uniform(task.kp[rows], f"{task.name}.kp"), _uniform(task.kd[rows], f"{task.name}.kd")
                     if v_ff is not None:
-                        o.omega_world = v_ff[rows]
+                        setattr(sub, velocity, v_ff[rows])
                     if a_ff is not None:
-                        o.domega_world = a_ff[rows]
-                    made.append(o)
+                        setattr(sub, acceleration, a_ff[rows])
+                    made.append(sub)
                 for j, sub in enumerate(made):
                     sub.configure(task.name + (f"[{j}]" if len(made) > 1 else ""), priority, weight)
             elif isinstance(task, JointTask):

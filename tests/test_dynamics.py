@@ -28,6 +28,13 @@ def full_inertia(model, q) -> np.ndarray:
     return np.triu(M) + np.triu(M, 1).T
 
 
+def sampled_state(robot, seed, momentum=True):
+    """``(robot, rng, q, v, robot.state(q, v))`` for one hypothesis seed; ``rng`` goes on for further draws."""
+    rng = np.random.default_rng(seed)
+    q, v = random_state(robot, rng, momentum=momentum)
+    return robot, rng, q, v, robot.state(q, v)
+
+
 @pytest.fixture(scope="session")
 def gravity_robots():
     """Both robots with gravity on (the reduction must hold for any ``h``)."""
@@ -66,10 +73,7 @@ def test_joint_acceleration_matches_aba_and_rnea(robots, gravity_robots, name, g
 @given(seed=SEEDS)
 def test_inertia_and_nonlinear_effects_match_pinocchio(robots, name, seed):
     """``A`` (symmetric) is CRBA, ``h`` is ``rnea(q, v, 0)``; ``A*`` is ``(S A^-1 S^T)^-1``."""
-    robot = robots[name]
-    rng = np.random.default_rng(seed)
-    q, v = random_state(robot, rng)
-    state = robot.state(q, v)
+    robot, rng, q, v, state = sampled_state(robots[name], seed)
     model = robot.model
     A = full_inertia(model, q)
     assert rel(state.A, A) < 1e-12
@@ -90,10 +94,7 @@ def test_inertia_and_nonlinear_effects_match_pinocchio(robots, name, seed):
 @given(seed=SEEDS)
 def test_projection_identities(robots, name, seed):
     """``S Sbar = I``, ``Sbar^T A Sbar = A*`` (with ``A`` from CRBA), ``A*`` symmetric positive definite."""
-    robot = robots[name]
-    rng = np.random.default_rng(seed)
-    q, v = random_state(robot, rng)
-    state = robot.state(q, v)
+    robot, rng, q, v, state = sampled_state(robots[name], seed)
     n = robot.n
     S = np.hstack([np.zeros((n, 6)), np.eye(n)])
     assert np.allclose(S @ state.Sbar, np.eye(n), atol=1e-12)
@@ -110,10 +111,7 @@ def test_projection_identities(robots, name, seed):
 @given(seed=SEEDS)
 def test_generalised_jacobian_velocity(robots, name, seed):
     """``J* qd_r + J_b A_bb^-1 p_b = J v`` for a hand frame Jacobian, any momentum (THEORY.md sec. 2)."""
-    robot = robots[name]
-    rng = np.random.default_rng(seed)
-    q, v = random_state(robot, rng)
-    state = robot.state(q, v)
+    robot, rng, q, v, state = sampled_state(robots[name], seed)
     model, data = robot.model, robot.model.createData()
     A = full_inertia(model, q)
     p_b = A[:6] @ v
@@ -134,10 +132,7 @@ def test_generalised_jacobian_velocity(robots, name, seed):
 @given(seed=SEEDS)
 def test_zero_momentum_generalised_jacobian(robots, name, seed):
     """With zero momentum (``momentum=False``) the base term vanishes: ``J* qd_r = J v``."""
-    robot = robots[name]
-    rng = np.random.default_rng(seed)
-    q, v = random_state(robot, rng, momentum=False)
-    state = robot.state(q, v)
+    robot, rng, q, v, state = sampled_state(robots[name], seed, momentum=False)
     model, data = robot.model, robot.model.createData()
     assert np.linalg.norm(state.base_momentum) < 1e-10 * np.linalg.norm(state.A) * np.linalg.norm(v)
     pin.computeCentroidalMomentum(model, data, q, v)
@@ -152,10 +147,7 @@ def test_zero_momentum_generalised_jacobian(robots, name, seed):
 @given(seed=SEEDS)
 def test_reduced_task_acceleration(robots, name, seed):
     """``xdd = J* A*^-1 Gamma + d`` equals ``J qdd + Jdot v`` with ``qdd`` from ABA."""
-    robot = robots[name]
-    rng = np.random.default_rng(seed)
-    q, v = random_state(robot, rng)
-    state = robot.state(q, v)
+    robot, rng, q, v, state = sampled_state(robots[name], seed)
     model, data = robot.model, robot.model.createData()
     frame = model.getFrameId(FRAMES[name][1])
     gamma = 5.0 * rng.normal(size=robot.n)
@@ -173,10 +165,7 @@ def test_reduced_task_acceleration(robots, name, seed):
 @given(seed=SEEDS)
 def test_com_is_not_controllable(robots, name, seed):
     """``J_com Sbar = 0``: the CoM velocity is the linear momentum over the mass."""
-    robot = robots[name]
-    rng = np.random.default_rng(seed)
-    q, v = random_state(robot, rng)
-    state = robot.state(q, v)
+    robot, rng, q, v, state = sampled_state(robots[name], seed)
     model = robot.model
     J_com = pin.jacobianCenterOfMass(model, model.createData(), q)
     assert np.linalg.norm(J_com @ state.Sbar) < 1e-10 * np.linalg.norm(J_com)
