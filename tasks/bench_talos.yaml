@@ -1,8 +1,8 @@
 description: >
   The benchmark of `examples/benchmark.py`: Talos (38 velocity DOF) in free space, four strict
   levels (right hand pose, left hand position, torso orientation, joint posture) and the URDF
-  limits; the right hand reaches far enough that the elbow meets its position limit on part of
-  the trajectory. 2000 control steps at 1 kHz.
+  limits. The reach makes the torso pitch joint (torso_2_joint) meet its position limit, where
+  the viability bound holds it for about half of the 2000 control steps at 1 kHz.
 robot: talos
 gravity: false
 dt: 0.001
@@ -14,7 +14,7 @@ initial:
 levels:
   - tasks:
       - {type: frame, name: right_hand, frame: gripper_right_base_link,
-         target: {offset: [0.35, -0.1, 0.3], rpy_offset: [0.0, 0.0, 0.3]}, kp: 25}
+         target: {offset: [0.3, -0.05, 0.25], rpy_offset: [0.0, 0.0, 0.3]}, kp: 25}
   - tasks:
       - {type: position, name: left_hand, frame: gripper_left_base_link, target: {offset: [0.1, 0.1, 0.1]}, kp: 25}
   - tasks:
