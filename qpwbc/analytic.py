@@ -4,6 +4,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+from scipy.linalg import lapack
 
 from .command import Command, LevelReport
 from .stack import Stack
@@ -12,16 +13,20 @@ from .stack import Stack
 def singularity_robust_inverse(L: np.ndarray, eps: float, floor: float):
     """``Lhat = U_r diag(1/s_i) U_r^T`` over the eigenvalues ``s_i > max(eps s_max, floor)`` of symmetric ``L``.
 
-    Returns ``(Lhat, rank, smallest kept eigenvalue, condition s_max / s_min_kept)``.
+    Reads the upper triangle of ``L`` (LAPACK ``dsyevd``). Returns ``(Lhat, rank, smallest kept
+    eigenvalue, condition s_max / s_min_kept)``.
     """
-    s, U = np.linalg.eigh(0.5 * (L + L.T))
+    s, U, info = lapack.dsyevd(L, compute_v=1, lower=0)
+    if info:
+        raise np.linalg.LinAlgError(f"eigendecomposition failed (LAPACK dsyevd info {info})")
     s_max = s[-1] if s.size else 0.0
     keep = s > max(eps * s_max, floor)
     rank = int(keep.sum())
     if rank == 0:
         return np.zeros_like(L), 0, 0.0, np.inf
-    U_r, s_r = U[:, keep], s[keep]
-    return (U_r / s_r) @ U_r.T, rank, float(s_r[0]), float(s_max / s_r[0])
+    if rank < s.size:
+        U, s = U[:, keep], s[keep]
+    return (U / s) @ U.T, rank, float(s[0]), float(s_max / s[0])
 
 
 class AnalyticController:
@@ -47,25 +52,26 @@ class AnalyticController:
         """Torques ``Gamma_N`` for ``state``; ``cmd.levels`` has each level's rank and residual."""
         start = time.perf_counter_ns()
         timings = dict(state.timings)
-        n = self.robot.n
         levels = [level.terms(state) for level in self.stack.levels]
         timings["tasks"] = (time.perf_counter_ns() - start) / 1e3
-        tau, N = np.zeros(n), np.eye(n)
+        A_star_inv, last = state.A_star_inv, len(levels) - 1
+        tau, N = np.zeros(self.robot.n), None          # N_0 = I
         ranks = []
         for k, terms in enumerate(levels):
             tick = time.perf_counter_ns()
-            Jp = terms.J_star @ N
-            Ainv_JpT = state.solve_star(Jp.T)
+            J_star = terms.J_star
+            Jp = J_star if N is None else J_star @ N
+            Ainv_JpT = A_star_inv @ Jp.T
             Lhat, rank, s_min, cond = singularity_robust_inverse(Jp @ Ainv_JpT, self.eps, self.floor)
-            force = Lhat @ (terms.target - terms.J_star @ state.solve_star(tau))
+            force = Lhat @ (terms.target if k == 0 else terms.target - J_star @ (A_star_inv @ tau))
             tau = tau + Jp.T @ force
-            N = N - Ainv_JpT @ Lhat @ Jp
+            if k < last:
+                N = (np.eye(self.robot.n) if N is None else N) - Ainv_JpT @ (Lhat @ Jp)
             ranks.append((rank, s_min, cond))
             timings[f"level[{k}]"] = (time.perf_counter_ns() - tick) / 1e3
         tick = time.perf_counter_ns()
         qdd = state.joint_acceleration(tau)
-        reports = [LevelReport(level.name, t.target.size, r, s, c, float(np.linalg.norm(t.achieved(qdd))),
-                               r == t.target.size)
+        reports = [LevelReport(level.name, t.target.size, r, s, c, t.residual(qdd), r == t.target.size)
                    for level, t, (r, s, c) in zip(self.stack.levels, levels, ranks)]
         timings["reports"] = (time.perf_counter_ns() - tick) / 1e3
         timings["total"] = (time.perf_counter_ns() - start) / 1e3 + state.timings["dynamics"]

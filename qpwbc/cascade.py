@@ -20,6 +20,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+from scipy.linalg import lapack
 
 from .backends import make_backend
 from .command import Command, LevelReport
@@ -27,6 +28,15 @@ from .errors import QpwbcError
 from .stack import Stack
 
 REGULARISERS = ("inertia", "euclidean")
+
+
+def svd(M: np.ndarray):
+    """``U, S, Vt`` of ``M`` (m x r), LAPACK ``dgesdd``: ``Vt`` always square (its last rows span the
+    null space), ``U`` thin when ``m >= r``."""
+    U, S, Vt, info = lapack.dgesdd(M, compute_uv=1, full_matrices=int(M.shape[0] < M.shape[1]))
+    if info:
+        raise np.linalg.LinAlgError(f"SVD did not converge (LAPACK dgesdd info {info})")
+    return U, S, Vt
 
 
 def add_time(timings: dict, stage: str, tick: int) -> None:
@@ -55,21 +65,23 @@ class QPController:
         #: dense active-set solver tried when the backend fails on a degenerate level
         self.fallback = None if solver == "daqp" else make_backend("daqp")
         self.eps, self.regulariser, self.always_qp, self.tol = eps, regulariser, always_qp, tol
+        self._relaxable = (None, None)   # (rows per constraint, relaxable per row) of the last step
 
     # --- assembly ----------------------------------------------------------------------------
     def inequalities(self, state):
         """Hard constraints as ``lo <= G qdd_r <= hi``, rows scaled to unit norm, and which may be relaxed."""
-        n = self.robot.n
-        blocks = [(c.acceleration_rows(state), c.relaxable) for c in self.constraints]
-        if not blocks:
+        if not self.constraints:
+            n = self.robot.n
             return np.zeros((0, n)), np.zeros(0), np.zeros(0), np.zeros(0, dtype=bool)
-        G = np.vstack([b[0] for b, _ in blocks])
-        lo = np.concatenate([b[1] for b, _ in blocks])
-        hi = np.concatenate([b[2] for b, _ in blocks])
-        relaxable = np.concatenate([np.full(b[1].size, r) for b, r in blocks])
-        norms = np.linalg.norm(G, axis=1)
+        blocks = [c.acceleration_rows(state) for c in self.constraints]
+        G = np.vstack([b[0] for b in blocks])
+        norms = np.sqrt(np.einsum("ij,ij->i", G, G))
         norms[norms == 0] = 1.0
-        return G / norms[:, None], lo / norms, hi / norms, relaxable
+        sizes = tuple(b[1].size for b in blocks)
+        if self._relaxable[0] != sizes:
+            self._relaxable = (sizes, np.concatenate([np.full(k, c.relaxable) for k, c in zip(sizes, self.constraints)]))
+        return (G / norms[:, None], np.concatenate([b[1] for b in blocks]) / norms,
+                np.concatenate([b[2] for b in blocks]) / norms, self._relaxable[1])
 
     # --- solving -----------------------------------------------------------------------------
     def solve(self, state) -> Command:
@@ -94,22 +106,23 @@ class QPController:
         tick = time.perf_counter_ns()
         qdd_r, info = outcome
         tau = state.A_star @ qdd_r + state.h_star
-        qdd = state.joint_acceleration(tau)
-        reports = [LevelReport(level.name, t.target.size, rank, s_min, cond,
-                               float(np.linalg.norm(t.achieved(qdd))), rank == t.target.size, limited, qp)
+        qdd = state.full_acceleration(qdd_r)
+        reports = [LevelReport(level.name, t.target.size, rank, s_min, cond, t.residual(qdd), rank == t.target.size,
+                               limited, qp)
                    for level, t, (rank, s_min, cond, limited, qp) in zip(self.stack.levels, levels, info)]
         timings["reports"] = (time.perf_counter_ns() - tick) / 1e3
         timings["total"] = (time.perf_counter_ns() - start) / 1e3 + state.timings["dynamics"]
         return Command(tau, qdd, reports, timings, lambda: [c.report(state, tau, qdd) for c in self.constraints])
 
-    def _violates(self, G, lo, hi, x) -> bool:
-        """Whether ``G x`` leaves ``[lo, hi]`` by more than ``tol`` (relative)."""
-        if G.shape[0] == 0:
-            return False
+    def _band(self, lo, hi):
+        """The bounds widened by the tolerance: ``lo - tol (1 + |lo|)``, ``hi + tol (1 + |hi|)``."""
+        return lo - self.tol * (1 + np.abs(lo)), hi + self.tol * (1 + np.abs(hi))
+
+    @staticmethod
+    def _violates(G, band, x) -> bool:
+        """Whether ``G x`` leaves ``band`` (from :meth:`_band`)."""
         value = G @ x
-        below = lo - value - self.tol * (1 + np.abs(lo))
-        above = value - hi - self.tol * (1 + np.abs(hi))
-        return bool(max(below.max(), above.max()) > 0)
+        return bool((value < band[0]).any() or (value > band[1]).any())
 
     def _solve_qp(self, H, g, C, lo, hi, key, timings):
         """The backend's solution, objective scaled to unit size; if it fails, the active-set fallback's."""
@@ -133,6 +146,7 @@ class QPController:
         x, Z = np.zeros(n), np.eye(n)
         free_acc = state.free_acceleration                 # A*^-1 h*: -qdd_r at Gamma = 0
         info, first_qp = [], True
+        band = self._band(lo, hi) if G.shape[0] else None
         for k, terms in enumerate(levels):
             tick = time.perf_counter_ns()
             if Z.shape[1] == 0:
@@ -141,11 +155,11 @@ class QPController:
                 continue
             # W^1/2 (J* A*^-1 Gamma - (a - d)) = W^1/2 J* x - r0 with r0 = W^1/2 (a - d) - W^1/2 J* A*^-1 h*
             CZ, r = terms.J_star @ Z, terms.target - terms.J_star @ (free_acc + x)
-            U, S, Vt = np.linalg.svd(CZ, full_matrices=True)
-            rank = int(np.sum(S > self.eps * S[0])) if S.size and S[0] > 1e-14 else 0
+            U, S, Vt = svd(CZ)
+            rank = int(np.count_nonzero(S > self.eps * S[0])) if S.size and S[0] > 1e-14 else 0
             y = Vt[:rank].T @ ((U[:, :rank].T @ r) / S[:rank])
             limited = qp = False
-            if rank and (self.always_qp or self._violates(G, lo, hi, x + Z @ y)):
+            if rank and (self.always_qp or (band is not None and self._violates(G, band, x + Z @ y))):
                 qp = True
                 y_qp = self._qp(CZ.T @ CZ, -CZ.T @ r, G, Z, lo, hi, x, k, timings)
                 if y_qp is None and first_qp:
@@ -154,21 +168,22 @@ class QPController:
                 limited = np.linalg.norm(CZ @ y - r) > np.linalg.norm(CZ @ y_ls - r) + 1e-6 * (1 + np.linalg.norm(r))
                 first_qp = False
             x = x + Z @ y
-            if qp and G.shape[0]:  # keep what was achieved feasible for the levels below (solver tolerance)
+            if qp and band is not None:  # keep what was achieved feasible for the levels below (solver tolerance)
                 lo, hi = np.minimum(lo, G @ x), np.maximum(hi, G @ x)
+                band = self._band(lo, hi)
             Z = Z @ Vt[rank:].T
             info.append((rank, float(S[rank - 1]) if rank else 0.0, float(S[0] / S[rank - 1]) if rank else np.inf,
                          bool(limited), qp))
             add_time(timings, f"level[{k}]", tick)
         if Z.shape[1]:
             tick = time.perf_counter_ns()
-            x = self._regularise(state, x, Z, G, lo, hi, timings, first_qp)
+            x = self._regularise(state, x, Z, G, lo, hi, band, timings, first_qp)
             if x is None:
                 return None
             add_time(timings, "regulariser", tick)
         return x, info
 
-    def _regularise(self, state, x, Z, G, lo, hi, timings, first_qp):
+    def _regularise(self, state, x, Z, G, lo, hi, band, timings, first_qp):
         """Final level over the remaining freedom, with ``Gamma = A* x + h*``:
 
         ``inertia``: ``min Gamma^T A*^-1 Gamma``, i.e. ``H = Z^T A* Z``, ``g = Z^T Gamma_0``;
@@ -178,7 +193,7 @@ class QPController:
         tau = state.A_star @ x + state.h_star
         H, g = (Z.T @ AZ, Z.T @ tau) if self.regulariser == "inertia" else (AZ.T @ AZ, AZ.T @ tau)
         y = -np.linalg.solve(H, g)
-        if self.always_qp or self._violates(G, lo, hi, x + Z @ y):
+        if self.always_qp or (band is not None and self._violates(G, band, x + Z @ y)):
             y_qp = self._qp(H, g, G, Z, lo, hi, x, len(self.stack.levels), timings)
             if y_qp is None and first_qp:
                 return None

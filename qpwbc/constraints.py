@@ -15,7 +15,8 @@ from .errors import QpwbcError, require_finite
 class Constraint:
     """Per-joint bounds over the actuated joints, each joint switchable off by name.
 
-    Subclasses give ``bounds_per_joint(state)``, the ``(lo, hi)`` of ``G Gamma`` for every joint
+    Subclasses give ``bounded`` (per joint: whether the model gives it a finite limit),
+    ``bounds_per_joint(state)``, the ``(lo, hi)`` of ``G Gamma`` for every joint
     (``inf`` where unbounded), ``gamma_rows(state)`` (``G``, n x n), ``bounded_value(state, tau,
     qdd)``: the per-joint value the inequality bounds directly (torque or joint acceleration)
     with its bounds, and ``quantity(state, tau, qdd)``: the physical quantity under a command
@@ -42,13 +43,14 @@ class Constraint:
             values[self.robot.joint_index(joint, f"{self.name}.{field}")] = value
         return values
 
-    def _bounded_rows(self, state):
-        lo, hi = self.bounds_per_joint(state)
-        return lo, hi, np.flatnonzero(self.enabled & (np.isfinite(lo) | np.isfinite(hi)))
+    def rows(self) -> np.ndarray:
+        """Indices of the enabled joints with a finite limit (``bounded``: fixed by the limits, per joint)."""
+        return np.flatnonzero(self.enabled & self.bounded)
 
     def bounds(self, state):
         """``(G, lo, hi)``: the rows of the enabled, bounded joints."""
-        lo, hi, rows = self._bounded_rows(state)
+        lo, hi = self.bounds_per_joint(state)
+        rows = self.rows()
         return self.gamma_rows(state)[rows], lo[rows], hi[rows]
 
     def acceleration_rows(self, state):
@@ -60,7 +62,7 @@ class Constraint:
     def report(self, state, tau, qdd, tol: float = 1e-6) -> ConstraintReport:
         """Active: a bound reached within ``tol`` (relative); violated: the physical quantity past its limit by > ``tol``."""
         value, lo, hi = self.bounded_value(state, tau, qdd)
-        bounded = self.enabled & (np.isfinite(lo) | np.isfinite(hi))
+        bounded = self.enabled & self.bounded
         active = bounded & ((np.abs(value - lo) <= tol * (1 + np.abs(lo))) | (np.abs(value - hi) <= tol * (1 + np.abs(hi))))
         quantity, q_lo, q_hi = self.quantity(state, tau, qdd)
         excess = np.where(self.enabled, np.maximum(q_lo - quantity, quantity - q_hi), -np.inf)
@@ -83,9 +85,16 @@ class TorqueLimits(Constraint):
         if not (np.isfinite(scale) and scale > 0):
             raise QpwbcError(f"expected a positive scale, got {scale}", f"{self.name}.scale")
         self.tau_max = self._per_joint(scale * robot.tau_max, overrides, "overrides")
+        self.bounded = np.isfinite(self.tau_max)
 
     def bounds_per_joint(self, state):
         return -self.tau_max, self.tau_max
+
+    def acceleration_rows(self, state):
+        """Rows of ``A*`` (``G = I``): ``-tau_max - h* <= A* qdd_r <= tau_max - h*``."""
+        rows = self.rows()
+        offset = state.h_star[rows]
+        return state.A_star[rows], -self.tau_max[rows] - offset, self.tau_max[rows] - offset
 
     def gamma_rows(self, state):
         return np.eye(self.robot.n)
@@ -104,6 +113,7 @@ class AccelerationBounds(Constraint):
         if not (np.isfinite(dt) and dt > 0):
             raise QpwbcError(f"expected a positive control period dt, got {dt}", f"{self.name}.dt")
         self.dt = float(dt)
+        self._identity_rows = (None, None)   # (rows, rows of I_n) of the last call
 
     def gamma_rows(self, state):
         return state.solve_star(np.eye(self.robot.n))
@@ -127,8 +137,12 @@ class AccelerationBounds(Constraint):
     def acceleration_rows(self, state):
         """``a_lo <= qdd_r <= a_hi`` directly: rows of the identity."""
         lo, hi = self.acceleration_limits(state)
-        rows = np.flatnonzero(self.enabled & (np.isfinite(lo) | np.isfinite(hi)))
-        return np.eye(self.robot.n)[rows], lo[rows], hi[rows]
+        rows = self.rows()
+        cached_rows, G = self._identity_rows
+        if cached_rows is None or not np.array_equal(cached_rows, rows):
+            G = np.eye(self.robot.n)[rows]
+            self._identity_rows = (rows, G)
+        return G, lo[rows], hi[rows]
 
 
 class JointVelocityLimits(AccelerationBounds):
@@ -141,6 +155,7 @@ class JointVelocityLimits(AccelerationBounds):
     def __init__(self, robot, dt: float, overrides: dict | None = None, scale: float = 1.0, disabled=(), name=None):
         super().__init__(robot, dt, disabled, name)
         self.qd_max = self._per_joint(scale * robot.qd_max, overrides, "overrides")
+        self.bounded = np.isfinite(self.qd_max)
 
     def acceleration_bounds(self, state):
         qd = state.v[6:]
@@ -155,17 +170,18 @@ def viable_acceleration(distance, qd, dt: float, qdd_max):
 
     With ``qd_next = qd + dt qdd`` and ``q_next = q + dt qd + dt^2 qdd / 2``, viability is
     ``qd_next^2 <= 2 qdd_max (q_max - q_next)``: ``a qdd^2 + b qdd + c <= 0`` with ``a = dt^2``,
-    ``b = 2 dt qd + qdd_max dt^2``, ``c = qd^2 - 2 qdd_max (distance - dt qd)``; the bound is the
-    upper root (the vertex ``-b / 2a`` when the state is no longer viable). Combined with the
-    discrete position bound ``q_next <= q_max``, the tightest is returned.
+    ``b = 2 dt qd + qdd_max a``, ``c = qd^2 - 2 qdd_max w`` and ``w = distance - dt qd``, whose
+    discriminant is ``b^2 - 4 a c = qdd_max a (qdd_max a + 4 dt qd + 8 w)``. The bound is the
+    upper root ``(-b + sqrt(disc)) / 2a`` (the vertex ``-b / 2a`` when ``disc < 0``: the state
+    is no longer viable). Combined with the discrete position bound ``q_next <= q_max``, i.e.
+    ``qdd <= 2 w / a``, the tightest is returned.
     """
     a = dt * dt
-    b = 2 * dt * qd + qdd_max * a
-    c = qd * qd - 2 * qdd_max * (distance - dt * qd)
-    disc = b * b - 4 * a * c
-    viability = np.where(disc >= 0, (-b + np.sqrt(np.maximum(disc, 0.0))) / (2 * a), -b / (2 * a))
-    position = 2 * (distance - dt * qd) / a
-    return np.minimum(viability, position)
+    w = distance - dt * qd
+    qa = qdd_max * a
+    disc = qa * (qa + 4 * dt * qd + 8 * w)
+    viability = (np.sqrt(np.maximum(disc, 0.0)) - 2 * dt * qd - qa) / (2 * a)
+    return np.minimum(viability, w * (2 / a))
 
 
 class JointPositionLimits(AccelerationBounds):
@@ -185,19 +201,26 @@ class JointPositionLimits(AccelerationBounds):
         if np.any(self.q_lo > self.q_hi):
             raise QpwbcError("the margin is larger than half a joint's range", f"{self.name}.margin")
         self.qdd_max = self._per_joint(require_finite(qdd_max, f"{self.name}.qdd_max"), overrides, "qdd_max")
+        self._q_index = np.maximum(robot.joint_q_index, 0)
+        self.bounded = np.isfinite(self.q_lo) & np.isfinite(self.q_hi) & (np.array(robot.joint_q_index) >= 0)
+        rows = np.flatnonzero(self.bounded)
+        #: per limited joint, both sides stacked: (joints, their q indices, (q_max, -q_min), qdd_max twice)
+        self._limited = (rows, self._q_index[rows], np.concatenate([self.q_hi[rows], -self.q_lo[rows]]),
+                         np.tile(self.qdd_max[rows], 2))
 
     def acceleration_bounds(self, state):
-        qd = state.v[6:]
-        q = state.q[np.maximum(self.robot.joint_q_index, 0)]
-        finite = np.isfinite(self.q_lo) & np.isfinite(self.q_hi) & (np.array(self.robot.joint_q_index) >= 0)
-        with np.errstate(invalid="ignore"):
-            hi = viable_acceleration(self.q_hi - q, qd, self.dt, self.qdd_max)
-            lo = -viable_acceleration(q - self.q_lo, -qd, self.dt, self.qdd_max)
-        return np.where(finite, lo, -np.inf), np.where(finite, hi, np.inf)
+        rows, q_index, limits, qdd_max = self._limited
+        qd, q = state.v[6:][rows], state.q[q_index]
+        # both sides at once: the lower limit is the upper one of the mirrored joint (distance q - q_min, -qd)
+        qd_both = np.concatenate([qd, -qd])
+        bound = viable_acceleration(limits + np.concatenate([-q, q]), qd_both, self.dt, qdd_max)
+        lo, hi = np.full(self.robot.n, -np.inf), np.full(self.robot.n, np.inf)
+        lo[rows], hi[rows] = -bound[rows.size:], bound[:rows.size]
+        return lo, hi
 
     def quantity(self, state, tau, qdd):
         """The worse of the current position and the next-step position ``q + dt qd + dt^2 qdd / 2``."""
-        q = state.q[np.maximum(self.robot.joint_q_index, 0)]
+        q = state.q[self._q_index]
         q_next = q + self.dt * state.v[6:] + 0.5 * self.dt ** 2 * qdd[6:]
         past_hi, past_lo = np.maximum(q, q_next), np.minimum(q, q_next)
         worst = np.where(past_hi - self.q_hi > self.q_lo - past_lo, past_hi, past_lo)

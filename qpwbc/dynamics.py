@@ -2,11 +2,21 @@
 from __future__ import annotations
 
 import time
+from functools import cached_property
 
 import numpy as np
 import pinocchio as pin
+from scipy.linalg import lapack
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+def cholesky_upper(matrix: np.ndarray) -> np.ndarray:
+    """Upper Cholesky factor ``U`` (``matrix = U^T U``) from the upper triangle of ``matrix``."""
+    U, info = lapack.dpotrf(matrix, lower=0)
+    if info:
+        raise np.linalg.LinAlgError(f"matrix not positive definite (LAPACK dpotrf info {info})")
+    return U
 
 
 class State:
@@ -19,69 +29,97 @@ class State:
     - ``A* = A_rr - A_br^T A_bb^-1 A_br`` (Schur complement), ``h* = h_r - A_br^T A_bb^-1 h_b``
     - ``A* qdd_r + h* = Gamma`` and ``qdd_b = -A_bb^-1 (A_br qdd_r + h_b)``
 
-    ``A_bb`` is Cholesky-factored once; ``A*^-1`` (n x n, reused by every level) is the joint
-    block of ``A^-1``, from pinocchio's ``computeMinverse``; no dense inverse of ``A`` is formed. Kinematics are kept in a pinocchio
-    ``Data`` the state holds for its lifetime (borrowed from the robot's pool), with zero joint
-    acceleration, so frame accelerations read from it are the drifts ``Jdot v``.
-    ``timings`` has the stages ``crba``, ``nle``, ``kinematics``, ``factorisation`` and their
-    sum ``dynamics`` [us].
+    ``A_bb`` and ``A*`` are Cholesky-factored once (LAPACK, straight from the upper triangle
+    pinocchio's CRBA fills); ``A*^-1`` is formed from that factor only when first read (the
+    analytic controller reads it, the cascade never does); no inverse of ``A`` is formed.
+    Kinematics are kept in a pinocchio ``Data`` the state holds for its lifetime (borrowed from
+    the robot's pool), with zero joint acceleration, so frame accelerations read from it are the
+    drifts ``Jdot v``. ``timings`` has the stages ``crba``, ``nle``, ``kinematics``,
+    ``factorisation`` and their sum ``dynamics`` [us].
     """
 
     def __init__(self, robot, q, v, t: float = 0.0):
         tick = start = time.perf_counter_ns()
         self.robot = robot
-        self.q, self.v = robot.check_configuration(q, v)
+        self.q, self.v = q, v = robot.check_configuration(q, v)
         self.t = float(t)
         model = robot.model
         self.data = data = robot.acquire_data()
-        self.n = n = robot.n
-        q, v = self.q, self.v
-        self.timings = {}
+        self.n = robot.n
+        self.timings = timings = {}
         #: per-step values other modules compute once from this state (constraint bounds)
         self.cache = {}
 
-        def lap(stage):
-            nonlocal tick
-            now = time.perf_counter_ns()
-            self.timings[stage] = (now - tick) / 1e3
-            tick = now
-
-        M = pin.crba(model, data, q)                   # upper triangle filled
-        self.A = A = np.where(robot.lower_triangle, M.T, M)
-        lap("crba")
-        self.h = pin.nonLinearEffects(model, data, q, v).copy()
-        lap("nle")
-        #: centroidal momentum (linear; angular about the CoM), world axes [kg m/s, kg m^2/s]
-        self.centroidal_momentum = pin.computeCentroidalMomentum(model, data, q, v).copy()
-        # forward kinematics with a = 0, so that frame accelerations are Jdot v; also the CoM
-        self.com = pin.centerOfMass(model, data, q, v, robot.zero_velocity).copy()
-        self.com_drift = data.acom[0].copy()
+        self._M = M = pin.crba(model, data, q)        # upper triangle filled
+        now = time.perf_counter_ns()
+        timings["crba"], tick = (now - tick) / 1e3, now
+        self.h = h = pin.nonLinearEffects(model, data, q, v).copy()
+        now = time.perf_counter_ns()
+        timings["nle"], tick = (now - tick) / 1e3, now
+        # forward kinematics with a = 0, so that frame accelerations are Jdot v
+        pin.forwardKinematics(model, data, q, v, robot.zero_velocity)
         pin.computeJointJacobians(model, data)
         pin.updateFramePlacements(model, data)
-        lap("kinematics")
+        now = time.perf_counter_ns()
+        timings["kinematics"], tick = (now - tick) / 1e3, now
 
-        A_bb, self.A_br, A_rr = A[:6, :6], A[:6, 6:], A[6:, 6:]
-        L_bb_inv = np.linalg.inv(np.linalg.cholesky(A_bb))             # A_bb = L L^T, 6 x 6
-        rhs = L_bb_inv.T @ (L_bb_inv @ np.column_stack([self.A_br, self.h[:6]]))
-        self.Abb_inv_Abr, self.Abb_inv_hb = rhs[:, :-1], rhs[:, -1]     # A_bb^-1 A_br, A_bb^-1 h_b
-        A_star = A_rr - self.A_br.T @ self.Abb_inv_Abr
-        self.A_star = 0.5 * (A_star + A_star.T)
-        # A*^-1 is the joint block of A^-1 (block inversion), which pinocchio's O(n^2) ABA-based
-        # computeMinverse gives without any dense factorisation of A or A*
-        M_inv = pin.computeMinverse(model, data, q)[6:, 6:]
-        self.A_star_inv = np.where(robot.lower_triangle[6:, 6:], M_inv.T, M_inv)
-        self.h_star = self.h[6:] - self.A_br.T @ self.Abb_inv_hb
+        self.A_br = A_br = M[:6, 6:]
+        X = lapack.dpotrs(cholesky_upper(M[:6, :6]), np.column_stack([A_br, h[:6]]), lower=0)[0]
+        self.Abb_inv_Abr, self.Abb_inv_hb = X[:, :-1], X[:, -1]          # A_bb^-1 A_br, A_bb^-1 h_b
+        A_star = M[6:, 6:] - A_br.T @ self.Abb_inv_Abr                   # upper triangle valid
+        self.A_star = np.where(robot.lower_triangle[6:, 6:], A_star.T, A_star)
+        self._U_star = cholesky_upper(self.A_star)                      # A* = U^T U
+        self.h_star = h[6:] - A_br.T @ self.Abb_inv_hb
         #: A*^-1 h*: minus the joint accelerations at zero torque [rad/s^2]
-        self.free_acceleration = self.A_star_inv @ self.h_star
-        #: spatial momentum of the whole robot in base coordinates, p_b = A_bb v_b + A_br qd_r
-        self.base_momentum = A[:6] @ v
-        lap("factorisation")
-        self.timings["dynamics"] = (tick - start) / 1e3
+        self.free_acceleration = self.solve_star(self.h_star)
+        now = time.perf_counter_ns()
+        timings["factorisation"] = (now - tick) / 1e3
+        timings["dynamics"] = (now - start) / 1e3
 
     def __del__(self):
         data = getattr(self, "data", None)
         if data is not None:
             self.robot.release_data(data)
+
+    @cached_property
+    def A(self) -> np.ndarray:
+        """The joint-space inertia ``A`` ((6+n) x (6+n), symmetric)."""
+        return np.where(self.robot.lower_triangle, self._M.T, self._M)
+
+    @cached_property
+    def A_star_inv(self) -> np.ndarray:
+        """``A*^-1`` (n x n), from the Cholesky factor of ``A*``."""
+        inverse = lapack.dpotri(self._U_star, lower=0)[0]              # upper triangle
+        return np.where(self.robot.lower_triangle[6:, 6:], inverse.T, inverse)
+
+    @cached_property
+    def base_momentum(self) -> np.ndarray:
+        """Spatial momentum of the whole robot in base coordinates, ``p_b = A_bb v_b + A_br qd_r``."""
+        return self.A[:6] @ self.v
+
+    @cached_property
+    def _centre_of_mass(self):
+        """``(com, Jdot v of the CoM, centroidal momentum)``, computed on first use; the last pass
+        (``a = 0``) leaves the kinematics the frame accessors read as they were."""
+        model, data, q, v = self.robot.model, self.data, self.q, self.v
+        momentum = pin.computeCentroidalMomentum(model, data, q, v).copy()
+        com = pin.centerOfMass(model, data, q, v, self.robot.zero_velocity).copy()
+        return com, data.acom[0].copy(), momentum
+
+    @property
+    def com(self) -> np.ndarray:
+        """Centre of mass, world [m]."""
+        return self._centre_of_mass[0]
+
+    @property
+    def com_drift(self) -> np.ndarray:
+        """``Jdot v`` of the CoM Jacobian [m/s^2]."""
+        return self._centre_of_mass[1]
+
+    @property
+    def centroidal_momentum(self) -> pin.Force:
+        """Centroidal momentum (linear; angular about the CoM), world axes [kg m/s, kg m^2/s]."""
+        return self._centre_of_mass[2]
 
     @property
     def Sbar(self) -> np.ndarray:
@@ -90,8 +128,8 @@ class State:
 
     # --- reduction ---------------------------------------------------------------------------
     def solve_star(self, x: np.ndarray) -> np.ndarray:
-        """``A*^-1 x`` (x: n or n x k)."""
-        return self.A_star_inv @ x
+        """``A*^-1 x`` (x: n or n x k), by two triangular solves with the Cholesky factor."""
+        return lapack.dpotrs(self._U_star, x, lower=0)[0]
 
     def reduce(self, J: np.ndarray, drift: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Task Jacobian and drift in terms of ``Gamma``: ``xdd = J* A*^-1 Gamma + d``.
@@ -106,9 +144,11 @@ class State:
 
     def joint_acceleration(self, tau: np.ndarray) -> np.ndarray:
         """Full ``qdd`` (6+n) produced by joint torques ``Gamma``: ``qdd_r = A*^-1 (Gamma - h*)``."""
-        qdd_r = self.A_star_inv @ tau - self.free_acceleration
-        qdd_b = -self.Abb_inv_Abr @ qdd_r - self.Abb_inv_hb
-        return np.concatenate([qdd_b, qdd_r])
+        return self.full_acceleration(self.solve_star(tau) - self.free_acceleration)
+
+    def full_acceleration(self, qdd_r: np.ndarray) -> np.ndarray:
+        """``(qdd_b, qdd_r)`` with the base acceleration ``qdd_b = -A_bb^-1 (A_br qdd_r + h_b)`` (zero base wrench)."""
+        return np.concatenate([-self.Abb_inv_Abr @ qdd_r - self.Abb_inv_hb, qdd_r])
 
     # --- kinematics --------------------------------------------------------------------------
     def frame_placement(self, frame_id: int) -> pin.SE3:

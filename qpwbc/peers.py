@@ -160,7 +160,7 @@ def placo_stack(robot, stack, constraints=(), dt: float = 0.001, peer=None, t: f
             v_ff, a_ff = (None if x is None else np.broadcast_to(x.ravel(), (task.size,))
                           for x in (_at(task.target_velocity, t), _at(task.target_acceleration, t)))
             if isinstance(task, FrameTask):  # also PositionTask, OrientationTask, BaseOrientationTask
-                pose = task.target_pose(t)
+                pose = task.target_at(t)
                 full = not isinstance(task, (PositionTask, OrientationTask))
                 parts = []  # (placo adder, target, rows of the qpwbc task, velocity and acceleration attributes)
                 if full or isinstance(task, PositionTask):

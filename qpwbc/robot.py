@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import difflib
+import math
 from pathlib import Path
 
 import numpy as np
@@ -148,11 +149,13 @@ class Robot:
             raise QpwbcError(f"expected {self.nq} values, got {q.size}", "q")
         if v.size != self.nv:
             raise QpwbcError(f"expected {self.nv} values, got {v.size}", "v")
-        require_finite(q, "q")
-        require_finite(v, "v")
-        if abs(np.linalg.norm(q[3:7]) - 1.0) > 1e-6:
+        if not math.isfinite(q @ q + v @ v):   # one dot product per step; the checks below locate it
+            require_finite(q, "q")
+            require_finite(v, "v")
+        quaternion = q[3:7]
+        if abs(quaternion @ quaternion - 1.0) > 2e-6:   # |norm - 1| > 1e-6
             raise QpwbcError(
-                f"base quaternion q[3:7] must have unit norm, got norm {np.linalg.norm(q[3:7]):.6g}", "q")
+                f"base quaternion q[3:7] must have unit norm, got norm {np.linalg.norm(quaternion):.6g}", "q")
         return q, v
 
     def state(self, q, v, t: float = 0.0):

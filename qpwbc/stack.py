@@ -1,6 +1,7 @@
 """A prioritized stack: strict levels, each one or more tasks whose rows are stacked."""
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,11 +21,11 @@ class LevelTerms:
     tasks: list[TaskTerms]
     J_star: np.ndarray
     target: np.ndarray
-    sqrt_w: np.ndarray
+    sqrt_w: np.ndarray | None   # None: every weight is 1
 
-    def achieved(self, qdd: np.ndarray) -> np.ndarray:
-        """Unweighted acceleration error ``J qdd + drift - acc`` of every row."""
-        return np.concatenate([t.J @ qdd + t.drift - t.acc for t in self.tasks])
+    def residual(self, qdd: np.ndarray) -> float:
+        """``|| J qdd + drift - acc ||`` over the level's rows, unweighted."""
+        return math.sqrt(sum(float(e @ e) for e in (t.J @ qdd + t.drift - t.acc for t in self.tasks)))
 
 
 class Level:
@@ -40,8 +41,8 @@ class Level:
         """Task rows at ``state``, reduced: ``J* = J Sbar``, ``d = c - J_b A_bb^-1 h_b - J* A*^-1 h*``."""
         terms = [task.compute(state) for task in self.tasks]
         if len(terms) == 1 and terms[0].weight == 1.0:  # the common case: nothing to stack or weight
-            J_star, d = state.reduce(terms[0].J, terms[0].drift)
-            return LevelTerms(terms, J_star, terms[0].acc - d, np.ones(d.size))
+            J_star, d = self.tasks[0].reduce(state, terms[0])
+            return LevelTerms(terms, J_star, terms[0].acc - d, None)
         J = np.vstack([t.J for t in terms])
         drift = np.concatenate([t.drift for t in terms])
         acc = np.concatenate([t.acc for t in terms])

@@ -77,6 +77,28 @@ class Task:
             raise QpwbcError(f"expected a non-negative gain or {self.size} of them", f"{self.name}.{field}")
         return gain
 
+    @property
+    def target(self):
+        """The target: a constant, or a function of time ``t`` [s]; a constant is checked once, when set."""
+        return self._target
+
+    @target.setter
+    def target(self, value) -> None:
+        self._target = value
+        self._constant = None if value is None or callable(value) else self.check_target(value)
+
+    def target_at(self, t: float):
+        """The checked target at time ``t`` [s]."""
+        if self._constant is not None:
+            return self._constant
+        if self._target is None:
+            raise QpwbcError("no target set", f"{self.name}.target")
+        return self.check_target(self._target(t))
+
+    def check_target(self, value):  # pragma: no cover - abstract
+        """``value`` in the task's form, or a located error."""
+        raise NotImplementedError
+
     def kinematics(self, state):  # pragma: no cover - abstract
         raise NotImplementedError
 
@@ -91,12 +113,19 @@ class Task:
     def compute(self, state) -> TaskTerms:
         """Rows ``J qdd + drift = acc_ff + Kd (v_des - J v) + Kp e`` at ``state``, masked."""
         J, drift, error, velocity = self.kinematics(state)
-        v_des = self._feedforward(self.target_velocity, state.t)
-        acc = self._feedforward(self.target_acceleration, state.t) + self.kd * (v_des - velocity) + self.kp * error
+        if self.target_velocity is None and self.target_acceleration is None:
+            acc = self.kp * error - self.kd * velocity
+        else:
+            v_des = self._feedforward(self.target_velocity, state.t)
+            acc = self._feedforward(self.target_acceleration, state.t) + self.kd * (v_des - velocity) + self.kp * error
         if self.mask_all:
             return TaskTerms(self.name, J, drift, acc, error, self.weight)
         m = self.mask
         return TaskTerms(self.name, J[m], drift[m], acc[m], error[m], self.weight)
+
+    def reduce(self, state, terms: TaskTerms) -> tuple[np.ndarray, np.ndarray]:
+        """``(J*, d)`` of :meth:`State.reduce` for this task's rows (subclasses may know them in closed form)."""
+        return state.reduce(terms.J, terms.drift)
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.name!r})"
@@ -116,6 +145,7 @@ class FrameTask(Task):
 
     size = 6
     rows = slice(0, 6)
+    linear = angular = True   # which halves of the error the rows use
 
     def __init__(self, frame: str, target, kp=10.0, kd=None, mask=None, weight: float = 1.0,
                  reference: str | None = None, name: str | None = None, **feedforward):
@@ -129,25 +159,7 @@ class FrameTask(Task):
         self._ids = (robot.frame_id(self.frame, f"{self.name}.frame"),
                      None if self.reference is None else robot.frame_id(self.reference, f"{self.name}.reference"))
 
-    @property
-    def target(self):
-        """The target: a constant, or a function of time ``t`` [s]; a constant is checked once, when set."""
-        return self._target
-
-    @target.setter
-    def target(self, value) -> None:
-        self._target = value
-        self._constant = None if value is None or callable(value) else self.as_pose(value)
-
-    def target_pose(self, t: float) -> pin.SE3:
-        """The desired pose at time ``t`` as an SE3."""
-        if self._constant is not None:
-            return self._constant
-        if self._target is None:
-            raise QpwbcError("no target set", f"{self.name}.target")
-        return self.as_pose(self._target(t))
-
-    def as_pose(self, target) -> pin.SE3:
+    def check_target(self, target) -> pin.SE3:
         """A target value as an SE3, checked (subclasses accept a position or a rotation)."""
         if not isinstance(target, pin.SE3):
             raise QpwbcError(f"expected a pinocchio.SE3 target, got {type(target).__name__}", f"{self.name}.target")
@@ -183,11 +195,12 @@ class FrameTask(Task):
                 R_t @ (c_f[3:] - c_r[3:] - np.cross(w_r, dw))])
             velocity = np.concatenate([R_t @ u, R_t @ dw])
             pose = pose_r.actInv(pose_f)
-        desired = self.target_pose(state.t)
-        error = np.concatenate([desired.translation - pose.translation,
-                                pin.log3(desired.rotation @ pose.rotation.T)])
+        desired = self.target_at(state.t)
+        linear = desired.translation - pose.translation if self.linear else None
+        angular = pin.log3(desired.rotation @ pose.rotation.T) if self.angular else None
+        error = linear if angular is None else angular if linear is None else np.concatenate([linear, angular])
         rows = self.rows
-        return J[rows], drift[rows], error[rows], velocity[rows]
+        return J[rows], drift[rows], error, velocity[rows]
 
 
 class PositionTask(FrameTask):
@@ -195,8 +208,9 @@ class PositionTask(FrameTask):
 
     size = 3
     rows = slice(0, 3)
+    angular = False
 
-    def as_pose(self, target) -> pin.SE3:
+    def check_target(self, target) -> pin.SE3:
         position = require_finite(np.asarray(target, dtype=float).ravel(), f"{self.name}.target")
         if position.size != 3:
             raise QpwbcError(f"expected a 3-vector position, got {position.size} values", f"{self.name}.target")
@@ -208,8 +222,9 @@ class OrientationTask(FrameTask):
 
     size = 3
     rows = slice(3, 6)
+    linear = False
 
-    def as_pose(self, target) -> pin.SE3:
+    def check_target(self, target) -> pin.SE3:
         rotation = np.asarray(target, dtype=float)
         return pin.SE3(check_rotation(rotation, f"{self.name}.target"), np.zeros(3))
 
@@ -231,13 +246,21 @@ class JointTask(Task):
 
     def __init__(self, joints, target, kp=10.0, kd=None, mask=None, weight: float = 1.0,
                  name: str = "joints", **feedforward):
-        self.joints, self.target = joints, target
+        self.joints, self.name = joints, name
         self.size = len(joints) if joints is not None else np.asarray(at_time(target, 0.0)).size
+        self.target = target
         super().__init__(name, kp, kd, mask, weight, **feedforward)
         self._columns = None
 
+    def check_target(self, value) -> np.ndarray:
+        """One finite position per joint."""
+        target = require_finite(np.asarray(value, dtype=float).ravel(), f"{self.name}.target")
+        if target.size != self.size:
+            raise QpwbcError(f"expected {self.size} target values, got {target.size}", f"{self.name}.target")
+        return target
+
     def bind(self, robot) -> None:
-        """Resolve joint names against ``robot``."""
+        """Resolve joint names against ``robot``; ``J = [0 E]`` is the same at every state."""
         names = robot.joint_names if self.joints is None else self.joints
         if len(names) != self.size:
             raise QpwbcError(f"expected {len(names)} target values, got {self.size}", f"{self.name}.target")
@@ -246,16 +269,20 @@ class JointTask(Task):
         if min(q_index) < 0:
             raise QpwbcError("joint tasks need one-coordinate joints", f"{self.name}.joints")
         self._columns, self._q_index = np.array(indices) + 6, np.array(q_index)
+        self._J = np.zeros((self.size, robot.nv))
+        self._J[np.arange(self.size), self._columns] = 1.0
+        self._drift = np.zeros(self.size)
 
     def kinematics(self, state):
         if self._columns is None:
             self.bind(state.robot)
-        target = require_finite(np.asarray(at_time(self.target, state.t), dtype=float).ravel(), f"{self.name}.target")
-        if target.size != self.size:
-            raise QpwbcError(f"expected {self.size} target values, got {target.size}", f"{self.name}.target")
-        J = np.zeros((self.size, state.robot.nv))
-        J[np.arange(self.size), self._columns] = 1.0
-        return J, np.zeros(self.size), target - state.q[self._q_index], state.v[self._columns]
+        target = self.target_at(state.t)
+        return self._J, self._drift, target - state.q[self._q_index], state.v[self._columns]
+
+    def reduce(self, state, terms: TaskTerms) -> tuple[np.ndarray, np.ndarray]:
+        """``J_b = 0`` and ``drift = 0``: ``J* = J_r`` and ``d = -J_r A*^-1 h*``."""
+        J_r = terms.J[:, 6:]
+        return J_r, -(J_r @ state.free_acceleration)
 
 
 class PostureTask(JointTask):
@@ -276,11 +303,17 @@ class ComTask(Task):
     size = 3
 
     def __init__(self, target, kp=10.0, kd=None, mask=None, weight: float = 1.0, name: str = "com", **feedforward):
-        self.target = target
         super().__init__(name, kp, kd, mask, weight, **feedforward)
+        self.target = target
+
+    def check_target(self, value) -> np.ndarray:
+        """A finite 3-vector [m]."""
+        target = require_finite(np.asarray(value, dtype=float).ravel(), f"{self.name}.target")
+        if target.size != 3:
+            raise QpwbcError(f"expected a 3-vector position, got {target.size} values", f"{self.name}.target")
+        return target
 
     def kinematics(self, state):
         J = state.com_jacobian()
-        target = require_finite(np.asarray(at_time(self.target, state.t), dtype=float).ravel(), f"{self.name}.target")
-        return J, state.com_drift, target - state.com, J @ state.v
+        return J, state.com_drift, self.target_at(state.t) - state.com, J @ state.v
 

@@ -342,8 +342,7 @@ REFLECTIONS = [-np.eye(3), np.diag([1.0, 1.0, -1.0])]   # orthogonal, det -1: no
 def test_orientation_target_must_be_a_rotation(sample_humanoid, reflection):
     """An orthogonal matrix with determinant -1 is not a rotation: ``log3`` of it is meaningless.
 
-    Known bug (fails at the time of writing): ``OrientationTask.target_pose`` only checks
-    ``R^T R = I``, so reflections pass and yield an arbitrary error vector.
+    ``OrientationTask.check_target`` checks ``det R = +1`` as well as ``R^T R = I``.
     """
     frame = FRAMES["sample_humanoid"][0]
     with pytest.raises(QpwbcError):  # not orthogonal: already rejected
@@ -356,8 +355,7 @@ def test_orientation_target_must_be_a_rotation(sample_humanoid, reflection):
 def test_frame_target_rotation_must_be_a_rotation(sample_humanoid, reflection):
     """The same for a ``FrameTask``'s ``SE3`` target.
 
-    Known bug (fails at the time of writing): ``FrameTask.target_pose`` checks only that the
-    target is a ``pinocchio.SE3``, not that its rotation is one.
+    ``FrameTask.check_target`` checks the ``SE3``'s rotation, not only its type.
     """
     frame = FRAMES["sample_humanoid"][0]
     with pytest.raises(QpwbcError):
