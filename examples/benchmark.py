@@ -183,10 +183,13 @@ def summarize(runs: list, bench: Bench, args, seed: int = 0) -> dict:
     rec = runs[0]["record"]   # the states are the same in every repeat
     steps = len(rec["qp_solves"])
     qp_steps = np.concatenate([r["record"]["qp_solves"] > 0 for r in runs])
+    limited = np.concatenate([np.any([np.zeros(len(r["times"]["qp"]), dtype=bool), *r["record"]["active"].values()], axis=0)
+                              for r in runs])   # a limit active on the QP's command
     # "steps" counts step samples over all repeats
     split = {part: {"steps": int(mask.sum()), **{name: float(np.median(pooled[name][mask])) if mask.any() else None
                                                  for name in NAMES}}
-             for part, mask in (("without_qp_solve", ~qp_steps), ("with_qp_solve", qp_steps))}
+             for part, mask in (("no_limit_active", ~limited), ("limit_active", limited),
+                                ("without_qp_solve", ~qp_steps), ("with_qp_solve", qp_steps))}
     scale = np.maximum(rec["tau_scale"], 1e-12)
     sanity = {
         "steps": steps,
@@ -216,7 +219,7 @@ def summarize(runs: list, bench: Bench, args, seed: int = 0) -> dict:
         "controllers": {name: {"label": LABELS[name] + (f" ({args.solver})" if name == "qp" else ""),
                                **stats(pooled[name]), "per_repeat": [p[name] for p in per_repeat]}
                         for name in NAMES},
-        "ratios": ratios, "median_by_qp_use": split, "sanity": sanity,
+        "ratios": ratios, "median_by_step_kind": split, "sanity": sanity,
         "times_us": {name: [r["times"][name].tolist() for r in runs] for name in NAMES},
     }
 
@@ -250,7 +253,7 @@ def format_table(s: dict) -> str:
         across = f"{a['min']:.2f}..{a['max']:.2f}"
         lines.append(f"{key:<18}{r['ratio_of_medians']:>11.2f}{ci:>17}{per_step:>26}{across:>18}")
     lines.append("")
-    for part, m in s["median_by_qp_use"].items():
+    for part, m in s["median_by_step_kind"].items():
         if m["steps"]:
             lines.append(f"median on steps {part.replace('_', ' ') + ':':<22}{m['steps']:>6} samples  "
                          + "  ".join(f"{name} {m[name]:.0f} us" for name in NAMES)

@@ -10,19 +10,23 @@ onto ``Gamma``: a level's matrix is then ``J*`` rather than ``J* A*^-1`` (whose 
 condition number stalls QP solvers), joint-acceleration bounds are plain rows of the identity
 and only the torque rows carry ``A*``. Levels are held by moving into the null space of the
 levels above (``x = x_0 + Z y``, ``Z`` orthonormal), so each level is a small least squares;
-the QP backend is called only when that least-squares solution breaks an inequality. If the
+the QP backend is called only when that least-squares solution breaks an inequality and the
+bounds that were active at the same level on the previous step, held as equalities, are not
+the level's optimum (its KKT conditions decide: :meth:`QPController._on_active_set`). If the
 hard constraints cannot all hold, a least-violation level above the tasks relaxes the
 relaxable ones (never the torque limits) by as little as possible, and the cascade runs again
 inside the relaxed bounds.
 """
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
 from scipy.linalg import lapack
 
 from .backends import make_backend
+from .dynamics import cholesky_upper
 from .command import Command, LevelReport
 from .errors import QpwbcError
 from .stack import Stack
@@ -51,13 +55,15 @@ class QPController:
     ``"inertia"`` (``Gamma^T A*^-1 Gamma``, equal to the analytic controller) or
     ``"euclidean"`` (``||Gamma||^2``, what TSID-style solvers do; differs whenever freedom
     remains); ``always_qp``: call the backend at every level even when no inequality is
-    violated (to exercise and compare backends); ``tol``: inequality tolerance.
+    violated (to exercise and compare backends); ``tol``: inequality tolerance; ``warm_start``:
+    first try the bounds that were active at the same level on the previous step (see
+    :meth:`_on_active_set`) and call the backend only when that guess is no longer optimal.
     """
 
     name = "qp"
 
     def __init__(self, robot, stack: Stack, constraints=(), solver: str = "proxsuite", eps: float = 1e-7,
-                 regulariser: str = "inertia", always_qp: bool = False, tol: float = 1e-9):
+                 regulariser: str = "inertia", always_qp: bool = False, tol: float = 1e-9, warm_start: bool = True):
         if regulariser not in REGULARISERS:
             raise QpwbcError(f"expected one of {REGULARISERS}, got '{regulariser}'", "regulariser")
         self.robot, self.stack, self.constraints = robot, stack, list(constraints)
@@ -65,7 +71,10 @@ class QPController:
         #: dense active-set solver tried when the backend fails on a degenerate level
         self.fallback = None if solver == "daqp" else make_backend("daqp")
         self.eps, self.regulariser, self.always_qp, self.tol = eps, regulariser, always_qp, tol
+        self.warm_start = warm_start
         self._relaxable = (None, None)   # (rows per constraint, relaxable per row) of the last step
+        #: per bounded level (and "final"), the last step's solution ``(G, lo, hi, x)``: its active rows are the guess
+        self._active: dict = {}
 
     # --- assembly ----------------------------------------------------------------------------
     def inequalities(self, state):
@@ -140,6 +149,85 @@ class QPController:
         """``min 1/2 y^T H y + g^T y`` s.t. ``lo <= G (x + Z y) <= hi``."""
         return self._solve_qp(H, g, G @ Z, lo - G @ x, hi - G @ x, key, timings)
 
+    def _bounded_level(self, C, r, factors, G, Z, lo, hi, band, x, key, timings):
+        """``min |C y - r|^2`` s.t. ``lo <= G (x + Z y) <= hi``, ``factors = (U, S, Vt, rank)`` the SVD of ``C``:
+        from the previous step's active set when it is still optimal (``warm_start``), else from the
+        backend; ``None`` if that fails."""
+        if self.warm_start and not self.always_qp:
+            # this level's active rows last step; failing that (a level whose optimum is inside the
+            # bounds has none), the rows active in last step's final solution
+            for solution in (self._active.get(key), self._active.get("final")):
+                guess = None if solution is None else self._active_rows(G.shape[0], *solution)
+                if guess is not None and guess[0].size:
+                    y = self._on_active_set(factors, r, G, Z, lo, hi, band, x, *guess)
+                    if y is not None:
+                        timings["warm_starts"] = timings.get("warm_starts", 0) + 1
+                        return y
+        return self._qp(C.T @ C, -C.T @ r, G, Z, lo, hi, x, key, timings)
+
+    @staticmethod
+    def _active_rows(size, G, lo, hi, x, rtol: float = 1e-8):
+        """``(rows, at_upper)``: the rows of a solution's ``G x`` within ``rtol`` (relative) of a bound;
+        ``None`` if that solution had other rows than ``size`` (the constraints changed)."""
+        if G.shape[0] != size:
+            return None
+        value = G @ x
+        margin = rtol * (1 + np.abs(value))
+        upper, lower = np.flatnonzero(value >= hi - margin), np.flatnonzero(value <= lo + margin)
+        return np.concatenate([upper, lower]), np.arange(upper.size + lower.size) < upper.size
+
+    def _on_active_set(self, factors, r, G, Z, lo, hi, band, x, rows, at_upper):
+        """The level's QP solved with the given bounds held as equalities, if that is its optimum.
+
+        With ``C = U_p S_p V_p^T`` (rank ``p``), ``y = V a`` splits into the task directions
+        ``a_p`` and ``C``'s null space ``a_n``; the active rows read ``D_p a_p + D_n a_n = c``
+        (``D = G_W Z V``, ``c = b_W - G_W x``). ``a_n`` absorbs what ``D_n`` reaches; on the rest
+        (``P`` spans ``range(D_n)``'s complement, ``E = P^T D_p S_p^-1``) the task gives way by the
+        least amount: with ``b = S_p a_p`` and ``beta = U_p^T r``,
+
+            b = beta + E^+ (P^T c - E beta),   lambda = -P (E E^T)^-1 (P^T c - E beta).
+
+        That ``y`` is the QP's optimum exactly when the KKT conditions hold: every other row stays
+        inside the bounds (``band``) and the multipliers of ``C^T (C y - r) + (G_W Z)^T lambda = 0``
+        push outwards (``lambda >= 0`` at an upper bound, ``<= 0`` at a lower one). Returns
+        ``None`` otherwise, or when the active rows are dependent (``E`` loses rank).
+        """
+        U, S, Vt, p = factors
+        k, free = rows.size, Z.shape[1]
+        if k == 0 or k > free:
+            return None
+        G_W = G[rows]
+        c = np.where(at_upper, hi[rows], lo[rows]) - G_W @ x
+        if not np.isfinite(c).all():   # a side without a bound
+            return None
+        D = (G_W @ Z) @ Vt.T
+        D_p, D_n, S_p = D[:, :p], D[:, p:], S[:p]
+        beta = U[:, :p].T @ r
+        if D_n.shape[1]:
+            U_n, S_n, Vt_n, info = lapack.dgesdd(D_n, compute_uv=1, full_matrices=1)
+            t = int(np.count_nonzero(S_n > self.eps * S_n[0])) if S_n.size and S_n[0] > 1e-14 else 0
+        else:
+            U_n, t = np.eye(k), 0
+        P = U_n[:, t:]
+        b, multipliers = beta, np.zeros(k)
+        if P.shape[1]:
+            E = (P.T @ D_p) / S_p
+            U_e, S_e, Vt_e = svd(E)
+            if S_e.size < P.shape[1] or not S_e[-1] > self.eps * S_e[0]:
+                return None
+            w = (U_e.T @ (P.T @ c - E @ beta)) / S_e
+            b = beta + Vt_e[:S_e.size].T @ w
+            multipliers = -(P @ (U_e @ (w / S_e)))
+        a_p = b / S_p
+        a_n = Vt_n[:t].T @ ((U_n[:, :t].T @ (c - D_p @ a_p)) / S_n[:t]) if t else np.zeros(free - p)
+        y = Vt.T @ np.concatenate([a_p, a_n])
+        if self._violates(G, band, x + Z @ y):
+            return None
+        tol = 1e-9 * (1 + np.abs(S_p).max(initial=0.0) * (1 + np.abs(r).max()))
+        if (multipliers[at_upper] < -tol).any() or (multipliers[~at_upper] > tol).any():
+            return None
+        return y
+
     def _cascade(self, state, levels, G, lo, hi, timings):
         """``(qdd_r, [(rank, s_min, cond, limited, qp) per level])``, or ``None`` if the inequalities are infeasible."""
         n = self.robot.n
@@ -161,14 +249,16 @@ class QPController:
             limited = qp = False
             if rank and (self.always_qp or (band is not None and self._violates(G, band, x + Z @ y))):
                 qp = True
-                y_qp = self._qp(CZ.T @ CZ, -CZ.T @ r, G, Z, lo, hi, x, k, timings)
+                y_qp = self._bounded_level(CZ, r, (U, S, Vt, rank), G, Z, lo, hi, band, x, k, timings)
                 if y_qp is None and first_qp:
                     return None
                 y_ls, y = y, (np.zeros(Z.shape[1]) if y_qp is None else y_qp)
-                limited = np.linalg.norm(CZ @ y - r) > np.linalg.norm(CZ @ y_ls - r) + 1e-6 * (1 + np.linalg.norm(r))
+                e, e_ls = CZ @ y - r, CZ @ y_ls - r
+                limited = math.sqrt(e @ e) > math.sqrt(e_ls @ e_ls) + 1e-6 * (1 + math.sqrt(r @ r))
                 first_qp = False
             x = x + Z @ y
             if qp and band is not None:  # keep what was achieved feasible for the levels below (solver tolerance)
+                self._active[k] = (G, lo, hi, x)   # its active rows are found if a next step needs them
                 lo, hi = np.minimum(lo, G @ x), np.maximum(hi, G @ x)
                 band = self._band(lo, hi)
             Z = Z @ Vt[rank:].T
@@ -181,6 +271,8 @@ class QPController:
             if x is None:
                 return None
             add_time(timings, "regulariser", tick)
+        if band is not None:
+            self._active["final"] = (G, lo, hi, x)
         return x, info
 
     def _regularise(self, state, x, Z, G, lo, hi, band, timings, first_qp):
@@ -192,12 +284,16 @@ class QPController:
         AZ = state.A_star @ Z
         tau = state.A_star @ x + state.h_star
         H, g = (Z.T @ AZ, Z.T @ tau) if self.regulariser == "inertia" else (AZ.T @ AZ, AZ.T @ tau)
-        y = -np.linalg.solve(H, g)
+        R = cholesky_upper(H)                                   # H = R^T R
+        r = -lapack.dtrtrs(R, g, lower=0, trans=1)[0]           # 1/2 y^T H y + g^T y = 1/2 |R y - r|^2 + const
+        y = lapack.dtrtrs(R, r, lower=0)[0]
         if self.always_qp or (band is not None and self._violates(G, band, x + Z @ y)):
-            y_qp = self._qp(H, g, G, Z, lo, hi, x, len(self.stack.levels), timings)
+            key = len(self.stack.levels)
+            y_qp = self._bounded_level(R, r, (*svd(R), Z.shape[1]), G, Z, lo, hi, band, x, key, timings)
             if y_qp is None and first_qp:
                 return None
             y = np.zeros(Z.shape[1]) if y_qp is None else y_qp
+            self._active[key] = (G, lo, hi, x + Z @ y)
         return x + Z @ y
 
     def _least_violation(self, state, G, lo, hi, relaxable, timings):

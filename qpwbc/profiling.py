@@ -17,18 +17,22 @@ from .stats import timing_stats
 #: stages that partition a control step (``qp`` and ``fallback`` run inside the levels)
 STATE_STAGES = ("crba", "nle", "kinematics", "factorisation")
 SOLVE_STAGES = ("tasks", "constraints", "least_violation", "regulariser", "reports")
+#: entries of ``cmd.timings`` that are counts, not times
+COUNTS = ("qp_solves", "fallback_solves", "warm_starts")
 
 
 class Profiler:
     """Collects ``cmd.timings`` step by step: ``profiler.add(cmd)``; ``profiler.stats()``.
 
-    Also counts QP solves and active-set changes (the set of joints at a bound changes
-    between consecutive steps).
+    Also counts QP solves (backend calls), warm-started levels (bounded levels solved from the
+    previous step's active set, without the backend) and active-set changes (the set of joints
+    at a bound changes between consecutive steps).
     """
 
     def __init__(self):
         self.samples: dict[str, list[float]] = {}
         self.qp_solves = 0
+        self.warm_starts = 0
         self.active_set_changes = 0
         self._active = None
         self.steps = 0
@@ -37,10 +41,11 @@ class Profiler:
         """Record one step's command."""
         self.steps += 1
         for stage, value in cmd.timings.items():
-            if stage in ("qp_solves", "fallback_solves"):
+            if stage in COUNTS:
                 continue
             self.samples.setdefault(stage, []).append(value)
         self.qp_solves += int(cmd.timings.get("qp_solves", 0))
+        self.warm_starts += int(cmd.timings.get("warm_starts", 0))
         active = frozenset((c.name, j) for c in cmd.constraints for j in c.joints)
         if self._active is not None and active != self._active:
             self.active_set_changes += 1
@@ -53,11 +58,12 @@ class Profiler:
         return [s for s in order if s in self.samples]
 
     def stats(self) -> dict:
-        """``{stage: {median, p95, max}}`` [us], plus ``total``, ``qp_solves``, ``active_set_changes``."""
+        """``{stage: {median, p95, max}}`` [us], plus ``total``, ``qp_solves``, ``warm_starts``, ``active_set_changes``."""
         out = {stage: timing_stats(self.samples[stage]) for stage in self.stages()}
         out["total"] = timing_stats(self.samples.get("total", []))
         out["unaccounted_median"] = self.unaccounted()
         out["steps"], out["qp_solves"], out["active_set_changes"] = self.steps, self.qp_solves, self.active_set_changes
+        out["warm_starts"] = self.warm_starts
         out["total_samples"] = list(self.samples.get("total", []))
         return out
 
@@ -146,6 +152,7 @@ def format_profile(result: dict) -> str:
     lines.append(f"  {'unaccounted':<18}" + "".join(f"{controllers[c]['unaccounted_median']:>{width}.1f}"
                                                    for c in controllers))
     lines.append(f"  {'QP solves':<18}" + "".join(f"{controllers[c]['qp_solves']:>{width}d}" for c in controllers))
+    lines.append(f"  {'warm-started':<18}" + "".join(f"{controllers[c]['warm_starts']:>{width}d}" for c in controllers))
     lines.append(f"  {'active-set changes':<18}" + "".join(f"{controllers[c]['active_set_changes']:>{width}d}"
                                                           for c in controllers))
     return "\n".join(lines)

@@ -25,17 +25,6 @@ Measured (proxsuite, this machine):
   back inside after 10 steps (bang-bang estimate at the LP's deceleration: 8.8 steps);
 - least violation: the velocity violation equals the LP optimum to 6e-10 relative.
 
-Library bug these tests expose (the two failing cases,
-``test_recovery_from_outside_a_position_limit[0.05]`` and
-``test_least_violation_of_an_infeasible_velocity_limit[0.01-1.0]``): on the least-violation path
-``QPController.solve`` raises ``RuntimeError("QP cascade failed inside the least-violation
-bounds")`` (cascade.py, ``solve``), sometimes "least-violation QP failed: the torque limits alone
-are infeasible" (``_least_violation``; false, ``tau = 0`` is in the box), where THEORY.md section
-5 requires a finite command. The least-violation optimum sits on a vertex of the torque box, and
-the relaxed bounds ``value -+ 10 tol (1 + |value|)`` leave a feasible set of that width around it,
-which proxsuite declares primal infeasible (or solves in up to 1000s of iterations, 0.1-3 s per
-control step).
-
 The BLAS of scipy is limited to one thread for this module: on a 2-core machine shared with
 another process, OpenBLAS threads make each ``cho_solve`` of ``State`` take 10-25 ms instead of
 0.05 ms (the file takes minutes instead of seconds).

@@ -43,9 +43,15 @@ def test_profiler_counts_qp_solves_and_active_set_changes(bench):
     cmd = controller.solve(state)
     profiler.add(cmd)
     assert profiler.qp_solves == cmd.timings["qp_solves"] > 0
+    again = controller.solve(state)          # the same state: bounded levels start from last step's active set
+    assert again.timings.get("warm_starts", 0) > 0
+    assert again.timings["qp_solves"] + again.timings["warm_starts"] == cmd.timings["qp_solves"]
+    np.testing.assert_allclose(again.tau, cmd.tau, rtol=0, atol=1e-6 * np.abs(cmd.tau).max())
+    profiler.add(again)
+    assert profiler.warm_starts == again.timings["warm_starts"]
     relaxed = QPController(bench.robot, bench.stack, [TorqueLimits(bench.robot, scale=1e3)]).solve(state)
     profiler.add(relaxed)
-    assert profiler.active_set_changes == 1 and profiler.steps == 2
+    assert profiler.active_set_changes == 1 and profiler.steps == 3
 
 
 @pytest.mark.parametrize("solver", [s for s in available_solvers() if s != "proxsuite"])
@@ -68,6 +74,6 @@ def test_profile_command_json(tmp_path):
     result = json.loads(out.read_text())
     assert set(result["controllers"]) == {"analytic", "qp/proxsuite", "qp/daqp"}
     for stats in result["controllers"].values():
-        assert {"total", "qp_solves", "active_set_changes", "steps", "tasks"} <= set(stats)
+        assert {"total", "qp_solves", "warm_starts", "active_set_changes", "steps", "tasks"} <= set(stats)
         assert set(stats["total"]) == {"median", "p95", "max"}
     assert "level[0]" in run.stdout and "total median" in run.stdout
