@@ -60,10 +60,15 @@ class AnalyticController:
         for k, terms in enumerate(levels):
             tick = time.perf_counter_ns()
             J_star = terms.J_star
-            Jp = J_star if N is None else J_star @ N
+            Jp = J_star if N is None else N if terms.identity else J_star @ N
             Ainv_JpT = A_star_inv @ Jp.T
             Lhat, rank, s_min, cond = singularity_robust_inverse(Jp @ Ainv_JpT, self.eps, self.floor)
-            force = Lhat @ (terms.target if k == 0 else terms.target - J_star @ (A_star_inv @ tau))
+            if k == 0:          # Gamma_0 = 0
+                residual = terms.target
+            else:
+                Ainv_tau = A_star_inv @ tau
+                residual = terms.target - (Ainv_tau if terms.identity else J_star @ Ainv_tau)
+            force = Lhat @ residual
             tau = tau + Jp.T @ force
             if k < last:
                 N = (np.eye(self.robot.n) if N is None else N) - Ainv_JpT @ (Lhat @ Jp)

@@ -242,8 +242,12 @@ class QPController:
                 add_time(timings, f"level[{k}]", tick)
                 continue
             # W^1/2 (J* A*^-1 Gamma - (a - d)) = W^1/2 J* x - r0 with r0 = W^1/2 (a - d) - W^1/2 J* A*^-1 h*
-            CZ, r = terms.J_star @ Z, terms.target - terms.J_star @ (free_acc + x)
-            U, S, Vt = svd(CZ)
+            if terms.identity:   # J* = I: CZ = Z has orthonormal columns, its SVD is (Z, 1, I)
+                CZ, r = Z, terms.target - (free_acc + x)
+                U, S, Vt = Z, np.ones(Z.shape[1]), np.eye(Z.shape[1])
+            else:
+                CZ, r = terms.J_star @ Z, terms.target - terms.J_star @ (free_acc + x)
+                U, S, Vt = svd(CZ)
             rank = int(np.count_nonzero(S > self.eps * S[0])) if S.size and S[0] > 1e-14 else 0
             y = Vt[:rank].T @ ((U[:, :rank].T @ r) / S[:rank])
             limited = qp = False

@@ -6,6 +6,8 @@ selected joints ``E`` is ``a_lo + E A*^-1 h* <= E A*^-1 Gamma <= a_hi + E A*^-1 
 """
 from __future__ import annotations
 
+from functools import cached_property
+
 import numpy as np
 
 from .command import ConstraintReport
@@ -33,6 +35,7 @@ class Constraint:
         self.enabled = np.ones(robot.n, dtype=bool)
         for joint in disabled:
             self.enabled[robot.joint_index(joint, f"{self.name}.disabled")] = False
+        self.enabled.flags.writeable = False   # fixed at construction: the rows below are computed once
 
     def _per_joint(self, base, overrides: dict | None, field: str) -> np.ndarray:
         values = np.array(base, dtype=float) * np.ones(self.robot.n)
@@ -43,6 +46,7 @@ class Constraint:
             values[self.robot.joint_index(joint, f"{self.name}.{field}")] = value
         return values
 
+    @cached_property
     def rows(self) -> np.ndarray:
         """Indices of the enabled joints with a finite limit (``bounded``: fixed by the limits, per joint)."""
         return np.flatnonzero(self.enabled & self.bounded)
@@ -50,7 +54,7 @@ class Constraint:
     def bounds(self, state):
         """``(G, lo, hi)``: the rows of the enabled, bounded joints."""
         lo, hi = self.bounds_per_joint(state)
-        rows = self.rows()
+        rows = self.rows
         return self.gamma_rows(state)[rows], lo[rows], hi[rows]
 
     def acceleration_rows(self, state):
@@ -92,7 +96,7 @@ class TorqueLimits(Constraint):
 
     def acceleration_rows(self, state):
         """Rows of ``A*`` (``G = I``): ``-tau_max - h* <= A* qdd_r <= tau_max - h*``."""
-        rows = self.rows()
+        rows = self.rows
         offset = state.h_star[rows]
         return state.A_star[rows], -self.tau_max[rows] - offset, self.tau_max[rows] - offset
 
@@ -113,7 +117,6 @@ class AccelerationBounds(Constraint):
         if not (np.isfinite(dt) and dt > 0):
             raise QpwbcError(f"expected a positive control period dt, got {dt}", f"{self.name}.dt")
         self.dt = float(dt)
-        self._identity_rows = (None, None)   # (rows, rows of I_n) of the last call
 
     def gamma_rows(self, state):
         return state.solve_star(np.eye(self.robot.n))
@@ -137,12 +140,12 @@ class AccelerationBounds(Constraint):
     def acceleration_rows(self, state):
         """``a_lo <= qdd_r <= a_hi`` directly: rows of the identity."""
         lo, hi = self.acceleration_limits(state)
-        rows = self.rows()
-        cached_rows, G = self._identity_rows
-        if cached_rows is None or not np.array_equal(cached_rows, rows):
-            G = np.eye(self.robot.n)[rows]
-            self._identity_rows = (rows, G)
-        return G, lo[rows], hi[rows]
+        rows = self.rows
+        return self._identity_rows, lo[rows], hi[rows]
+
+    @cached_property
+    def _identity_rows(self) -> np.ndarray:
+        return np.eye(self.robot.n)[self.rows]
 
 
 class JointVelocityLimits(AccelerationBounds):

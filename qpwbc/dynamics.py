@@ -50,6 +50,7 @@ class State:
         #: per-step values other modules compute once from this state (constraint bounds)
         self.cache = {}
 
+        tick = time.perf_counter_ns()                  # the checks above count in "dynamics" only
         self._M = M = pin.crba(model, data, q)        # upper triangle filled
         now = time.perf_counter_ns()
         timings["crba"], tick = (now - tick) / 1e3, now

@@ -22,6 +22,7 @@ class LevelTerms:
     J_star: np.ndarray
     target: np.ndarray
     sqrt_w: np.ndarray | None   # None: every weight is 1
+    identity: bool = False      # J_star is I_n (a posture over every joint): products with it can be skipped
 
     def residual(self, qdd: np.ndarray) -> float:
         """``|| J qdd + drift - acc ||`` over the level's rows, unweighted."""
@@ -41,8 +42,9 @@ class Level:
         """Task rows at ``state``, reduced: ``J* = J Sbar``, ``d = c - J_b A_bb^-1 h_b - J* A*^-1 h*``."""
         terms = [task.compute(state) for task in self.tasks]
         if len(terms) == 1 and terms[0].weight == 1.0:  # the common case: nothing to stack or weight
-            J_star, d = self.tasks[0].reduce(state, terms[0])
-            return LevelTerms(terms, J_star, terms[0].acc - d, None)
+            task = self.tasks[0]
+            J_star, d = task.reduce(state, terms[0])
+            return LevelTerms(terms, J_star, terms[0].acc - d, None, task.identity)
         J = np.vstack([t.J for t in terms])
         drift = np.concatenate([t.drift for t in terms])
         acc = np.concatenate([t.acc for t in terms])

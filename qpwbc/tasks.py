@@ -52,6 +52,7 @@ class Task:
     """
 
     size = 0  # rows before masking
+    identity = False  # whether the reduced Jacobian J* is I_n (set by tasks that know it)
 
     def __init__(self, name: str, kp=10.0, kd=None, mask=None, weight: float = 1.0,
                  target_velocity=None, target_acceleration=None):
@@ -188,11 +189,11 @@ class FrameTask(Task):
             J_r, c_r, v_r = state.frame_jacobian(ref_id), state.frame_drift(ref_id), state.frame_velocity(ref_id)
             R_t, D, w_r = pose_r.rotation.T, pose_f.translation - pose_r.translation, v_r[3:]
             dv, dw = v_f[:3] - v_r[:3], v_f[3:] - w_r
-            u = dv - np.cross(w_r, D)
-            J = np.vstack([R_t @ (J_f[:3] - J_r[:3] + skew(D) @ J_r[3:]), R_t @ (J_f[3:] - J_r[3:])])
-            drift = np.concatenate([
-                R_t @ (c_f[:3] - c_r[:3] - np.cross(c_r[3:], D) - np.cross(w_r, dv) - np.cross(w_r, u)),
-                R_t @ (c_f[3:] - c_r[3:] - np.cross(w_r, dw))])
+            S_w, S_D = skew(w_r), skew(D)          # w_r x . and D x . (np.cross costs ~25 us a call)
+            u = dv - S_w @ D
+            J = np.vstack([R_t @ (J_f[:3] - J_r[:3] + S_D @ J_r[3:]), R_t @ (J_f[3:] - J_r[3:])])
+            drift = np.concatenate([R_t @ (c_f[:3] - c_r[:3] + S_D @ c_r[3:] - S_w @ (dv + u)),
+                                    R_t @ (c_f[3:] - c_r[3:] - S_w @ dw)])
             velocity = np.concatenate([R_t @ u, R_t @ dw])
             pose = pose_r.actInv(pose_f)
         desired = self.target_at(state.t)
@@ -272,6 +273,7 @@ class JointTask(Task):
         self._J = np.zeros((self.size, robot.nv))
         self._J[np.arange(self.size), self._columns] = 1.0
         self._drift = np.zeros(self.size)
+        self.identity = self.mask_all and np.array_equal(self._columns, np.arange(6, robot.nv))
 
     def kinematics(self, state):
         if self._columns is None:

@@ -372,3 +372,28 @@ def test_unknown_frame_suggests(robots, name):
     assert right in str(info.value)
     with pytest.raises(QpwbcError, match="did you mean"):
         solve_one(robot, PositionTask(right, np.zeros(3), reference=FRAMES[name][2] + "x"))
+
+
+@pytest.mark.parametrize("controller", CONTROLLERS)
+@pytest.mark.parametrize("name", ROBOT_NAMES)
+def test_posture_shortcut_changes_nothing(robots, name, controller):
+    """A posture over every joint in order has ``J* = I_n``, and the controllers skip products with it
+    (the cascade also the SVD of ``Z``); forcing the general path gives the same torques. A joint
+    task over the same joints in another order, or a masked posture, is not the identity."""
+    robot = robots[name]
+    rng = np.random.default_rng(7)
+    q, v = random_state(robot, rng)
+    posture = PostureTask(random_posture(robot, rng), kp=5.0)
+    hand = PositionTask(FRAMES[name][0], np.zeros(3) + 0.1, kp=KP)
+    ctrl = CONTROLLERS[controller](robot, Stack([hand, posture]))
+    state = robot.state(q, v)
+    fast = ctrl.solve(state)
+    assert posture.identity
+    posture.identity = False
+    general = ctrl.solve(state)
+    assert rel(fast.tau, general.tau) < 1e-10
+    shuffled = JointTask(robot.joint_names[::-1], np.zeros(robot.n))
+    masked = PostureTask(np.zeros(robot.n), mask=np.arange(robot.n) > 0)
+    for task in (shuffled, masked):
+        task.compute(state)
+        assert not task.identity
