@@ -5,6 +5,9 @@ zero-momentum velocity (``momentum=False``) from pinocchio's own ``crba``.
 """
 from __future__ import annotations
 
+import importlib.util
+from pathlib import Path
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -113,3 +116,12 @@ def position_rows(robot, q, v, frame: str):
     J = pin.computeFrameJacobian(model, data, q, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:3]
     drift = pin.getFrameClassicalAcceleration(model, data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED).linear
     return J, drift, data.oMf[fid].translation.copy(), J @ v
+
+
+def load_example(name: str):
+    """``examples/<name>.py`` imported as a module (the scripts are not part of the package)."""
+    path = Path(__file__).resolve().parent.parent / "examples" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(f"qpwbc_example_{name}", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module

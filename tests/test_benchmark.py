@@ -5,24 +5,22 @@ benchmark's own sanity numbers are checked against what holds by construction: t
 is a hard task in PlaCo (residual ~0), PlaCo's base wrench is zero, and the QP and analytic
 controllers agree when no limit is active.
 """
-import importlib.util
 import json
 import math
 from pathlib import Path
 
 import pytest
 
+from conftest import load_example
+
 pytest.importorskip("placo")
 
-SCRIPT = Path(__file__).resolve().parent.parent / "examples" / "benchmark.py"
+ROOT = Path(__file__).resolve().parent.parent
 
 
 @pytest.fixture(scope="module")
 def benchmark():
-    spec = importlib.util.spec_from_file_location("qpwbc_benchmark", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_example("benchmark")
 
 
 @pytest.fixture(scope="module")
@@ -97,7 +95,7 @@ def test_placo_stack_matches_qp_when_the_problems_coincide():
     from qpwbc.peers import placo_stack
     from qpwbc.spec import load_scenario
 
-    scn = load_scenario(SCRIPT.parent.parent / "tasks" / "bench_talos.yaml")
+    scn = load_scenario(ROOT / "tasks" / "bench_talos.yaml")
     robot = scn.robot
     hand, left, torso, posture = scn.stack.tasks
     rng = np.random.default_rng(3)

@@ -1,0 +1,117 @@
+"""How a control step's cost grows with the number of priority levels and with the DOF count.
+
+The benchmark's stack (right hand pose / left hand position / torso orientation / posture,
+``tasks/bench_talos.yaml``) is built on several robots, truncated to its first 1, 2, 3 and 4
+levels, with no hard constraint (the cost of the controllers themselves; the benchmark covers
+the limits). Robots: Talos (nv 38) and the same model with joints locked by pinocchio's
+``buildReducedModel`` (legs: nv 26; legs, head and grippers: nv 22), G1 (nv 35) and pinocchio's
+sample humanoid (nv 34). For each, a closed loop of ``--steps`` control steps at 1 kHz under
+the 4-level QP cascade gives the states, and ``qpwbc.profiling`` times ``robot.state`` +
+``solve`` of both controllers on them (one BLAS thread).
+
+Reported: the median per step [us] of the QP cascade (proxsuite) and of the analytic
+controller, per robot and number of levels, and the median of each level's own stage.
+
+    .venv/bin/python examples/scaling.py [--steps N] [--json PATH]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pinocchio as pin
+from tqdm import tqdm
+
+import qpwbc
+from qpwbc import FrameTask, OrientationTask, PositionTask, PostureTask, Robot, Stack
+from qpwbc.profiling import profile_scenario
+
+#: (right hand, left hand, torso) frames per robot family
+FRAMES = {"talos": ("gripper_right_base_link", "gripper_left_base_link", "torso_2_link"),
+          "g1": ("right_rubber_hand", "left_rubber_hand", "torso_link"),
+          "sample_humanoid": ("rarm_effector_body", "larm_effector_body", "chest2_body")}
+#: bent arms and knees per family, as in the shipped scenarios (joints a model lacks are skipped);
+#: at its neutral pose the sample humanoid's chest orientation is singular (rank 2 of 3)
+INITIAL = {"talos": {"arm_right_2_joint": -0.3, "arm_right_4_joint": -1.2, "arm_left_2_joint": 0.3,
+                     "arm_left_4_joint": -1.2, "leg_left_4_joint": 0.3, "leg_right_4_joint": 0.3},
+           "g1": {"left_elbow_joint": 0.8, "right_elbow_joint": 0.8, "left_knee_joint": 0.3, "right_knee_joint": 0.3},
+           "sample_humanoid": {"rarm_elbow_joint": 0.5, "larm_elbow_joint": 0.5, "chest1_joint": 0.3,
+                               "chest2_joint": 0.3, "rleg_elbow_joint": 0.3, "lleg_elbow_joint": 0.3}}
+LOCKED = {"talos_no_legs": ("leg_",), "talos_arms_torso": ("leg_", "head_", "gripper_")}
+
+
+def robot_variant(name: str) -> tuple[Robot, str]:
+    """The robot and its frame family: a built-in, or Talos with the joints whose names start as in ``LOCKED``."""
+    if name not in LOCKED:
+        return Robot.load(name), name
+    talos = Robot.load("talos").model
+    lock = [talos.getJointId(j) for j in talos.names[2:] if j.startswith(LOCKED[name])]
+    return Robot(pin.buildReducedModel(talos, lock, pin.neutral(talos)), name), "talos"
+
+
+def initial_state(robot: Robot, family: str) -> tuple[np.ndarray, np.ndarray]:
+    q = robot.neutral()
+    for joint, value in INITIAL[family].items():
+        if joint in robot.joint_names:
+            q[robot.joint_q_index[robot.joint_index(joint)]] = value
+    return q, np.zeros(robot.nv)
+
+
+def levels(robot: Robot, family: str, q0: np.ndarray) -> list:
+    """The benchmark's four levels, targets relative to the initial poses."""
+    state = robot.state(q0, np.zeros(robot.nv))
+    right, left, torso = (robot.frame_id(f) for f in FRAMES[family])
+    pose = state.frame_placement(right)
+    target = pin.SE3(pin.rpy.rpyToMatrix(np.array([0.0, 0.0, 0.3])) @ pose.rotation,
+                     pose.translation + np.array([0.2, -0.05, 0.15]))
+    return [FrameTask(FRAMES[family][0], target, kp=25.0, name="right_hand"),
+            PositionTask(FRAMES[family][1], state.frame_placement(left).translation + 0.1, kp=25.0, name="left_hand"),
+            OrientationTask(FRAMES[family][2], state.frame_placement(torso).rotation.copy(), kp=16.0, name="torso"),
+            PostureTask(q0[[i for i in robot.joint_q_index]], kp=4.0)]
+
+
+def measure(name: str, steps: int, progress: bool) -> list[dict]:
+    """One row per number of levels: medians [us] of the QP cascade and the analytic controller."""
+    robot, family = robot_variant(name)
+    q0, v0 = initial_state(robot, family)
+    tasks = levels(robot, family, q0)
+    rows = []
+    for count in range(1, len(tasks) + 1):
+        scenario = SimpleNamespace(robot=robot, stack=Stack(tasks[:count]), constraints=[], q0=q0, v0=v0, dt=0.001,
+                                   steps=steps, substeps=1, path=f"{name}, {count} levels")
+        result = profile_scenario(scenario, ["proxsuite"], progress=progress)
+        qp, analytic = result["controllers"]["qp/proxsuite"], result["controllers"]["analytic"]
+        rows.append({"robot": name, "nv": robot.nv, "levels": count,
+                     "qp_median_us": qp["total"]["median"], "analytic_median_us": analytic["total"]["median"],
+                     "qp_levels_us": [qp[f"level[{k}]"]["median"] for k in range(count)],
+                     "analytic_levels_us": [analytic[f"level[{k}]"]["median"] for k in range(count)]})
+    return rows
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--steps", type=int, default=300, help="closed-loop states per configuration (default 300)")
+    p.add_argument("--robots", default="talos,talos_no_legs,talos_arms_torso,g1,sample_humanoid")
+    p.add_argument("--json", metavar="PATH", help="write the rows here")
+    p.add_argument("--no-progress", action="store_true")
+    args = p.parse_args(argv)
+    qpwbc.single_threaded_blas()
+    rows = []
+    for name in tqdm(args.robots.split(","), desc="robots", disable=args.no_progress, unit="robot"):
+        rows += measure(name, args.steps, not args.no_progress)
+    print(f"{'robot':<18}{'nv':>4}{'levels':>8}{'QP us':>9}{'analytic us':>13}   per level, QP / analytic [us]")
+    for r in rows:
+        per_level = "  ".join(f"{a:.0f}/{b:.0f}" for a, b in zip(r["qp_levels_us"], r["analytic_levels_us"]))
+        print(f"{r['robot']:<18}{r['nv']:>4}{r['levels']:>8}{r['qp_median_us']:>9.0f}{r['analytic_median_us']:>13.0f}"
+              f"   {per_level}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
