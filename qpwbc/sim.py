@@ -75,12 +75,22 @@ def simulate(robot, controller, q0, v0, dt: float, duration: float, substeps: in
     q, v = np.array(q0, dtype=float), np.array(v0, dtype=float)
     log = Log()
     steps = int(round(duration / dt))
+    worst = ("", 0.0, 0)   # the worst-conditioned level so far: (name, condition, step)
     for k in tqdm(range(steps), desc=desc, disable=not progress, leave=False, unit="step"):
         state = robot.state(q, v, k * dt)
         cmd = controller.solve(state)
         record(log, robot, state, controller, cmd)
+        for level in cmd.levels:
+            if np.isfinite(level.condition) and level.condition > worst[1]:
+                worst = (level.name, level.condition, k)
         for _ in range(substeps):
             q, v = integrate(robot, q, v, cmd.tau, dt / substeps, integrator)
+        if not (np.isfinite(q).all() and np.isfinite(v).all()):
+            raise QpwbcError(
+                f"the closed loop diverged at step {k} (t = {state.t:.4g} s) under torques up to "
+                f"{np.abs(cmd.tau).max():.3g} N m; level '{worst[0]}' reached condition {worst[1]:.3g} at step "
+                f"{worst[2]}: a near-singular task: start away from the singularity or raise the controller's eps (Python API)",
+                "simulate")
     return log
 
 

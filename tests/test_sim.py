@@ -36,7 +36,7 @@ import pytest
 import yaml
 
 from conftest import random_state
-from qpwbc import QPController, Robot
+from qpwbc import QPController, QpwbcError, Robot
 from qpwbc.sim import plant_acceleration, simulate
 from qpwbc.spec import load_scenario
 
@@ -277,3 +277,30 @@ def test_com_falls_freely_under_gravity(tmp_path):
     assert np.abs(h[:, :3] - np.outer(t, [0, 0, -mass * G])).max() <= drift_bound(4, scn.dt, mass * G * T_RUN)
     assert np.abs(L_com).max() <= drift_bound(4, scn.dt, np.abs(h).max())
     assert np.allclose(log.arrays("com"), com, rtol=0, atol=1e-12)
+
+
+SINGULAR_CHEST = """
+robot: sample_humanoid
+dt: 0.001
+duration: 0.3
+levels:
+  - tasks:
+      - {type: frame, name: right_effector, frame: rarm_effector_body, target: {offset: [0.2, -0.05, 0.15], rpy_offset: [0, 0, 0.3]}, kp: 25}
+  - tasks:
+      - {type: position, name: left_effector, frame: larm_effector_body, target: {offset: [0.1, 0.1, 0.1]}, kp: 25}
+  - tasks:
+      - {type: orientation, name: chest, frame: chest2_body, kp: 16}
+"""
+
+
+def test_divergence_near_a_singular_level_is_reported(tmp_path):
+    """At its neutral pose the sample humanoid's chest orientation has rank 2 of 3; one step later it
+    is rank 3 at condition ~5e5, and the undamped inverse (cascade eps 1e-7) drives the state to
+    inf within ~10 steps. ``simulate`` says so, naming the level, instead of failing on a NaN ``q``."""
+    path = tmp_path / "singular.yaml"
+    path.write_text(SINGULAR_CHEST)
+    scenario = load_scenario(path)
+    controller = QPController(scenario.robot, scenario.stack)
+    assert controller.solve(scenario.robot.state(scenario.q0, scenario.v0)).levels[2].rank == 2
+    with pytest.raises(QpwbcError, match=r"diverged at step \d+ .* level 'chest' reached condition"):
+        simulate(scenario.robot, controller, scenario.q0, scenario.v0, scenario.dt, scenario.duration, progress=False)
