@@ -76,8 +76,9 @@ class AnalyticController:
             timings[f"level[{k}]"] = (time.perf_counter_ns() - tick) / 1e3
         tick = time.perf_counter_ns()
         qdd = state.joint_acceleration(tau)
-        reports = [LevelReport(level.name, t.target.size, r, s, c, t.residual(qdd), r == t.target.size)
-                   for level, t, (r, s, c) in zip(self.stack.levels, levels, ranks)]
-        timings["reports"] = (time.perf_counter_ns() - tick) / 1e3
+        timings["output"] = (time.perf_counter_ns() - tick) / 1e3
         timings["total"] = (time.perf_counter_ns() - start) / 1e3 + state.timings["dynamics"]
-        return Command(tau, qdd, reports, timings, lambda: [c.report(state, tau, qdd) for c in self.constraints])
+        return Command(tau, qdd,
+                       lambda: [LevelReport(level.name, t.target.size, r, s, c, t.residual(qdd), r == t.target.size)
+                                for level, t, (r, s, c) in zip(self.stack.levels, levels, ranks)],
+                       timings, lambda: [c.report(state, tau, qdd) for c in self.constraints])

@@ -116,12 +116,13 @@ class QPController:
         qdd_r, info = outcome
         tau = state.A_star @ qdd_r + state.h_star
         qdd = state.full_acceleration(qdd_r)
-        reports = [LevelReport(level.name, t.target.size, rank, s_min, cond, t.residual(qdd), rank == t.target.size,
-                               limited, qp)
-                   for level, t, (rank, s_min, cond, limited, qp) in zip(self.stack.levels, levels, info)]
-        timings["reports"] = (time.perf_counter_ns() - tick) / 1e3
+        timings["output"] = (time.perf_counter_ns() - tick) / 1e3
         timings["total"] = (time.perf_counter_ns() - start) / 1e3 + state.timings["dynamics"]
-        return Command(tau, qdd, reports, timings, lambda: [c.report(state, tau, qdd) for c in self.constraints])
+        return Command(tau, qdd,
+                       lambda: [LevelReport(level.name, t.target.size, rank, s_min, cond, t.residual(qdd),
+                                            rank == t.target.size, limited, qp)
+                                for level, t, (rank, s_min, cond, limited, qp) in zip(self.stack.levels, levels, info)],
+                       timings, lambda: [c.report(state, tau, qdd) for c in self.constraints])
 
     def _band(self, lo, hi):
         """The bounds widened by the tolerance: ``lo - tol (1 + |lo|)``, ``hi + tol (1 + |hi|)``."""

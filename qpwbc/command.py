@@ -52,14 +52,22 @@ class Command:
     ``levels`` one :class:`LevelReport` per priority level, ``constraints`` one
     :class:`ConstraintReport` per hard constraint, ``timings`` per stage [us].
 
-    The constraint reports are computed on first access (``report`` is called once), so a loop
-    that never reads them does not pay for them.
+    The level and constraint reports are computed on first access (``levels`` and ``report``
+    are functions called once), so a loop that never reads them does not pay for them.
     """
 
-    def __init__(self, tau: np.ndarray, qdd: np.ndarray, levels: list[LevelReport], timings: dict[str, float],
-                 report: Callable[[], list[ConstraintReport]] = list):
-        self.tau, self.qdd, self.levels, self.timings = tau, qdd, levels, timings
+    def __init__(self, tau: np.ndarray, qdd: np.ndarray, levels: Callable[[], list[LevelReport]],
+                 timings: dict[str, float], report: Callable[[], list[ConstraintReport]] = list):
+        self.tau, self.qdd, self.timings = tau, qdd, timings
+        self._level_reports, self._levels = levels, None
         self._report, self._constraints = report, None
+
+    @property
+    def levels(self) -> list[LevelReport]:
+        """One :class:`LevelReport` per priority level, highest first."""
+        if self._levels is None:
+            self._levels, self._level_reports = self._level_reports(), None
+        return self._levels
 
     @property
     def constraints(self) -> list[ConstraintReport]:

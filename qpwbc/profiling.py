@@ -16,7 +16,7 @@ from .stats import timing_stats
 
 #: stages that partition a control step (``qp`` and ``fallback`` run inside the levels)
 STATE_STAGES = ("crba", "nle", "kinematics", "factorisation")
-SOLVE_STAGES = ("tasks", "constraints", "least_violation", "regulariser", "reports")
+SOLVE_STAGES = ("tasks", "constraints", "least_violation", "regulariser", "output")
 #: entries of ``cmd.timings`` that are counts, not times
 COUNTS = ("qp_solves", "fallback_solves", "warm_starts")
 
@@ -54,7 +54,7 @@ class Profiler:
     def stages(self) -> list[str]:
         """Stage names in step order: state stages, tasks, constraints, levels, the rest."""
         levels = sorted((s for s in self.samples if s.startswith("level[")), key=lambda s: int(s[6:-1]))
-        order = [*STATE_STAGES, "tasks", "constraints", *levels, "qp", "least_violation", "regulariser", "reports"]
+        order = [*STATE_STAGES, "tasks", "constraints", *levels, "qp", "least_violation", "regulariser", "output"]
         return [s for s in order if s in self.samples]
 
     def stats(self) -> dict:

@@ -30,7 +30,7 @@ def test_stage_times_add_up_to_the_total(bench):
     for name, stats in result["controllers"].items():
         assert stats["steps"] == 30
         assert 0 <= stats["unaccounted_median"] < 0.1 * stats["total"]["median"], name
-        for stage in ("crba", "nle", "kinematics", "factorisation", "tasks", "level[0]", "level[3]", "reports"):
+        for stage in ("crba", "nle", "kinematics", "factorisation", "tasks", "level[0]", "level[3]", "output"):
             assert stats[stage]["median"] > 0
             assert stats[stage]["median"] <= stats[stage]["p95"] <= stats[stage]["max"]
 
