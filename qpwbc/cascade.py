@@ -43,6 +43,11 @@ def svd(M: np.ndarray):
     return U, S, Vt
 
 
+def numerical_rank(S: np.ndarray, eps: float) -> int:
+    """How many singular values ``S`` (descending) exceed ``eps S[0]``; 0 when ``S[0] <= 1e-14``."""
+    return int(np.count_nonzero(S > eps * S[0])) if S.size and S[0] > 1e-14 else 0
+
+
 def add_time(timings: dict, stage: str, tick: int) -> None:
     """Add the microseconds since ``tick`` (``perf_counter_ns``) to ``timings[stage]``."""
     timings[stage] = timings.get(stage, 0.0) + (time.perf_counter_ns() - tick) / 1e3
@@ -195,7 +200,7 @@ class QPController:
         """
         U, S, Vt, p = factors
         k, free = rows.size, Z.shape[1]
-        if k == 0 or k > free:
+        if k == 0 or k > free or p == 0:
             return None
         G_W = G[rows]
         c = np.where(at_upper, hi[rows], lo[rows]) - G_W @ x
@@ -205,8 +210,10 @@ class QPController:
         D_p, D_n, S_p = D[:, :p], D[:, p:], S[:p]
         beta = U[:, :p].T @ r
         if D_n.shape[1]:
-            U_n, S_n, Vt_n, info = lapack.dgesdd(D_n, compute_uv=1, full_matrices=1)
-            t = int(np.count_nonzero(S_n > self.eps * S_n[0])) if S_n.size and S_n[0] > 1e-14 else 0
+            U_n, S_n, Vt_n, info = lapack.dgesdd(D_n, compute_uv=1, full_matrices=1)   # U_n square
+            if info:
+                return None
+            t = numerical_rank(S_n, self.eps)
         else:
             U_n, t = np.eye(k), 0
         P = U_n[:, t:]
@@ -249,7 +256,7 @@ class QPController:
             else:
                 CZ, r = terms.J_star @ Z, terms.target - terms.J_star @ (free_acc + x)
                 U, S, Vt = svd(CZ)
-            rank = int(np.count_nonzero(S > self.eps * S[0])) if S.size and S[0] > 1e-14 else 0
+            rank = numerical_rank(S, self.eps)
             y = Vt[:rank].T @ ((U[:, :rank].T @ r) / S[:rank])
             limited = qp = False
             if rank and (self.always_qp or (band is not None and self._violates(G, band, x + Z @ y))):
