@@ -53,8 +53,10 @@ class AnalyticController:
         start = time.perf_counter_ns()
         timings = dict(state.timings)
         levels = [level.terms(state) for level in self.stack.levels]
-        timings["tasks"] = (time.perf_counter_ns() - start) / 1e3
-        A_star_inv, last = state.A_star_inv, len(levels) - 1
+        tick = time.perf_counter_ns()
+        timings["tasks"] = (tick - start) / 1e3
+        A_star_inv, last = state.A_star_inv, len(levels) - 1     # formed on first use: part of the factorisation
+        timings["factorisation"] += (time.perf_counter_ns() - tick) / 1e3
         tau, N = np.zeros(self.robot.n), None          # N_0 = I
         ranks = []
         for k, terms in enumerate(levels):

@@ -34,7 +34,7 @@ class State:
     analytic controller reads it, the cascade never does); no inverse of ``A`` is formed.
     Kinematics are kept in a pinocchio ``Data`` the state holds for its lifetime (borrowed from
     the robot's pool), with zero joint acceleration, so frame accelerations read from it are the
-    drifts ``Jdot v``. ``timings`` has the stages ``crba``, ``nle``, ``kinematics``,
+    drifts ``Jdot v``. ``timings`` has the stages ``input``, ``crba``, ``nle``, ``kinematics``,
     ``factorisation`` and their sum ``dynamics`` [us].
     """
 
@@ -50,7 +50,8 @@ class State:
         #: per-step values other modules compute once from this state (constraint bounds)
         self.cache = {}
 
-        tick = time.perf_counter_ns()                  # the checks above count in "dynamics" only
+        tick = time.perf_counter_ns()
+        timings["input"] = (tick - start) / 1e3       # the checks of q and v, a Data from the pool
         self._M = M = pin.crba(model, data, q)        # upper triangle filled
         now = time.perf_counter_ns()
         timings["crba"], tick = (now - tick) / 1e3, now

@@ -15,7 +15,7 @@ from tqdm import tqdm
 from .stats import timing_stats
 
 #: stages that partition a control step (``qp`` and ``fallback`` run inside the levels)
-STATE_STAGES = ("crba", "nle", "kinematics", "factorisation")
+STATE_STAGES = ("input", "crba", "nle", "kinematics", "factorisation")
 SOLVE_STAGES = ("tasks", "constraints", "least_violation", "regulariser", "output")
 #: entries of ``cmd.timings`` that are counts, not times
 COUNTS = ("qp_solves", "fallback_solves", "warm_starts")
