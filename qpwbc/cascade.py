@@ -173,16 +173,18 @@ class QPController:
 
     @staticmethod
     def _active_rows(size, G, lo, hi, x, rtol: float = 1e-8):
-        """``(rows, at_upper)``: the rows of a solution's ``G x`` within ``rtol`` (relative) of a bound;
+        """``(rows, side)``: the rows of a solution's ``G x`` within ``rtol`` (relative) of a bound, with
+        ``side`` +1 at the upper bound, -1 at the lower one, 0 at both (``lo = hi``: an equality);
         ``None`` if that solution had other rows than ``size`` (the constraints changed)."""
         if G.shape[0] != size:
             return None
         value = G @ x
         margin = rtol * (1 + np.abs(value))
-        upper, lower = np.flatnonzero(value >= hi - margin), np.flatnonzero(value <= lo + margin)
-        return np.concatenate([upper, lower]), np.arange(upper.size + lower.size) < upper.size
+        at_hi, at_lo = value >= hi - margin, value <= lo + margin
+        rows = np.flatnonzero(at_hi | at_lo)
+        return rows, at_hi[rows].astype(int) - at_lo[rows].astype(int)
 
-    def _on_active_set(self, factors, r, G, Z, lo, hi, band, x, rows, at_upper):
+    def _on_active_set(self, factors, r, G, Z, lo, hi, band, x, rows, side):
         """The level's QP solved with the given bounds held as equalities, if that is its optimum.
 
         With ``C = U_p S_p V_p^T`` (rank ``p``), ``y = V a`` splits into the task directions
@@ -195,18 +197,21 @@ class QPController:
 
         That ``y`` is the QP's optimum exactly when the KKT conditions hold: every other row stays
         inside the bounds (``band``) and the multipliers of ``C^T (C y - r) + (G_W Z)^T lambda = 0``
-        push outwards (``lambda >= 0`` at an upper bound, ``<= 0`` at a lower one). Returns
-        ``None`` otherwise, or when the active rows are dependent (``E`` loses rank).
+        push outwards (``lambda >= 0`` at an upper bound, ``side = +1``; ``<= 0`` at a lower one,
+        ``side = -1``; free on an equality, ``side = 0``). Returns ``None`` otherwise, or when the
+        held rows are dependent in ``Z`` (``G_W Z`` loses rank: the multipliers are not unique).
         """
         U, S, Vt, p = factors
         k, free = rows.size, Z.shape[1]
         if k == 0 or k > free or p == 0:
             return None
         G_W = G[rows]
-        c = np.where(at_upper, hi[rows], lo[rows]) - G_W @ x
+        c = np.where(side < 0, lo[rows], hi[rows]) - G_W @ x
         if not np.isfinite(c).all():   # a side without a bound
             return None
         D = (G_W @ Z) @ Vt.T
+        if numerical_rank(lapack.dgesdd(D, compute_uv=0)[1], self.eps) < k:
+            return None
         D_p, D_n, S_p = D[:, :p], D[:, p:], S[:p]
         beta = U[:, :p].T @ r
         if D_n.shape[1]:
@@ -232,7 +237,7 @@ class QPController:
         if self._violates(G, band, x + Z @ y):
             return None
         tol = 1e-9 * (1 + np.abs(S_p).max(initial=0.0) * (1 + np.abs(r).max()))
-        if (multipliers[at_upper] < -tol).any() or (multipliers[~at_upper] > tol).any():
+        if (multipliers[side > 0] < -tol).any() or (multipliers[side < 0] > tol).any():
             return None
         return y
 

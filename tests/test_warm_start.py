@@ -94,39 +94,66 @@ def test_a_stale_active_set_is_rejected(bench, bounded_states):
     assert cmd.timings["qp_solves"] >= 1       # somewhere the guess failed its check
 
 
-@pytest.mark.parametrize("rows, at_upper, expected", [
-    ([0], [True], [0.5, 1.0]),                 # the true active set: y = (0.5, 1), lambda_0 = 0.5 > 0
-    ([0, 1], [True, False], None),             # y1 held at its lower bound 0.8: feasible, but lambda_1 = 0.2 pulls inwards
-    ([1], [False], None),                      # y1 at 0.8 alone: y0 = 1 breaks its upper bound 0.5
-    ([0], [False], None),                      # wrong side: y0 at -inf is no bound at all
+@pytest.mark.parametrize("rows, side, expected", [
+    ([0], [1], [0.5, 1.0]),                    # the true active set: y = (0.5, 1), lambda_0 = 0.5 > 0
+    ([0, 1], [1, -1], None),                   # y1 held at its lower bound 0.8: feasible, but lambda_1 = 0.2 pulls inwards
+    ([1], [-1], None),                         # y1 at 0.8 alone: y0 = 1 breaks its upper bound 0.5
+    ([0], [-1], None),                         # wrong side: y0 at -inf is no bound at all
 ])
-def test_active_set_check_on_a_closed_form_problem(bench, rows, at_upper, expected):
+def test_active_set_check_on_a_closed_form_problem(bench, rows, side, expected):
     """``min |y - (1, 1)|^2`` s.t. ``y0 <= 0.5``, ``0.8 <= y1 <= 3``: the optimum is ``(0.5, 1)`` with only
     ``y0``'s upper bound active; a guess is accepted exactly when it is that set."""
     ctrl = QPController(bench.robot, bench.stack, bench.constraints)
     C, r, G, Z, x = np.eye(2), np.ones(2), np.eye(2), np.eye(2), np.zeros(2)
     lo, hi = np.array([-np.inf, 0.8]), np.array([0.5, 3.0])
     factors = (*svd(C), 2)
-    y = ctrl._on_active_set(factors, r, G, Z, lo, hi, ctrl._band(lo, hi), x, np.array(rows), np.array(at_upper))
+    y = ctrl._on_active_set(factors, r, G, Z, lo, hi, ctrl._band(lo, hi), x, np.array(rows), np.array(side))
     if expected is None:
         assert y is None
     else:
         np.testing.assert_allclose(y, expected, atol=1e-14)
 
 
-@pytest.mark.parametrize("rows, at_upper, expected", [
-    ([0], [True], None),                       # y = (0.5, 0): y1 then breaks its lower bound
-    ([0, 1], [True, False], [0.5, 0.8]),       # y1's bound is absorbed by the task's null space (lambda_1 = 0)
-    ([1], [False], None),                      # y1 at 0.8 leaves y0 = 1 past 0.5
+@pytest.mark.parametrize("rows, side, expected", [
+    ([0], [1], None),                          # y = (0.5, 0): y1 then breaks its lower bound
+    ([0, 1], [1, -1], [0.5, 0.8]),             # y1's bound is absorbed by the task's null space (lambda_1 = 0)
+    ([1], [-1], None),                         # y1 at 0.8 leaves y0 = 1 past 0.5
 ])
-def test_active_set_check_with_a_null_space(bench, rows, at_upper, expected):
+def test_active_set_check_with_a_null_space(bench, rows, side, expected):
     """``min (y0 - 1)^2`` (rank 1 in two unknowns) s.t. ``y0 <= 0.5``, ``0.8 <= y1 <= 3``: the optimum is
     ``y0 = 0.5`` with any ``y1`` in the bounds; the check accepts the point with both rows held."""
     ctrl = QPController(bench.robot, bench.stack, bench.constraints)
     C, r, G, Z, x = np.array([[1.0, 0.0]]), np.ones(1), np.eye(2), np.eye(2), np.zeros(2)
     lo, hi = np.array([-np.inf, 0.8]), np.array([0.5, 3.0])
-    y = ctrl._on_active_set((*svd(C), 1), r, G, Z, lo, hi, ctrl._band(lo, hi), x, np.array(rows), np.array(at_upper))
+    y = ctrl._on_active_set((*svd(C), 1), r, G, Z, lo, hi, ctrl._band(lo, hi), x, np.array(rows), np.array(side))
     if expected is None:
         assert y is None
     else:
         np.testing.assert_allclose(y, expected, atol=1e-14)
+
+
+
+@pytest.mark.parametrize("rows, side, expected", [
+    ([0], [0], [1.0, -0.5 / np.sqrt(0.99)]),   # an equality (lo = hi) held once: its multiplier is free (here 0)
+    ([0, 0], [1, -1], None),                   # the same row at "both" bounds: dependent rows, rejected
+])
+def test_equality_rows_and_dependent_guesses(bench, rows, side, expected):
+    """``min (y0 - 1)^2`` s.t. ``0.1 y0 + sqrt(0.99) y1 = -0.4``: the optimum is ``y0 = 1``,
+    ``y1 = -0.5 / sqrt(0.99)``. Listing the row twice (upper and lower) made ``P^T D_p`` rounding
+    noise and gave ``y = (-4, 0)`` before the rank check on ``G_W Z``."""
+    ctrl = QPController(bench.robot, bench.stack, bench.constraints)
+    C, r, Z, x = np.array([[1.0, 0.0]]), np.ones(1), np.eye(2), np.zeros(2)
+    G, lo, hi = np.array([[0.1, np.sqrt(0.99)]]), np.array([-0.4]), np.array([-0.4])
+    y = ctrl._on_active_set((*svd(C), 1), r, G, Z, lo, hi, ctrl._band(lo, hi), x, np.array(rows), np.array(side))
+    if expected is None:
+        assert y is None
+    else:
+        np.testing.assert_allclose(y, expected, atol=1e-14)
+
+
+def test_active_rows_mark_equalities_once(bench):
+    """A row with ``lo = hi`` at its bound is one equality (side 0), not an upper and a lower row."""
+    G, x = np.eye(3), np.array([0.5, -1.0, 0.2])
+    lo, hi = np.array([0.5, -1.0, -1.0]), np.array([0.5, 2.0, 1.0])
+    rows, side = QPController._active_rows(3, G, lo, hi, x)
+    assert rows.tolist() == [0, 1] and side.tolist() == [0, -1]
