@@ -1,0 +1,10 @@
+// One expose_* function per concept of the core, each in its own expose-*.cpp.
+#pragma once
+
+#include <nanobind/nanobind.h>
+
+namespace qpwbc::bindings {
+
+void expose_floating_base(nanobind::module_& m);
+
+}  // namespace qpwbc::bindings

@@ -1,0 +1,8 @@
+// qpwbc._core: the compiled per-step numerics of qpwbc.
+#include "expose.hpp"
+
+NB_MODULE(_core, m) {
+  m.doc() = "qpwbc's compiled core: free-floating reduction, task terms, both controllers";
+  m.attr("native_build") = bool(QPWBC_NATIVE_BUILD);
+  qpwbc::bindings::expose_floating_base(m);
+}
