@@ -32,9 +32,11 @@ target_link_libraries(qpwbc_numerics PUBLIC Eigen3::Eigen)
 # Eigen is a system header: its own code is not ours to warn about
 get_target_property(EIGEN_INCLUDES Eigen3::Eigen INTERFACE_INCLUDE_DIRECTORIES)
 target_include_directories(qpwbc_numerics SYSTEM PUBLIC ${EIGEN_INCLUDES})
-# -Wno-maybe-uninitialized: g++ 12 flags its own AVX-512 intrinsics (the `__Y = __Y` idiom of
-# avx512fintrin.h, GCC bug 105593) once Eigen inlines them; no other warning is silenced
-set(QPWBC_WARNINGS -Wall -Wextra -Wpedantic -Werror=return-type -Wno-maybe-uninitialized)
+# g++ 12 misreads its own AVX-512 intrinsics once Eigen inlines them into our code: the
+# `__Y = __Y` idiom of avx512fintrin.h (-Wmaybe-uninitialized, GCC bug 105593) and the masked
+# partial-packet loads Eigen uses on 3- and 6-vectors (-Warray-bounds, GCC bug 106199). Those two
+# are silenced; every other warning stays on.
+set(QPWBC_WARNINGS -Wall -Wextra -Wpedantic -Werror=return-type -Wno-maybe-uninitialized -Wno-array-bounds)
 target_compile_options(qpwbc_numerics PRIVATE ${QPWBC_WARNINGS})
 target_compile_options(qpwbc_numerics PUBLIC -O3)
 target_compile_definitions(qpwbc_numerics PUBLIC EIGEN_NO_DEBUG)

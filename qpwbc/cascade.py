@@ -26,12 +26,33 @@ import numpy as np
 from scipy.linalg import lapack
 
 from .backends import make_backend
-from .dynamics import cholesky_upper
 from .command import Command, LevelReport
 from .errors import QpwbcError
 from .stack import Stack
 
 REGULARISERS = ("inertia", "euclidean")
+
+
+def cholesky_upper(matrix: np.ndarray) -> np.ndarray:
+    """Upper Cholesky factor ``U`` (``matrix = U^T U``) from the upper triangle of ``matrix``."""
+    U, info = lapack.dpotrf(matrix, lower=0)
+    if info:
+        raise np.linalg.LinAlgError(f"matrix not positive definite (LAPACK dpotrf info {info})")
+    return U
+
+
+class LevelRows:
+    """One level's least-squares rows ``A qdd_r ~ b`` at one state, from the core's level."""
+
+    def __init__(self, core_level, state, n: int):
+        core_level.assemble(state.sample)
+        self.core, self.A, self.b = core_level, core_level.matrix, core_level.target
+        self.identity = core_level.identity(n)
+        self.rows = self.b.size
+
+    def residual(self, qdd: np.ndarray) -> float:
+        """``|| J qdd + drift - acc ||`` over the level's rows, unweighted."""
+        return self.core.residual(qdd)
 
 
 def svd(M: np.ndarray):
@@ -77,6 +98,7 @@ class QPController:
         self.fallback = None if solver == "daqp" else make_backend("daqp")
         self.eps, self.regulariser, self.always_qp, self.tol = eps, regulariser, always_qp, tol
         self.warm_start = warm_start
+        self._levels = stack.bind(robot)
         self._relaxable = (None, None)   # (rows per constraint, relaxable per row) of the last step
         #: per bounded level (and "final"), the last step's solution ``(G, lo, hi, x)``: its active rows are the guess
         self._active: dict = {}
@@ -102,7 +124,8 @@ class QPController:
         """Torques for ``state``; ``cmd.levels`` reports rank, residual, QP use and limits per level."""
         start = time.perf_counter_ns()
         timings = dict(state.timings)
-        levels = [level.terms(state) for level in self.stack.levels]
+        self.stack.prepare(state)
+        levels = [LevelRows(level, state, self.robot.n) for level in self._levels]
         tick = time.perf_counter_ns()
         timings["tasks"] = (tick - start) / 1e3
         G, lo, hi, relaxable = self.inequalities(state)
@@ -124,8 +147,8 @@ class QPController:
         timings["output"] = (time.perf_counter_ns() - tick) / 1e3
         timings["total"] = (time.perf_counter_ns() - start) / 1e3 + state.timings["dynamics"]
         return Command(tau, qdd,
-                       lambda: [LevelReport(level.name, t.target.size, rank, s_min, cond, t.residual(qdd),
-                                            rank == t.target.size, limited, qp)
+                       lambda: [LevelReport(level.name, t.rows, rank, s_min, cond, t.residual(qdd),
+                                            rank == t.rows, limited, qp)
                                 for level, t, (rank, s_min, cond, limited, qp) in zip(self.stack.levels, levels, info)],
                        timings, lambda: [c.report(state, tau, qdd) for c in self.constraints])
 
@@ -245,7 +268,6 @@ class QPController:
         """``(qdd_r, [(rank, s_min, cond, limited, qp) per level])``, or ``None`` if the inequalities are infeasible."""
         n = self.robot.n
         x, Z = np.zeros(n), np.eye(n)
-        free_acc = state.free_acceleration                 # A*^-1 h*: -qdd_r at Gamma = 0
         info, first_qp = [], True
         band = self._band(lo, hi) if G.shape[0] else None
         for k, terms in enumerate(levels):
@@ -254,12 +276,12 @@ class QPController:
                 info.append((0, 0.0, np.inf, False, False))
                 add_time(timings, f"level[{k}]", tick)
                 continue
-            # W^1/2 (J* A*^-1 Gamma - (a - d)) = W^1/2 J* x - r0 with r0 = W^1/2 (a - d) - W^1/2 J* A*^-1 h*
-            if terms.identity:   # J* = I: CZ = Z has orthonormal columns, its SVD is (Z, 1, I)
-                CZ, r = Z, terms.target - (free_acc + x)
+            # the level's residual A (x + Z y) - b = CZ y - r
+            if terms.identity:   # A = I: CZ = Z has orthonormal columns, its SVD is (Z, 1, I)
+                CZ, r = Z, terms.b - x
                 U, S, Vt = Z, np.ones(Z.shape[1]), np.eye(Z.shape[1])
             else:
-                CZ, r = terms.J_star @ Z, terms.target - terms.J_star @ (free_acc + x)
+                CZ, r = terms.A @ Z, terms.b - terms.A @ x
                 U, S, Vt = svd(CZ)
             rank = numerical_rank(S, self.eps)
             y = Vt[:rank].T @ ((U[:, :rank].T @ r) / S[:rank])
@@ -335,7 +357,7 @@ class QPController:
         C_hi = np.concatenate([inf, hi, np.full(k, np.inf)])
         solution = self._solve_qp(H, np.zeros(n + k), C, C_lo, C_hi, "least_violation", timings)
         if solution is None:  # cannot happen with a torque box around zero; keep Gamma = 0 inside it
-            solution = np.concatenate([-state.free_acceleration, np.zeros(k)])
+            solution = np.concatenate([state.zero_torque_acceleration, np.zeros(k)])
         x = solution[:n]
         value = G @ x
         margin = 1e-9 * (1 + np.abs(value))

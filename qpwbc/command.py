@@ -1,6 +1,7 @@
 """What a controller returns each step: torques, accelerations and the per-level report."""
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -45,6 +46,21 @@ class ConstraintReport:
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
+
+
+def level_reports(core_reports) -> list[LevelReport]:
+    """:class:`LevelReport` of each of the core's level reports. Where the core proved every
+    eigenvalue kept without decomposing (``smallest`` is NaN), the extreme eigenvalues of the
+    matrix it inverted (``spectrum``) are computed here, on first read."""
+    reports = []
+    for r in core_reports:
+        smallest, condition = r.smallest, r.condition
+        if math.isnan(smallest):
+            s = np.linalg.eigvalsh(r.spectrum)
+            smallest, condition = float(s[0]), float(s[-1] / s[0])
+        reports.append(LevelReport(r.name, r.rows, r.rank, smallest, condition, r.residual, r.rank == r.rows,
+                                   r.limited, r.bounded))
+    return reports
 
 
 class Command:

@@ -122,7 +122,7 @@ class AccelerationBounds(Constraint):
         return state.solve_star(np.eye(self.robot.n))
 
     def bounds_per_joint(self, state):
-        offset = state.free_acceleration
+        offset = -state.zero_torque_acceleration      # A*^-1 h*
         lo, hi = self.acceleration_limits(state)
         return lo + offset, hi + offset
 

@@ -1,22 +1,28 @@
-"""Per-step free-floating dynamics, computed once per control step (THEORY.md sections 1-2)."""
+"""Per-step free-floating dynamics, computed once per control step (docs/theory.md, sections 1-2).
+
+pinocchio computes every rigid-body quantity; the compiled core (``qpwbc._core.RobotSample``)
+holds them with the free-floating reduction for the controllers, which read them without a copy.
+"""
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
 import pinocchio as pin
-from scipy.linalg import lapack
+
+from . import _core
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
-def cholesky_upper(matrix: np.ndarray) -> np.ndarray:
-    """Upper Cholesky factor ``U`` (``matrix = U^T U``) from the upper triangle of ``matrix``."""
-    U, info = lapack.dpotrf(matrix, lower=0)
-    if info:
-        raise np.linalg.LinAlgError(f"matrix not positive definite (LAPACK dpotrf info {info})")
-    return U
+@dataclass
+class Workspace:
+    """What a live :class:`State` holds for its lifetime: a pinocchio ``Data`` and the core's sample."""
+
+    data: pin.Data
+    sample: _core.RobotSample
 
 
 class State:
@@ -29,13 +35,12 @@ class State:
     - ``A* = A_rr - A_br^T A_bb^-1 A_br`` (Schur complement), ``h* = h_r - A_br^T A_bb^-1 h_b``
     - ``A* qdd_r + h* = Gamma`` and ``qdd_b = -A_bb^-1 (A_br qdd_r + h_b)``
 
-    ``A_bb`` and ``A*`` are Cholesky-factored once (LAPACK, straight from the upper triangle
-    pinocchio's CRBA fills); ``A*^-1`` is formed from that factor only when first read (the
-    analytic controller reads it, the cascade never does); no inverse of ``A`` is formed.
+    The core factors ``A_bb`` and ``A*`` once (Cholesky); no inverse of ``A`` is formed.
     Kinematics are kept in a pinocchio ``Data`` the state holds for its lifetime (borrowed from
     the robot's pool), with zero joint acceleration, so frame accelerations read from it are the
-    drifts ``Jdot v``. ``timings`` has the stages ``input``, ``crba``, ``nle``, ``kinematics``,
-    ``factorisation`` and their sum ``dynamics`` [us].
+    drifts ``Jdot v``. The frames the controllers use are copied into the core's sample on first
+    use (:meth:`sample_frames`). ``timings`` has the stages ``input``, ``crba``, ``nle``,
+    ``kinematics``, ``factorisation`` and their sum ``dynamics`` [us].
     """
 
     def __init__(self, robot, q, v, t: float = 0.0):
@@ -44,14 +49,16 @@ class State:
         self.q, self.v = q, v = robot.check_configuration(q, v)
         self.t = float(t)
         model = robot.model
-        self.data = data = robot.acquire_data()
+        self._workspace = robot.acquire_workspace()
+        self.data = data = self._workspace.data
+        self.sample = self._workspace.sample
         self.n = robot.n
         self.timings = timings = {}
         #: per-step values other modules compute once from this state (constraint bounds)
         self.cache = {}
 
         tick = time.perf_counter_ns()
-        timings["input"] = (tick - start) / 1e3       # the checks of q and v, a Data from the pool
+        timings["input"] = (tick - start) / 1e3       # the checks of q and v, a workspace from the pool
         self._M = M = pin.crba(model, data, q)        # upper triangle filled
         now = time.perf_counter_ns()
         timings["crba"], tick = (now - tick) / 1e3, now
@@ -64,35 +71,70 @@ class State:
         pin.updateFramePlacements(model, data)
         now = time.perf_counter_ns()
         timings["kinematics"], tick = (now - tick) / 1e3, now
-
-        self.A_br = A_br = M[:6, 6:]
-        X = lapack.dpotrs(cholesky_upper(M[:6, :6]), np.column_stack([A_br, h[:6]]), lower=0)[0]
-        self.Abb_inv_Abr, self.Abb_inv_hb = X[:, :-1], X[:, -1]          # A_bb^-1 A_br, A_bb^-1 h_b
-        A_star = M[6:, 6:] - A_br.T @ self.Abb_inv_Abr                   # upper triangle valid
-        self.A_star = np.where(robot.lower_triangle[6:, 6:], A_star.T, A_star)
-        self._U_star = cholesky_upper(self.A_star)                      # A* = U^T U
-        self.h_star = h[6:] - A_br.T @ self.Abb_inv_hb
-        #: A*^-1 h*: minus the joint accelerations at zero torque [rad/s^2]
-        self.free_acceleration = self.solve_star(self.h_star)
+        if not self.sample.update(q, v, M, h):
+            raise np.linalg.LinAlgError("the inertia A_bb or A* is not positive definite")
         now = time.perf_counter_ns()
         timings["factorisation"] = (now - tick) / 1e3
         timings["dynamics"] = (now - start) / 1e3
 
     def __del__(self):
-        data = getattr(self, "data", None)
-        if data is not None:
-            self.robot.release_data(data)
+        workspace = getattr(self, "_workspace", None)
+        if workspace is not None:
+            self.robot.release_workspace(workspace)
 
+    # --- what the core holds -------------------------------------------------------------------
+    def sample_frames(self, frame_ids) -> None:
+        """Copy the LOCAL_WORLD_ALIGNED Jacobian, drift, twist and placement of each frame into the
+        core's sample (each frame once per state)."""
+        model, data, sample = self.robot.model, self.data, self.sample
+        for frame_id in frame_ids:
+            if not sample.has_frame(frame_id):
+                placement = data.oMf[frame_id]
+                sample.set_frame(frame_id, pin.getFrameJacobian(model, data, frame_id, LWA),
+                                 pin.getFrameClassicalAcceleration(model, data, frame_id, LWA).vector,
+                                 pin.getFrameVelocity(model, data, frame_id, LWA).vector,
+                                 placement.rotation, placement.translation)
+
+    def sample_com(self) -> None:
+        """Copy the CoM Jacobian, drift and position into the core's sample (once per state)."""
+        if not self.sample.has_com:
+            self.sample.set_com(self.com_jacobian(), self.com_drift, self.com)
+
+    # --- the reduction, as arrays --------------------------------------------------------------
     @cached_property
     def A(self) -> np.ndarray:
         """The joint-space inertia ``A`` ((6+n) x (6+n), symmetric)."""
-        return np.where(self.robot.lower_triangle, self._M.T, self._M)
+        return np.triu(self._M) + np.triu(self._M, 1).T
+
+    @cached_property
+    def A_star(self) -> np.ndarray:
+        """``A*`` (n x n, symmetric), the generalized inertia."""
+        return self.sample.dynamics.joint_inertia
+
+    @cached_property
+    def h_star(self) -> np.ndarray:
+        """``h* = h_r - A_br^T A_bb^-1 h_b`` (n)."""
+        return self.sample.dynamics.joint_bias
+
+    @cached_property
+    def zero_torque_acceleration(self) -> np.ndarray:
+        """``qdd_r`` at zero torque, ``-A*^-1 h*`` [rad/s^2]."""
+        return self.sample.dynamics.zero_torque_acceleration
+
+    @cached_property
+    def Abb_inv_Abr(self) -> np.ndarray:
+        """``A_bb^-1 A_br`` (6 x n)."""
+        return self.sample.dynamics.base_coupling
+
+    @cached_property
+    def Abb_inv_hb(self) -> np.ndarray:
+        """``A_bb^-1 h_b`` (6)."""
+        return self.sample.dynamics.base_bias
 
     @cached_property
     def A_star_inv(self) -> np.ndarray:
         """``A*^-1`` (n x n), from the Cholesky factor of ``A*``."""
-        inverse = lapack.dpotri(self._U_star, lower=0)[0]              # upper triangle
-        return np.where(self.robot.lower_triangle[6:, 6:], inverse.T, inverse)
+        return self.solve_star(np.eye(self.n))
 
     @cached_property
     def base_momentum(self) -> np.ndarray:
@@ -128,10 +170,9 @@ class State:
         """``Sbar = [-A_bb^-1 A_br ; I_n]``, the dynamically consistent inverse of ``S``."""
         return np.vstack([-self.Abb_inv_Abr, np.eye(self.n)])
 
-    # --- reduction ---------------------------------------------------------------------------
     def solve_star(self, x: np.ndarray) -> np.ndarray:
-        """``A*^-1 x`` (x: n or n x k), by two triangular solves with the Cholesky factor."""
-        return lapack.dpotrs(self._U_star, x, lower=0)[0]
+        """``A*^-1 x`` (x: n or n x k), from the core's Cholesky factor of ``A*``."""
+        return self.sample.dynamics.solve_joint_inertia(np.asarray(x, dtype=float))
 
     def reduce(self, J: np.ndarray, drift: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Task Jacobian and drift in terms of ``Gamma``: ``xdd = J* A*^-1 Gamma + d``.
@@ -141,12 +182,12 @@ class State:
         """
         J_b = J[:, :6]
         J_star = J[:, 6:] - J_b @ self.Abb_inv_Abr
-        d = drift - J_b @ self.Abb_inv_hb - J_star @ self.free_acceleration
+        d = drift - J_b @ self.Abb_inv_hb + J_star @ self.zero_torque_acceleration
         return J_star, d
 
     def joint_acceleration(self, tau: np.ndarray) -> np.ndarray:
         """Full ``qdd`` (6+n) produced by joint torques ``Gamma``: ``qdd_r = A*^-1 (Gamma - h*)``."""
-        return self.full_acceleration(self.solve_star(tau) - self.free_acceleration)
+        return self.full_acceleration(self.solve_star(tau) + self.zero_torque_acceleration)
 
     def full_acceleration(self, qdd_r: np.ndarray) -> np.ndarray:
         """``(qdd_b, qdd_r)`` with the base acceleration ``qdd_b = -A_bb^-1 (A_br qdd_r + h_b)`` (zero base wrench)."""

@@ -62,7 +62,7 @@ class Robot:
         self.model.gravity.linear = STANDARD_GRAVITY if gravity else np.zeros(3)
         self.gravity = gravity
         self.data = model.createData()   # scratch for callers (the simulator); states use the pool
-        self._data_pool: list = []
+        self._workspaces: list = []
         self.nq, self.nv, self.n = model.nq, model.nv, model.nv - 6
         self.lower_triangle = np.tril(np.ones((self.nv, self.nv), dtype=bool), -1)
         self.zero_velocity = np.zeros(self.nv)
@@ -129,13 +129,19 @@ class Robot:
             raise QpwbcError(f"unknown joint '{name}'{suggest(name, self.joint_names)}", field)
         return self.joint_names.index(name)
 
-    def acquire_data(self) -> pin.Data:
-        """A pinocchio ``Data`` no live :class:`State` uses (creating one costs ~0.2 ms on Talos)."""
-        return self._data_pool.pop() if self._data_pool else self.model.createData()
+    def acquire_workspace(self):
+        """A pinocchio ``Data`` and a core sample no live :class:`State` uses (creating a ``Data``
+        costs ~0.2 ms on Talos): a :class:`~qpwbc.dynamics.Workspace`."""
+        if self._workspaces:
+            return self._workspaces.pop()
+        from . import _core
+        from .dynamics import Workspace
 
-    def release_data(self, data: pin.Data) -> None:
-        """Give back a ``Data`` from :meth:`acquire_data` (a state does it when it is freed)."""
-        self._data_pool.append(data)
+        return Workspace(self.model.createData(), _core.RobotSample(self.nq, self.nv, self.model.nframes))
+
+    def release_workspace(self, workspace) -> None:
+        """Give back a workspace from :meth:`acquire_workspace` (a state does it when it is freed)."""
+        self._workspaces.append(workspace)
 
     # --- configurations --------------------------------------------------------------------
     def neutral(self) -> np.ndarray:

@@ -1,56 +1,33 @@
 """A prioritized stack: strict levels, each one or more tasks whose rows are stacked."""
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
-
-import numpy as np
-
+from . import _core
 from .errors import QpwbcError
-from .tasks import Task, TaskTerms
-
-
-@dataclass
-class LevelTerms:
-    """One level's rows at one state, weighted and reduced to joint torques.
-
-    With ``W = diag(weights)`` the level asks ``W^1/2 (J* A*^-1 Gamma + d) = W^1/2 acc``;
-    ``J_star`` and ``target = acc - d`` are already multiplied by ``W^1/2``.
-    """
-
-    tasks: list[TaskTerms]
-    J_star: np.ndarray
-    target: np.ndarray
-    sqrt_w: np.ndarray | None   # None: every weight is 1
-    identity: bool = False      # J_star is I_n (a posture over every joint): products with it can be skipped
-
-    def residual(self, qdd: np.ndarray) -> float:
-        """``|| J qdd + drift - acc ||`` over the level's rows, unweighted."""
-        return math.sqrt(sum(float(e @ e) for e in (t.J @ qdd + t.drift - t.acc for t in self.tasks)))
+from .tasks import Task
 
 
 class Level:
-    """Tasks sharing one priority; a task's ``weight`` scales its rows' squared residual."""
+    """Tasks sharing one priority; a task's ``weight`` scales its rows' squared residual.
+
+    At each state the core stacks the rows into ``A qdd_r ~ b`` with ``A = W^1/2 J*`` and
+    ``b = W^1/2 (acc - c_r)``, ``c_r = c - J_b A_bb^-1 h_b`` (``qpwbc._core.TaskLevel``).
+    """
 
     def __init__(self, tasks: list[Task], name: str | None = None):
         if not tasks:
             raise QpwbcError("a level needs at least one task", "levels")
         self.tasks = list(tasks)
         self.name = name or "+".join(t.name for t in self.tasks)
+        self._core, self._robot = None, None
 
-    def terms(self, state) -> LevelTerms:
-        """Task rows at ``state``, reduced: ``J* = J Sbar``, ``d = c - J_b A_bb^-1 h_b - J* A*^-1 h*``."""
-        terms = [task.compute(state) for task in self.tasks]
-        if len(terms) == 1 and terms[0].weight == 1.0:  # the common case: nothing to stack or weight
-            task = self.tasks[0]
-            J_star, d = task.reduce(state, terms[0])
-            return LevelTerms(terms, J_star, terms[0].acc - d, None, task.identity)
-        J = np.vstack([t.J for t in terms])
-        drift = np.concatenate([t.drift for t in terms])
-        acc = np.concatenate([t.acc for t in terms])
-        sqrt_w = np.concatenate([np.full(t.acc.size, np.sqrt(t.weight)) for t in terms])
-        J_star, d = state.reduce(J, drift)
-        return LevelTerms(terms, sqrt_w[:, None] * J_star, sqrt_w * (acc - d), sqrt_w)
+    def bind(self, robot) -> _core.TaskLevel:
+        """The core level over ``robot``'s tasks (built once per robot)."""
+        if self._robot is not robot:
+            for task in self.tasks:
+                if task._robot is not robot:
+                    task.bind(robot)
+            self._core, self._robot = _core.TaskLevel(self.name, [task.core for task in self.tasks]), robot
+        return self._core
 
     def __repr__(self) -> str:
         return f"Level({self.name!r})"
@@ -73,6 +50,15 @@ class Stack:
     def tasks(self) -> list[Task]:
         """Every task, highest level first."""
         return [task for level in self.levels for task in level.tasks]
+
+    def bind(self, robot) -> list[_core.TaskLevel]:
+        """The core levels over ``robot``, highest first."""
+        return [level.bind(robot) for level in self.levels]
+
+    def prepare(self, state) -> None:
+        """Every task ready for ``state``: frames sampled, time-varying targets sent (see :meth:`Task.prepare`)."""
+        for task in self.tasks:
+            task.prepare(state)
 
     def __len__(self) -> int:
         return len(self.levels)

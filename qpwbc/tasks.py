@@ -4,19 +4,19 @@ Every task's desired acceleration is ``acc = acc_ff + Kd (v_des - v) + Kp e`` [t
 with ``e`` the position-level error, ``Kp`` [1/s^2] and ``Kd`` [1/s] per task or per axis
 (``Kd`` defaults to critical damping, ``2 sqrt(Kp)``). Jacobians are full coordinates
 (m x (6+n)), LOCAL_WORLD_ALIGNED unless the task says otherwise.
+
+The rows are computed by the compiled core (``qpwbc._core``); these classes check the
+arguments, resolve names against a robot and hand the core its targets.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
+
 import numpy as np
 import pinocchio as pin
 
+from . import _core
 from .errors import QpwbcError, require_finite
-
-
-def skew(x: np.ndarray) -> np.ndarray:
-    """Cross-product matrix: ``skew(x) y = x x y``."""
-    return np.array([[0, -x[2], x[1]], [x[2], 0, -x[0]], [-x[1], x[0], 0]])
 
 
 def check_rotation(R, field: str) -> np.ndarray:
@@ -47,12 +47,11 @@ def at_time(value, t: float):
 class Task:
     """Base of all tasks: gains, axis mask, weight and the PD law.
 
-    Subclasses implement :meth:`kinematics`, returning the full rows (before the mask):
-    ``(J, drift, error, velocity)`` with ``velocity = J v``.
+    Subclasses build the core task in :meth:`_build` (names resolved against the robot) and hand
+    it a checked target in :meth:`_send_target`.
     """
 
     size = 0  # rows before masking
-    identity = False  # whether the reduced Jacobian J* is I_n (set by tasks that know it)
 
     def __init__(self, name: str, kp=10.0, kd=None, mask=None, weight: float = 1.0,
                  target_velocity=None, target_acceleration=None):
@@ -70,6 +69,9 @@ class Task:
         self.weight = float(weight)
         self.target_velocity = target_velocity
         self.target_acceleration = target_acceleration
+        self.core = None        # the core's task, built on first use with a robot
+        self._robot = None
+        self._rows = _core.TaskRows()
 
     def _per_axis(self, gain, field: str) -> np.ndarray:
         gain = require_finite(gain, f"{self.name}.{field}").ravel()
@@ -78,6 +80,7 @@ class Task:
             raise QpwbcError(f"expected a non-negative gain or {self.size} of them", f"{self.name}.{field}")
         return gain
 
+    # --- targets -----------------------------------------------------------------------------
     @property
     def target(self):
         """The target: a constant, or a function of time ``t`` [s]; a constant is checked once, when set."""
@@ -87,6 +90,8 @@ class Task:
     def target(self, value) -> None:
         self._target = value
         self._constant = None if value is None or callable(value) else self.check_target(value)
+        if self.core is not None and self._constant is not None:
+            self._send_target(self._constant)
 
     def target_at(self, t: float):
         """The checked target at time ``t`` [s]."""
@@ -96,37 +101,71 @@ class Task:
             raise QpwbcError("no target set", f"{self.name}.target")
         return self.check_target(self._target(t))
 
+    @property
+    def time_varying(self) -> bool:
+        """Whether the target or a feed-forward is a function of time (sent to the core every step)."""
+        return self._constant is None or callable(self.target_velocity) or callable(self.target_acceleration)
+
     def check_target(self, value):  # pragma: no cover - abstract
         """``value`` in the task's form, or a located error."""
         raise NotImplementedError
 
-    def kinematics(self, state):  # pragma: no cover - abstract
+    def _send_target(self, value) -> None:  # pragma: no cover - abstract
+        """Give the core task a checked target."""
         raise NotImplementedError
 
-    def _feedforward(self, value, t: float):
+    def _feedforward(self, value, t: float) -> np.ndarray:
         if value is None:
-            return 0.0
+            return np.zeros(self.size)
         value = require_finite(np.asarray(at_time(value, t), dtype=float).ravel(), f"{self.name}.target")
         if value.size not in (1, self.size):
             raise QpwbcError(f"expected {self.size} feedforward values, got {value.size}", f"{self.name}.target")
         return np.full(self.size, value[0]) if value.size == 1 else value
 
+    # --- the core task ---------------------------------------------------------------------------
+    def _settings(self) -> _core.TaskSettings:
+        settings = _core.TaskSettings()
+        settings.name, settings.kp, settings.kd = self.name, self.kp, self.kd
+        settings.axes, settings.weight = [int(i) for i in np.flatnonzero(self.mask)], self.weight
+        return settings
+
+    def bind(self, robot) -> None:
+        """Resolve names against ``robot`` and build the core task (done on first use)."""
+        self.core = self._build(robot)
+        self._robot = robot
+        if self._constant is not None:
+            self._send_target(self._constant)
+        self._send_feedforward(0.0)
+
+    def _build(self, robot):  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _send_feedforward(self, t: float) -> None:
+        if self.target_velocity is None and self.target_acceleration is None:
+            self.core.clear_feedforward()
+        else:
+            self.core.set_feedforward(self._feedforward(self.target_velocity, t),
+                                      self._feedforward(self.target_acceleration, t))
+
+    def prepare(self, state) -> None:
+        """Bind to ``state.robot`` if needed, sample the frames the task reads and, for a
+        time-varying task, send the core its target at ``state.t``."""
+        if self._robot is not state.robot:
+            self.bind(state.robot)
+        self.sample(state)
+        if self.time_varying:
+            self._send_target(self.target_at(state.t))
+            self._send_feedforward(state.t)
+
+    def sample(self, state) -> None:
+        """Copy the frame quantities this task reads into ``state``'s core sample."""
+
     def compute(self, state) -> TaskTerms:
         """Rows ``J qdd + drift = acc_ff + Kd (v_des - J v) + Kp e`` at ``state``, masked."""
-        J, drift, error, velocity = self.kinematics(state)
-        if self.target_velocity is None and self.target_acceleration is None:
-            acc = self.kp * error - self.kd * velocity
-        else:
-            v_des = self._feedforward(self.target_velocity, state.t)
-            acc = self._feedforward(self.target_acceleration, state.t) + self.kd * (v_des - velocity) + self.kp * error
-        if self.mask_all:
-            return TaskTerms(self.name, J, drift, acc, error, self.weight)
-        m = self.mask
-        return TaskTerms(self.name, J[m], drift[m], acc[m], error[m], self.weight)
-
-    def reduce(self, state, terms: TaskTerms) -> tuple[np.ndarray, np.ndarray]:
-        """``(J*, d)`` of :meth:`State.reduce` for this task's rows (subclasses may know them in closed form)."""
-        return state.reduce(terms.J, terms.drift)
+        self.prepare(state)
+        rows = self._rows
+        self.core.compute(state.sample, rows)
+        return TaskTerms(self.name, rows.jacobian, rows.drift, rows.acc, rows.error, self.weight)
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.name!r})"
@@ -145,20 +184,23 @@ class FrameTask(Task):
     """
 
     size = 6
-    rows = slice(0, 6)
-    linear = angular = True   # which halves of the error the rows use
+    first_row = 0   # rows of (linear, angular) the task keeps
 
     def __init__(self, frame: str, target, kp=10.0, kd=None, mask=None, weight: float = 1.0,
                  reference: str | None = None, name: str | None = None, **feedforward):
         self.frame, self.reference = frame, reference
         super().__init__(name or frame, kp, kd, mask, weight, **feedforward)
         self.target = target
-        self._ids = None
+        self._frame_ids = ()
 
-    def bind(self, robot) -> None:
-        """Resolve frame names against ``robot`` (done on first use)."""
-        self._ids = (robot.frame_id(self.frame, f"{self.name}.frame"),
-                     None if self.reference is None else robot.frame_id(self.reference, f"{self.name}.reference"))
+    def _build(self, robot):
+        frame_id = robot.frame_id(self.frame, f"{self.name}.frame")
+        ref_id = -1 if self.reference is None else robot.frame_id(self.reference, f"{self.name}.reference")
+        self._frame_ids = (frame_id,) if ref_id < 0 else (frame_id, ref_id)
+        return _core.FrameTask(self._settings(), frame_id, ref_id, self.first_row, self.size)
+
+    def sample(self, state) -> None:
+        state.sample_frames(self._frame_ids)
 
     def check_target(self, target) -> pin.SE3:
         """A target value as an SE3, checked (subclasses accept a position or a rotation)."""
@@ -168,48 +210,22 @@ class FrameTask(Task):
         require_finite(target.translation, f"{self.name}.target")
         return target
 
+    def _send_target(self, value: pin.SE3) -> None:
+        self.core.set_target(value.rotation, value.translation)
+
     def current_pose(self, state) -> pin.SE3:
         """Pose of ``frame`` in the world, or in ``reference`` when one is given."""
-        if self._ids is None:
-            self.bind(state.robot)
-        frame_id, ref_id = self._ids
-        pose = state.frame_placement(frame_id)
-        return pose if ref_id is None else state.frame_placement(ref_id).actInv(pose)
-
-    def kinematics(self, state):
-        if self._ids is None:
-            self.bind(state.robot)
-        frame_id, ref_id = self._ids
-        J_f, c_f, v_f = state.frame_jacobian(frame_id), state.frame_drift(frame_id), state.frame_velocity(frame_id)
-        pose_f = state.frame_placement(frame_id)
-        if ref_id is None:
-            J, drift, velocity, pose = J_f, c_f, v_f, pose_f
-        else:
-            pose_r = state.frame_placement(ref_id)
-            J_r, c_r, v_r = state.frame_jacobian(ref_id), state.frame_drift(ref_id), state.frame_velocity(ref_id)
-            R_t, D, w_r = pose_r.rotation.T, pose_f.translation - pose_r.translation, v_r[3:]
-            dv, dw = v_f[:3] - v_r[:3], v_f[3:] - w_r
-            S_w, S_D = skew(w_r), skew(D)          # w_r x . and D x . (np.cross costs ~25 us a call)
-            u = dv - S_w @ D
-            J = np.vstack([R_t @ (J_f[:3] - J_r[:3] + S_D @ J_r[3:]), R_t @ (J_f[3:] - J_r[3:])])
-            drift = np.concatenate([R_t @ (c_f[:3] - c_r[:3] + S_D @ c_r[3:] - S_w @ (dv + u)),
-                                    R_t @ (c_f[3:] - c_r[3:] - S_w @ dw)])
-            velocity = np.concatenate([R_t @ u, R_t @ dw])
-            pose = pose_r.actInv(pose_f)
-        desired = self.target_at(state.t)
-        linear = desired.translation - pose.translation if self.linear else None
-        angular = pin.log3(desired.rotation @ pose.rotation.T) if self.angular else None
-        error = linear if angular is None else angular if linear is None else np.concatenate([linear, angular])
-        rows = self.rows
-        return J[rows], drift[rows], error, velocity[rows]
+        robot = state.robot
+        pose = state.frame_placement(robot.frame_id(self.frame, f"{self.name}.frame"))
+        if self.reference is None:
+            return pose
+        return state.frame_placement(robot.frame_id(self.reference, f"{self.name}.reference")).actInv(pose)
 
 
 class PositionTask(FrameTask):
     """Position of ``frame``'s origin (3 rows) [m]; ``target`` a 3-vector (world or ``reference``)."""
 
     size = 3
-    rows = slice(0, 3)
-    angular = False
 
     def check_target(self, target) -> pin.SE3:
         position = require_finite(np.asarray(target, dtype=float).ravel(), f"{self.name}.target")
@@ -222,8 +238,7 @@ class OrientationTask(FrameTask):
     """Orientation of ``frame`` (3 rows, angular) [rad]; ``target`` a 3x3 rotation matrix."""
 
     size = 3
-    rows = slice(3, 6)
-    linear = False
+    first_row = 3
 
     def check_target(self, target) -> pin.SE3:
         rotation = np.asarray(target, dtype=float)
@@ -249,9 +264,9 @@ class JointTask(Task):
                  name: str = "joints", **feedforward):
         self.joints, self.name = joints, name
         self.size = len(joints) if joints is not None else np.asarray(at_time(target, 0.0)).size
+        self.core = None
         self.target = target
         super().__init__(name, kp, kd, mask, weight, **feedforward)
-        self._columns = None
 
     def check_target(self, value) -> np.ndarray:
         """One finite position per joint."""
@@ -260,8 +275,10 @@ class JointTask(Task):
             raise QpwbcError(f"expected {self.size} target values, got {target.size}", f"{self.name}.target")
         return target
 
-    def bind(self, robot) -> None:
-        """Resolve joint names against ``robot``; ``J = [0 E]`` is the same at every state."""
+    def _send_target(self, value: np.ndarray) -> None:
+        self.core.set_target(value)
+
+    def _build(self, robot):
         names = robot.joint_names if self.joints is None else self.joints
         if len(names) != self.size:
             raise QpwbcError(f"expected {len(names)} target values, got {self.size}", f"{self.name}.target")
@@ -269,22 +286,17 @@ class JointTask(Task):
         q_index = [robot.joint_q_index[i] for i in indices]
         if min(q_index) < 0:
             raise QpwbcError("joint tasks need one-coordinate joints", f"{self.name}.joints")
-        self._columns, self._q_index = np.array(indices) + 6, np.array(q_index)
-        self._J = np.zeros((self.size, robot.nv))
-        self._J[np.arange(self.size), self._columns] = 1.0
-        self._drift = np.zeros(self.size)
-        self.identity = self.mask_all and np.array_equal(self._columns, np.arange(6, robot.nv))
+        return _core.JointTask(self._settings(), [6 + i for i in indices], q_index)
 
-    def kinematics(self, state):
-        if self._columns is None:
-            self.bind(state.robot)
-        target = self.target_at(state.t)
-        return self._J, self._drift, target - state.q[self._q_index], state.v[self._columns]
+    @property
+    def identity(self) -> bool:
+        """Whether ``J* = I_n`` (every actuated joint, in order, unmasked): the controllers then skip
+        products with it. Setting it ``False`` forces their general path."""
+        return self.core is not None and self.core.identity(self._robot.n)
 
-    def reduce(self, state, terms: TaskTerms) -> tuple[np.ndarray, np.ndarray]:
-        """``J_b = 0`` and ``drift = 0``: ``J* = J_r`` and ``d = -J_r A*^-1 h*``."""
-        J_r = terms.J[:, 6:]
-        return J_r, -(J_r @ state.free_acceleration)
+    @identity.setter
+    def identity(self, enabled: bool) -> None:
+        self.core.set_identity_shortcut(bool(enabled))
 
 
 class PostureTask(JointTask):
@@ -315,7 +327,11 @@ class ComTask(Task):
             raise QpwbcError(f"expected a 3-vector position, got {target.size} values", f"{self.name}.target")
         return target
 
-    def kinematics(self, state):
-        J = state.com_jacobian()
-        return J, state.com_drift, self.target_at(state.t) - state.com, J @ state.v
+    def _send_target(self, value: np.ndarray) -> None:
+        self.core.set_target(value)
 
+    def _build(self, robot):
+        return _core.ComTask(self._settings())
+
+    def sample(self, state) -> None:
+        state.sample_com()

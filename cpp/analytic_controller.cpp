@@ -1,0 +1,136 @@
+#include "analytic_controller.hpp"
+
+#include <algorithm>
+
+#include "stopwatch.hpp"
+#include <limits>
+#include <utility>
+
+namespace qpwbc {
+
+AnalyticController::AnalyticController(int n, std::vector<std::shared_ptr<TaskLevel>> levels,
+                                       AnalyticSettings settings)
+    : n_(n), levels_(std::move(levels)), settings_(settings) {
+  command_.torque.resize(n);
+  command_.acceleration.resize(n + 6);
+  command_.levels.resize(levels_.size());
+  command_.times.levels.resize(levels_.size());
+  for (std::size_t k = 0; k < levels_.size(); ++k) {
+    command_.levels[k].name = levels_[k]->name();
+    command_.levels[k].rows = levels_[k]->rows();
+  }
+  nullspace_.resize(n, n);
+  controlled_.resize(n, n);
+  joint_acceleration_.resize(n);
+}
+
+void AnalyticController::invert(bool restricted, LevelReport& report) {
+  const MatrixXd& S = report.spectrum;
+  const int size = int(S.rows());
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  spectrum_llt_.compute(S);
+  if (size && spectrum_llt_.info() == Eigen::Success) {
+    inverse_factor_.setIdentity(size, size);
+    spectrum_llt_.matrixU().solveInPlace(inverse_factor_);  // R^-1, with S^-1 = R^-1 R^-T
+    const double lower = 1.0 / inverse_factor_.squaredNorm(), upper = S.trace();
+    if (lower > std::max(settings_.eps * upper, settings_.floor)) {  // every eigenvalue is kept
+      report.rank = size;
+      report.smallest = report.condition = nan;
+      if (restricted) {
+        kept_.noalias() = basis_ * inverse_factor_;
+      } else {
+        kept_ = inverse_factor_;
+      }
+      return;
+    }
+  }
+  eigen_.compute(S);
+  const auto& s = eigen_.eigenvalues();  // ascending
+  const double s_max = size ? std::max(s(size - 1), 0.0) : 0.0;
+  const double threshold = std::max(settings_.eps * s_max, settings_.floor);
+  int first = size;
+  while (first > 0 && s(first - 1) > threshold) --first;
+  const int rank = size - first;
+  report.rank = rank;
+  report.smallest = rank ? s(first) : 0.0;
+  report.condition = rank ? s_max / s(first) : std::numeric_limits<double>::infinity();
+  const auto scale = s.tail(rank).cwiseSqrt().cwiseInverse().asDiagonal();
+  if (restricted) {
+    kept_.noalias() = basis_ * (eigen_.eigenvectors().rightCols(rank) * scale);
+  } else {
+    kept_.noalias() = eigen_.eigenvectors().rightCols(rank) * scale;
+  }
+}
+
+const Command& AnalyticController::solve(const RobotSample& sample) {
+  Stopwatch watch;
+  StageTimes& times = command_.times;
+  times.tasks = 0.0;
+  const FloatingBaseDynamics& dynamics = sample.dynamics();
+  const auto& llt = dynamics.joint_inertia_llt();
+  VectorXd& tau = command_.torque;
+  tau.setZero();
+  nullspace_.setIdentity();
+  joint_acceleration_ = dynamics.zero_torque_acceleration();  // qdd_r(Gamma_0 = 0)
+  int controlled = 0;
+  const int last = int(levels_.size()) - 1;
+  for (int k = 0; k <= last; ++k) {
+    TaskLevel& level = *levels_[k];
+    level.assemble(sample);
+    times.tasks += watch.lap();
+    LevelReport& report = command_.levels[k];
+    const MatrixXd& A = level.matrix();
+    const int m = level.rows(), d = n_ - controlled;
+    const bool identity = level.identity(n_), restricted = m > d && d > 0;
+    if (k == 0) {
+      projected_ = A;
+    } else if (identity) {
+      projected_ = nullspace_;
+    } else {
+      projected_.noalias() = A * nullspace_;
+    }
+    const bool needs_inverse = k < last || !(restricted && identity);
+    if (needs_inverse) inertia_inv_jt_ = llt.solve(projected_.transpose());
+    if (!restricted) {
+      report.spectrum.noalias() = projected_ * inertia_inv_jt_;
+    } else {
+      // Y: null space of the kept rows above, from the QR of their transpose (n x controlled)
+      qr_.compute(controlled_.leftCols(controlled));
+      basis_.noalias() = qr_.householderQ() * MatrixXd::Identity(n_, n_).rightCols(d);
+      if (identity) {  // Q = Y and Q^T L Q = (L^-1 G)^T (L^-1 G), G = N^T Y, A* = L L^T
+        gram_factor_.noalias() = nullspace_.transpose() * basis_;
+        llt.matrixL().solveInPlace(gram_factor_);
+        report.spectrum.noalias() = gram_factor_.transpose() * gram_factor_;
+      } else {  // Q: orthonormal basis of range(A Y)
+        qr_.compute(A * basis_);
+        basis_.noalias() = qr_.householderQ() * MatrixXd::Identity(m, d);
+        report.spectrum.noalias() = basis_.transpose() * (projected_ * inertia_inv_jt_) * basis_;
+      }
+    }
+    invert(restricted, report);
+    // F_k = Lhat (b - A qdd_r(Gamma_{k-1})); Gamma_k = Gamma_{k-1} + J|p^T F_k, and qdd_r follows
+    residual_ = level.target();
+    residual_.noalias() -= A * joint_acceleration_;
+    weights_.noalias() = kept_.transpose() * residual_;
+    force_.noalias() = kept_ * weights_;
+    tau.noalias() += projected_.transpose() * force_;
+    if (needs_inverse) {
+      joint_acceleration_.noalias() += inertia_inv_jt_ * force_;
+    } else {
+      joint_acceleration_.noalias() += llt.solve(projected_.transpose() * force_);
+    }
+    if (k < last && report.rank > 0) {
+      nullspace_.noalias() -= (inertia_inv_jt_ * kept_) * (kept_.transpose() * projected_);
+      // the rows this level controls, U_r^T A_k (up to the scale of kept_), for the basis Y
+      controlled_.middleCols(controlled, report.rank).noalias() = A.transpose() * kept_;
+      controlled += report.rank;
+    }
+    times.levels[k] = watch.lap();
+  }
+  dynamics.full_acceleration(joint_acceleration_, command_.acceleration);
+  for (int k = 0; k <= last; ++k) command_.levels[k].residual = levels_[k]->residual(command_.acceleration);
+  times.output = watch.lap();
+  return command_;
+}
+
+}  // namespace qpwbc

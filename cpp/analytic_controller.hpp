@@ -1,0 +1,74 @@
+// Sentis and Khatib's nested, dynamically consistent null-space controller for a free-floating
+// base (docs/theory.md, section 3). With Gamma_0 = 0, N_0 = I_n and, per level k, its rows
+// A_k qdd_r ~ b_k (task_level.hpp; A_k = W^1/2 J*_k):
+//
+//   J_k|p   = A_k N_{k-1}
+//   L_k     = J_k|p A*^-1 J_k|p^T,            Lhat_k = U_r diag(1/s_i) U_r^T over s_i > max(eps s_max, floor)
+//   F_k     = Lhat_k (b_k - A_k qdd_r(Gamma_{k-1})),   qdd_r(Gamma) = A*^-1 (Gamma - h*)
+//   Gamma_k = Gamma_{k-1} + J_k|p^T F_k
+//   N_k     = N_{k-1} - A*^-1 J_k|p^T Lhat_k J_k|p
+//
+// Two exact economies:
+// - L_k has rank at most d = dim range(N_{k-1}) = n - (sum of the ranks above). When it has more
+//   rows than that (a posture under tasks) it is decomposed in an orthonormal basis Q of
+//   range(J_k|p) = A_k range(N_{k-1}); the nonzero eigenvalues of Q^T L_k Q are those of L_k. The
+//   basis Y of range(N_{k-1}) is the null space of the rows U_r^T A_j kept by the levels above
+//   (each level removes exactly those directions), from one QR. For a posture (A_k = I) Q = Y and
+//   Q^T L_k Q = G^T A*^-1 G with G = N_{k-1}^T Y.
+// - With S = R^T R the matrix to decompose (s x s), s_max <= tr S and s_min >= 1 / tr S^-1. When
+//   1 / tr S^-1 > max(eps tr S, floor), every eigenvalue is kept and Lhat = Q S^-1 Q^T exactly:
+//   the eigendecomposition is skipped.
+#pragma once
+
+#include <memory>
+#include <vector>
+
+#include <Eigen/Eigenvalues>
+#include <Eigen/QR>
+
+#include "command.hpp"
+#include "task_level.hpp"
+
+namespace qpwbc {
+
+struct AnalyticSettings {
+  double eps = 1e-8;     ///< relative eigenvalue threshold of the singularity-robust inverse
+  double floor = 1e-12;  ///< absolute eigenvalue threshold
+};
+
+class AnalyticController {
+ public:
+  AnalyticController(int n, std::vector<std::shared_ptr<TaskLevel>> levels, AnalyticSettings settings);
+
+  /// Torques for `sample`; the levels are assembled at `sample` first.
+  const Command& solve(const RobotSample& sample);
+  const AnalyticSettings& settings() const { return settings_; }
+
+ private:
+  /// The singularity-robust inverse of S = Q^T L_k Q (Q = I, Y or a basis of range(A_k Y)) as
+  /// kept_ = Q U_r diag(s^-1/2), so that Lhat_k = kept_ kept_^T; fills the level's report.
+  void invert(bool restricted, LevelReport& report);
+
+  int n_;
+  std::vector<std::shared_ptr<TaskLevel>> levels_;
+  AnalyticSettings settings_;
+  Command command_;
+  // per-step workspaces
+  MatrixXd nullspace_;          // N_{k-1} (n x n)
+  MatrixXd projected_;          // J_k|p (m x n)
+  MatrixXd inertia_inv_jt_;     // A*^-1 J_k|p^T (n x m)
+  MatrixXd kept_;               // Q U_r diag(s^-1/2) (m x r)
+  MatrixXd controlled_;         // rows U_r^T A_j of the levels above, transposed (n x sum r)
+  MatrixXd basis_;              // Q (m x d)
+  MatrixXd gram_factor_;        // L^-1 G for the posture's restricted matrix (n x d)
+  MatrixXd inverse_factor_;     // R^-1 of S = R^T R
+  VectorXd joint_acceleration_; // qdd_r(Gamma_{k-1})
+  VectorXd residual_;           // b_k - A_k qdd_r(Gamma_{k-1})
+  VectorXd force_;              // F_k
+  VectorXd weights_;            // kept_^T residual
+  Eigen::SelfAdjointEigenSolver<MatrixXd> eigen_;
+  Eigen::LLT<MatrixXd> spectrum_llt_;
+  Eigen::HouseholderQR<MatrixXd> qr_;
+};
+
+}  // namespace qpwbc

@@ -1,0 +1,45 @@
+#include <nanobind/eigen/dense.h>
+#include <nanobind/stl/shared_ptr.h>
+#include <nanobind/stl/string.h>
+#include <nanobind/stl/vector.h>
+
+#include "analytic_controller.hpp"
+#include "expose.hpp"
+
+namespace nb = nanobind;
+using namespace nb::literals;
+
+namespace qpwbc::bindings {
+
+void expose_controllers(nb::module_& m) {
+  nb::class_<LevelReport>(m, "LevelReport")
+      .def_ro("name", &LevelReport::name)
+      .def_ro("rows", &LevelReport::rows)
+      .def_ro("rank", &LevelReport::rank)
+      .def_ro("smallest", &LevelReport::smallest)
+      .def_ro("condition", &LevelReport::condition)
+      .def_ro("spectrum", &LevelReport::spectrum, nb::rv_policy::copy)
+      .def_ro("residual", &LevelReport::residual)
+      .def_ro("limited", &LevelReport::limited)
+      .def_ro("bounded", &LevelReport::bounded);
+  nb::class_<StageTimes>(m, "StageTimes")
+      .def_ro("tasks", &StageTimes::tasks)
+      .def_ro("levels", &StageTimes::levels)
+      .def_ro("output", &StageTimes::output);
+  nb::class_<Command>(m, "Command")
+      .def_ro("torque", &Command::torque, nb::rv_policy::copy)
+      .def_ro("acceleration", &Command::acceleration, nb::rv_policy::copy)
+      .def_ro("levels", &Command::levels)
+      .def_ro("times", &Command::times);
+
+  nb::class_<AnalyticSettings>(m, "AnalyticSettings")
+      .def(nb::init<>())
+      .def_rw("eps", &AnalyticSettings::eps)
+      .def_rw("floor", &AnalyticSettings::floor);
+  nb::class_<AnalyticController>(m, "AnalyticController", "nested dynamically consistent null-space torques")
+      .def(nb::init<int, std::vector<std::shared_ptr<TaskLevel>>, AnalyticSettings>(), "n"_a, "levels"_a,
+           "settings"_a)
+      .def("solve", &AnalyticController::solve, "sample"_a, nb::rv_policy::reference_internal);
+}
+
+}  // namespace qpwbc::bindings

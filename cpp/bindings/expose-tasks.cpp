@@ -1,0 +1,72 @@
+#include <nanobind/eigen/dense.h>
+#include <nanobind/stl/shared_ptr.h>
+#include <nanobind/stl/string.h>
+#include <nanobind/stl/vector.h>
+
+#include "expose.hpp"
+#include "task_level.hpp"
+
+namespace nb = nanobind;
+using namespace nb::literals;
+
+namespace qpwbc::bindings {
+
+void expose_tasks(nb::module_& m) {
+  nb::class_<RobotSample>(m, "RobotSample", "q, v, the free-floating reduction and the sampled frames of one state")
+      .def(nb::init<int, int, int>(), "nq"_a, "nv"_a, "nframes"_a)
+      .def("update", &RobotSample::update, "q"_a, "v"_a, "inertia"_a, "nonlinear"_a)
+      .def("set_frame", &RobotSample::set_frame, "frame_id"_a, "jacobian"_a, "drift"_a, "velocity"_a,
+           "rotation"_a, "translation"_a)
+      .def("set_com", &RobotSample::set_com, "jacobian"_a, "drift"_a, "position"_a)
+      .def("has_frame", &RobotSample::has_frame, "frame_id"_a)
+      .def_prop_ro("has_com", &RobotSample::has_com)
+      .def_prop_ro("dynamics", &RobotSample::dynamics, nb::rv_policy::reference_internal);
+
+  nb::class_<TaskRows>(m, "TaskRows", "J qdd + drift = acc rows of one task (the first `rows` rows)")
+      .def(nb::init<>())
+      .def_prop_ro("jacobian", [](const TaskRows& r) { return MatrixXd(r.jacobian.topRows(r.rows)); })
+      .def_prop_ro("drift", [](const TaskRows& r) { return VectorXd(r.drift.head(r.rows)); })
+      .def_prop_ro("acc", [](const TaskRows& r) { return VectorXd(r.acc.head(r.rows)); })
+      .def_prop_ro("error", [](const TaskRows& r) { return VectorXd(r.error.head(r.rows)); })
+      .def_prop_ro("velocity", [](const TaskRows& r) { return VectorXd(r.velocity.head(r.rows)); });
+
+  nb::class_<TaskSettings>(m, "TaskSettings")
+      .def(nb::init<>())
+      .def_rw("name", &TaskSettings::name)
+      .def_rw("kp", &TaskSettings::kp)
+      .def_rw("kd", &TaskSettings::kd)
+      .def_rw("axes", &TaskSettings::axes)
+      .def_rw("weight", &TaskSettings::weight);
+
+  nb::class_<Task>(m, "Task", "acc = acc_ff + Kd (v_des - J v) + Kp e, masked")
+      .def_prop_ro("name", &Task::name)
+      .def_prop_ro("rows", &Task::rows)
+      .def("set_feedforward", &Task::set_feedforward, "velocity"_a, "acceleration"_a)
+      .def("clear_feedforward", &Task::clear_feedforward)
+      .def("compute", &Task::compute, "sample"_a, "rows"_a);
+  nb::class_<FrameTask, Task>(m, "FrameTask")
+      .def(nb::init<TaskSettings, int, int, int, int>(), "settings"_a, "frame_id"_a, "reference_id"_a,
+           "first_row"_a, "row_count"_a)
+      .def("set_target", &FrameTask::set_target, "rotation"_a, "translation"_a);
+  nb::class_<JointTask, Task>(m, "JointTask")
+      .def(nb::init<TaskSettings, std::vector<int>, std::vector<int>>(), "settings"_a, "columns"_a, "q_indices"_a)
+      .def("set_target", &JointTask::set_target, "target"_a)
+      .def("identity", &JointTask::identity, "n"_a)
+      .def("set_identity_shortcut", &JointTask::set_identity_shortcut, "enabled"_a);
+  nb::class_<ComTask, Task>(m, "ComTask")
+      .def(nb::init<TaskSettings>(), "settings"_a)
+      .def("set_target", &ComTask::set_target, "target"_a);
+
+  nb::class_<TaskLevel>(m, "TaskLevel", "A qdd_r ~ b with A = W^1/2 J*, b = W^1/2 (acc - c_r)")
+      .def(nb::init<std::string, std::vector<std::shared_ptr<Task>>>(), "name"_a, "tasks"_a)
+      .def_prop_ro("name", &TaskLevel::name)
+      .def_prop_ro("rows", &TaskLevel::rows)
+      .def("identity", &TaskLevel::identity, "n"_a)
+      .def("assemble", &TaskLevel::assemble, "sample"_a)
+      .def_prop_ro("matrix", &TaskLevel::matrix, nb::rv_policy::copy)
+      .def_prop_ro("target", &TaskLevel::target, nb::rv_policy::copy)
+      .def("residual", &TaskLevel::residual, "acceleration"_a);
+  m.def("rotation_log", &rotation_log, "rotation"_a, "w with exp([w]x) = R, |w| <= pi");
+}
+
+}  // namespace qpwbc::bindings

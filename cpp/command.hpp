@@ -1,0 +1,47 @@
+// What a controller returns each step: torques, the accelerations they produce, and how each
+// priority level fared.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+namespace qpwbc {
+
+/// One level at one step. `rank` of `rows` directions controlled; `smallest` is the smallest kept
+/// eigenvalue of L = J|p A*^-1 J|p^T (analytic) or singular value of the level's matrix in the
+/// null space of the levels above (cascade); `condition` the largest over it; `residual` is
+/// || J qdd + drift - acc || achieved [task units/s^2]; `limited`: a hard bound cost the level
+/// accuracy; `bounded`: the level's solve had to respect an active bound.
+///
+/// The analytic controller skips its eigendecomposition when a Cholesky bound proves every
+/// eigenvalue is kept; `smallest` and `condition` are then NaN, and `spectrum` holds the
+/// decomposed matrix (L_k, or its restriction to the level's range) for the caller to compute them.
+struct LevelReport {
+  std::string name;
+  int rows = 0;
+  int rank = 0;
+  double smallest = 0.0;
+  double condition = 0.0;
+  Eigen::MatrixXd spectrum;
+  double residual = 0.0;
+  bool limited = false;
+  bool bounded = false;
+};
+
+/// Where a step's time went [us]: assembling the task rows, each level, and the output.
+struct StageTimes {
+  double tasks = 0.0;
+  std::vector<double> levels;
+  double output = 0.0;
+};
+
+struct Command {
+  Eigen::VectorXd torque;        ///< Gamma (n) [N m]
+  Eigen::VectorXd acceleration;  ///< qdd (nv)
+  std::vector<LevelReport> levels;
+  StageTimes times;
+};
+
+}  // namespace qpwbc

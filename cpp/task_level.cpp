@@ -1,0 +1,55 @@
+#include "task_level.hpp"
+
+#include <cmath>
+#include <stdexcept>
+#include <utility>
+
+namespace qpwbc {
+
+TaskLevel::TaskLevel(std::string name, std::vector<std::shared_ptr<Task>> tasks)
+    : name_(std::move(name)), tasks_(std::move(tasks)), task_rows_(tasks_.size()) {
+  if (tasks_.empty()) throw std::invalid_argument(name_ + ": a level needs at least one task");
+  for (const auto& task : tasks_) rows_ += task->rows();
+}
+
+bool TaskLevel::identity(int n) const {
+  return tasks_.size() == 1 && tasks_.front()->weight() == 1.0 && tasks_.front()->identity(n);
+}
+
+void TaskLevel::assemble(const RobotSample& sample) {
+  const int n = sample.n();
+  if (matrix_.rows() != rows_ || matrix_.cols() != n) {
+    matrix_.resize(rows_, n);
+    target_.resize(rows_);
+    reduced_drift_.resize(rows_);
+  }
+  int at = 0;
+  for (std::size_t i = 0; i < tasks_.size(); ++i) {
+    TaskRows& rows = task_rows_[i];
+    tasks_[i]->compute(sample, rows);
+    const int m = rows.rows;
+    auto A = matrix_.middleRows(at, m);
+    auto c_r = reduced_drift_.segment(at, m);
+    sample.dynamics().reduce(rows.jacobian.topRows(m), rows.drift.head(m), A, c_r);
+    auto b = target_.segment(at, m);
+    b = rows.acc.head(m) - c_r;
+    const double weight = tasks_[i]->weight();
+    if (weight != 1.0) {
+      const double s = std::sqrt(weight);
+      A *= s;
+      b *= s;
+    }
+    at += m;
+  }
+}
+
+double TaskLevel::residual(const ConstVectorRef& acceleration) const {
+  double sum = 0.0;
+  for (const TaskRows& rows : task_rows_) {
+    const int m = rows.rows;
+    sum += (rows.jacobian.topRows(m) * acceleration + rows.drift.head(m) - rows.acc.head(m)).squaredNorm();
+  }
+  return std::sqrt(sum);
+}
+
+}  // namespace qpwbc

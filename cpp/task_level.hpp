@@ -1,0 +1,45 @@
+// A priority level: tasks sharing one priority, their rows stacked and reduced to the joint
+// accelerations qdd_r. With W = diag(weights) and the reduction of floating_base.hpp the level asks
+//
+//   W^1/2 (J* qdd_r + c_r) = W^1/2 acc,   c_r = c - J_b A_bb^-1 h_b,
+//
+// i.e. the least-squares rows  A qdd_r ~ b  with A = W^1/2 J*, b = W^1/2 (acc - c_r).
+#pragma once
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "tasks.hpp"
+
+namespace qpwbc {
+
+class TaskLevel {
+ public:
+  TaskLevel(std::string name, std::vector<std::shared_ptr<Task>> tasks);
+
+  const std::string& name() const { return name_; }
+  int rows() const { return rows_; }
+  const std::vector<std::shared_ptr<Task>>& tasks() const { return tasks_; }
+  /// Whether A = I_n: one task of weight 1 whose J* is the identity (a posture).
+  bool identity(int n) const;
+
+  /// Compute every task's rows at `sample` and the level's A and b.
+  void assemble(const RobotSample& sample);
+  const MatrixXd& matrix() const { return matrix_; }  ///< A (rows x n)
+  const VectorXd& target() const { return target_; }  ///< b (rows)
+  /// || J qdd + drift - acc || over the level's rows, unweighted, for the full qdd (nv).
+  double residual(const ConstVectorRef& acceleration) const;
+  const std::vector<TaskRows>& task_rows() const { return task_rows_; }
+
+ private:
+  std::string name_;
+  std::vector<std::shared_ptr<Task>> tasks_;
+  int rows_ = 0;
+  std::vector<TaskRows> task_rows_;
+  MatrixXd matrix_;
+  VectorXd target_;
+  VectorXd reduced_drift_;
+};
+
+}  // namespace qpwbc
