@@ -70,6 +70,13 @@ FrameTask::FrameTask(TaskSettings settings, int frame_id, int reference_id, int 
       first_row_(first_row),
       row_count_(row_count) {}
 
+void FrameTask::copy_rows(const Vector6d& drift, const Vector6d& velocity, TaskRows& rows) const {
+  for (int k = 0; k < row_count_; ++k) {  // element-wise: a dynamic segment of a 6-vector trips g++ 12's
+    rows.drift(k) = drift(first_row_ + k);  // -Wstringop-overread on Eigen's AVX-512 packets
+    rows.velocity(k) = velocity(first_row_ + k);
+  }
+}
+
 void FrameTask::set_target(const ConstMatrixRef& rotation, const ConstVectorRef& translation) {
   target_rotation_ = rotation;
   target_translation_ = translation;
@@ -81,8 +88,7 @@ void FrameTask::kinematics(const RobotSample& sample, TaskRows& rows) const {
   Eigen::Vector3d translation;
   if (reference_id_ < 0) {
     rows.jacobian = f.jacobian.middleRows(first_row_, row_count_);
-    rows.drift = f.drift.segment(first_row_, row_count_);
-    rows.velocity = f.velocity.segment(first_row_, row_count_);
+    copy_rows(f.drift, f.velocity, rows);
     rotation = f.rotation;
     translation = f.translation;
   } else {
@@ -108,8 +114,7 @@ void FrameTask::kinematics(const RobotSample& sample, TaskRows& rows) const {
         rows.jacobian.row(k) = Rt.row(row - 3) * (f.jacobian.bottomRows<3>() - r.jacobian.bottomRows<3>());
       }
     }
-    rows.drift = drift.segment(first_row_, row_count_);
-    rows.velocity = velocity.segment(first_row_, row_count_);
+    copy_rows(drift, velocity, rows);
     rotation = Rt * f.rotation;
     translation = Rt * D;
   }

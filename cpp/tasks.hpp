@@ -81,6 +81,9 @@ class FrameTask : public Task {
   void kinematics(const RobotSample& sample, TaskRows& rows) const override;
 
  private:
+  /// The kept rows of 6-row drift and velocity into `rows`.
+  void copy_rows(const Vector6d& drift, const Vector6d& velocity, TaskRows& rows) const;
+
   int frame_id_, reference_id_, first_row_, row_count_;
   Eigen::Matrix3d target_rotation_ = Eigen::Matrix3d::Identity();
   Eigen::Vector3d target_translation_ = Eigen::Vector3d::Zero();

@@ -564,9 +564,14 @@ def test_disabled_joint_has_no_bound_rows(talos):
     for label, make in kinds.items():
         for disabled in ((), (ELBOW,)):
             c = make(disabled=disabled)
-            G, lo, hi = c.acceleration_rows(state) if label != "torque" else c.bounds(state)
-            selected = [int(np.argmax(np.abs(row))) for row in G]         # identity rows: the joint bounded
-            assert np.allclose(np.abs(G).max(axis=1), 1.0) and np.allclose(np.abs(G).sum(axis=1), 1.0)
+            G, lo, hi = c.acceleration_rows(state)                        # rows on qdd_r
+            if label == "torque":   # rows of A*: Gamma = A* qdd_r + h*, so G = A*[joints] and bounds -+tau_max - h*
+                selected = list(c.rows)
+                assert np.allclose(G, state.A_star[selected], rtol=0, atol=1e-12)
+                assert np.allclose(hi - lo, 2 * c.tau_max[selected])
+            else:                   # identity rows: the joint bounded
+                selected = [int(np.argmax(np.abs(row))) for row in G]
+                assert np.allclose(np.abs(G).max(axis=1), 1.0) and np.allclose(np.abs(G).sum(axis=1), 1.0)
             expected = [j for j in range(robot.n) if not (disabled and j == i)]
             assert selected == expected, (label, disabled)
             assert G.shape[0] == lo.size == hi.size == robot.n - len(disabled)

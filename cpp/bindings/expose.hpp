@@ -7,6 +7,7 @@ namespace qpwbc::bindings {
 
 void expose_floating_base(nanobind::module_& m);
 void expose_tasks(nanobind::module_& m);
+void expose_limits(nanobind::module_& m);
 void expose_controllers(nanobind::module_& m);
 
 }  // namespace qpwbc::bindings

@@ -1,0 +1,133 @@
+// Hard joint limits as bounds on the joint accelerations qdd_r (docs/theory.md, section 5):
+// rows  lo <= G qdd_r <= hi, with Gamma = A* qdd_r + h*.
+//
+//   torque:    -tau_max <= Gamma <= tau_max        G = rows of A*,  lo/hi = -+tau_max - h*   (never relaxed)
+//   velocity:  |qd + dt qdd| <= qd_max             G = rows of I,   (-+qd_max - qd) / dt
+//   position:  q_min + margin <= q + dt qd + dt^2 qdd / 2 <= q_max - margin, plus viability: the
+//              next state can still stop before the limit with deceleration qdd_max
+//              (viable_acceleration below); G = rows of I.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "robot_sample.hpp"
+
+namespace qpwbc {
+
+using RowMatrixXd = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+
+/// How one limit fared at one step: active (a bound reached within 1e-6 relative), violated (the
+/// physical quantity past its limit by more than 1e-6) and by how much, the joints at or past a bound.
+struct LimitReport {
+  std::string name;
+  bool active = false;
+  bool violated = false;
+  double violation = 0.0;
+  std::vector<int> joints;  ///< indices of actuated joints, ascending
+};
+
+/// Bounds on qdd_r; `rows` of them, one per bounded joint, in `joints` order.
+class JointLimit {
+ public:
+  JointLimit(std::string name, std::vector<int> joints, bool relaxable);
+  virtual ~JointLimit() = default;
+
+  const std::string& name() const { return name_; }
+  int rows() const { return int(joints_.size()); }
+  const std::vector<int>& joints() const { return joints_; }
+  /// Whether the least-violation level may widen these bounds when they cannot all hold.
+  bool relaxable() const { return relaxable_; }
+
+  /// The rows lo <= G qdd_r <= hi at `sample` (G: rows() x n).
+  virtual void bounds(const RobotSample& sample, Eigen::Ref<RowMatrixXd> G, VectorRef lo, VectorRef hi) const = 0;
+  /// The report for the command (Gamma, qdd) at `sample`.
+  virtual void report(const RobotSample& sample, const ConstVectorRef& torque, const ConstVectorRef& acceleration,
+                      LimitReport& report) const = 0;
+
+ protected:
+  /// Fill `report` from per-row values and their bounds (active) and per-row quantities and their
+  /// limits (violated).
+  void fill_report(const ConstVectorRef& value, const ConstVectorRef& lo, const ConstVectorRef& hi,
+                   const ConstVectorRef& quantity, const ConstVectorRef& q_lo, const ConstVectorRef& q_hi,
+                   LimitReport& report) const;
+
+ private:
+  std::string name_;
+  std::vector<int> joints_;
+  bool relaxable_;
+};
+
+/// -tau_max <= Gamma <= tau_max [N m] on `joints`.
+class TorqueLimit : public JointLimit {
+ public:
+  TorqueLimit(std::string name, std::vector<int> joints, VectorXd tau_max);
+  void bounds(const RobotSample& sample, Eigen::Ref<RowMatrixXd> G, VectorRef lo, VectorRef hi) const override;
+  void report(const RobotSample& sample, const ConstVectorRef& torque, const ConstVectorRef& acceleration,
+              LimitReport& report) const override;
+
+ private:
+  VectorXd tau_max_, tau_min_;  // per row
+  mutable VectorXd value_;      // report workspace
+};
+
+/// a_lo <= qdd_j <= a_hi per joint (rows of the identity); subclasses give the bounds.
+class AccelerationLimit : public JointLimit {
+ public:
+  AccelerationLimit(std::string name, std::vector<int> joints, double dt);
+  void bounds(const RobotSample& sample, Eigen::Ref<RowMatrixXd> G, VectorRef lo, VectorRef hi) const override;
+  void report(const RobotSample& sample, const ConstVectorRef& torque, const ConstVectorRef& acceleration,
+              LimitReport& report) const override;
+
+ protected:
+  /// (a_lo, a_hi) per row at `sample`.
+  virtual void acceleration_bounds(const RobotSample& sample, VectorRef lo, VectorRef hi) const = 0;
+  /// The limited quantity under joint accelerations qdd_j (per row), with its limits.
+  virtual void quantity(const RobotSample& sample, const ConstVectorRef& acceleration, VectorRef value,
+                        VectorRef lo, VectorRef hi) const = 0;
+  double dt_;
+
+ private:
+  mutable VectorXd a_lo_, a_hi_, value_, q_value_, q_lo_, q_hi_;  // report workspaces
+};
+
+/// |qd + dt qdd| <= qd_max [rad/s].
+class VelocityLimit : public AccelerationLimit {
+ public:
+  VelocityLimit(std::string name, std::vector<int> joints, double dt, VectorXd qd_max);
+
+ protected:
+  void acceleration_bounds(const RobotSample& sample, VectorRef lo, VectorRef hi) const override;
+  void quantity(const RobotSample& sample, const ConstVectorRef& acceleration, VectorRef value, VectorRef lo,
+                VectorRef hi) const override;
+
+ private:
+  VectorXd qd_max_;
+};
+
+/// q_lo <= q_next <= q_hi [rad] with viability under deceleration qdd_max [rad/s^2]; `q_indices`
+/// are the joints' configuration indices. The report's quantity is the worse of q and q_next.
+class PositionLimit : public AccelerationLimit {
+ public:
+  PositionLimit(std::string name, std::vector<int> joints, std::vector<int> q_indices, double dt, VectorXd q_lo,
+                VectorXd q_hi, VectorXd qdd_max);
+
+ protected:
+  void acceleration_bounds(const RobotSample& sample, VectorRef lo, VectorRef hi) const override;
+  void quantity(const RobotSample& sample, const ConstVectorRef& acceleration, VectorRef value, VectorRef lo,
+                VectorRef hi) const override;
+
+ private:
+  std::vector<int> q_indices_;
+  VectorXd q_lo_, q_hi_, qdd_max_;
+};
+
+/// Largest qdd after which a joint at `distance` [rad] before its limit, moving towards it at `qd`,
+/// can still stop with deceleration qdd_max. With qd+ = qd + dt qdd and q+ = q + dt qd + dt^2 qdd/2,
+/// viability qd+^2 <= 2 qdd_max (q_max - q+) is  a qdd^2 + b qdd + c <= 0,  a = dt^2,
+/// b = 2 dt qd + qdd_max a, c = qd^2 - 2 qdd_max w, w = distance - dt qd, with discriminant
+/// qdd_max a (qdd_max a + 4 dt qd + 8 w); the bound is the upper root (the vertex -b/2a when the
+/// state is no longer viable), and at most 2 w / a (q+ <= q_max).
+double viable_acceleration(double distance, double qd, double dt, double qdd_max);
+
+}  // namespace qpwbc
