@@ -6,19 +6,26 @@ from tqdm import tqdm
 
 from .analytic import AnalyticController
 from .cascade import QPController
-from .sim import integrate, simulate
+from .sim import PinocchioPlant, simulate
 from .stats import summarize_run
 
 
-def compare(scenario, solver: str = "proxsuite", progress: bool = True) -> dict:
+def compare(scenario, solver: str = "proxsuite", progress: bool = True, plant=None) -> dict:
     """Both controllers on ``scenario``.
 
     ``same_states``: along the QP's closed-loop trajectory, both commands at every state:
     ``|tau_qp - tau_analytic|`` split by whether a QP constraint was active, and which limits
     the analytic command breaks (it imposes none). ``closed_loop``: each controller's own run
-    from the same initial state (its task errors and constraint violations).
+    from the same initial state (its task errors and constraint violations). ``plant`` moves
+    both (default: the pinocchio plant).
     """
+    return compare_runs(scenario, solver, progress, plant)[0]
+
+
+def compare_runs(scenario, solver: str = "proxsuite", progress: bool = True, plant=None) -> tuple[dict, dict]:
+    """:func:`compare`'s result and the closed-loop logs it summarises, ``{"qp": Log, "analytic": Log}``."""
     robot = scenario.robot
+    plant = plant or PinocchioPlant(robot)
     qp = QPController(robot, scenario.stack, scenario.constraints, solver=solver)
     analytic = AnalyticController(robot, scenario.stack, scenario.constraints)
     q, v = scenario.q0.copy(), scenario.v0.copy()
@@ -33,13 +40,13 @@ def compare(scenario, solver: str = "proxsuite", progress: bool = True) -> dict:
                 broken[c.name] = broken.get(c.name, 0) + 1
                 violation = max(violation, c.violation)
         for _ in range(scenario.substeps):
-            q, v = integrate(robot, q, v, cmd_qp.tau, scenario.dt / scenario.substeps)
+            q, v = plant.step(q, v, cmd_qp.tau, scenario.dt / scenario.substeps)
     diff, active = np.array(diff), np.array(active)
-    runs = {}
+    runs, logs = {}, {}
     for ctrl in (qp, analytic):
-        log = simulate(robot, ctrl, scenario.q0, scenario.v0, scenario.dt, scenario.duration, scenario.substeps,
-                       progress=progress, desc=f"closed loop {ctrl.name}")
-        runs[ctrl.name] = summarize_run(log, scenario, ctrl)
+        logs[ctrl.name] = simulate(robot, ctrl, scenario.q0, scenario.v0, scenario.dt, scenario.duration,
+                                   scenario.substeps, progress=progress, desc=f"closed loop {ctrl.name}", plant=plant)
+        runs[ctrl.name] = summarize_run(logs[ctrl.name], scenario, ctrl)
     inactive = diff[~active]
     return {
         "scenario": str(scenario.path),
@@ -57,7 +64,7 @@ def compare(scenario, solver: str = "proxsuite", progress: bool = True) -> dict:
             "active": active.tolist(),
         },
         "closed_loop": runs,
-    }
+    }, logs
 
 
 def format_compare(result: dict) -> str:

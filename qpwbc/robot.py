@@ -52,13 +52,15 @@ class Robot:
     ``v = (v_b, qd_r)``: the first six velocity coordinates are the base twist in the base
     frame (pinocchio's free-flyer), the ``n = nv - 6`` others are actuated joints, in the order
     of ``joint_names``. Limits are arrays over the actuated joints (``inf`` where the model has
-    none): ``tau_max`` [N m], ``qd_max`` [rad/s], ``q_min``/``q_max`` [rad].
+    none): ``tau_max`` [N m], ``qd_max`` [rad/s], ``q_min``/``q_max`` [rad]. ``urdf`` is the
+    file the model was built from (``None`` for a model built in code): the 3-D view reads its
+    meshes and the MuJoCo plant compiles it.
     """
 
-    def __init__(self, model: pin.Model, name: str = "robot", gravity: bool = False):
+    def __init__(self, model: pin.Model, name: str = "robot", gravity: bool = False, urdf: Path | None = None):
         if model.nv < 7 or model.joints[1].shortname() != "JointModelFreeFlyer":
             raise QpwbcError("expected a model whose first joint is a free flyer", "robot", name)
-        self.model, self.name = model, name
+        self.model, self.name, self.urdf = model, name, urdf
         self.model.gravity.linear = STANDARD_GRAVITY if gravity else np.zeros(3)
         self.gravity = gravity
         self.data = model.createData()   # scratch for callers (the simulator); states use the pool
@@ -113,7 +115,7 @@ class Robot:
             model = pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer())
         except (RuntimeError, ValueError) as err:
             raise QpwbcError(f"cannot parse URDF {path}: {err}", "robot") from None
-        return cls(model, name_or_urdf if name_or_urdf in BUILTIN_URDFS else path.stem, gravity)
+        return cls(model, name_or_urdf if name_or_urdf in BUILTIN_URDFS else path.stem, gravity, path)
 
     # --- names -----------------------------------------------------------------------------
     def frame_id(self, name: str, field: str = "frame") -> int:

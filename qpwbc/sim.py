@@ -1,8 +1,11 @@
 """Closed-loop simulation of the free-floating plant: ``A qdd + h = S^T Gamma``, base unactuated.
 
 The controller runs every ``dt`` and holds its torques (zero-order hold) over ``substeps``
-integrator steps; the plant's accelerations come from pinocchio's ABA and the state moves on
-the configuration manifold with ``pinocchio.integrate``.
+integrator steps. A plant is any object with a ``name`` and
+``step(q, v, tau, h) -> (q, v)``: the state ``h`` [s] later under constant joint torques ``tau``,
+in pinocchio's coordinates. The default, :class:`PinocchioPlant`, takes its accelerations from
+pinocchio's ABA and moves the state on the configuration manifold with ``pinocchio.integrate``;
+:class:`qpwbc.mujoco_plant.MujocoPlant` is an independent one.
 """
 from __future__ import annotations
 
@@ -67,11 +70,29 @@ def integrate(robot, q, v, tau, h: float, integrator: str = "rk4"):
     return pin.integrate(model, q, step), v + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
 
 
+class PinocchioPlant:
+    """The default plant: ``qdd = ABA(q, v, S^T Gamma)`` integrated by :func:`integrate`."""
+
+    name = "pinocchio"
+
+    def __init__(self, robot, integrator: str = "rk4"):
+        if integrator not in INTEGRATORS:
+            raise QpwbcError(f"expected one of {INTEGRATORS}, got '{integrator}'", "integrator")
+        self.robot, self.integrator = robot, integrator
+
+    def step(self, q, v, tau, h: float):
+        """``(q, v)`` after ``h`` [s] under constant joint torques ``tau`` [N m]."""
+        return integrate(self.robot, q, v, tau, h, self.integrator)
+
+
 def simulate(robot, controller, q0, v0, dt: float, duration: float, substeps: int = 1,
-             integrator: str = "rk4", progress: bool = True, desc: str = "simulating") -> Log:
-    """Run ``controller`` in closed loop for ``duration`` [s] at period ``dt`` [s]; returns the :class:`Log`."""
-    if integrator not in INTEGRATORS:
-        raise QpwbcError(f"expected one of {INTEGRATORS}, got '{integrator}'", "integrator")
+             integrator: str = "rk4", progress: bool = True, desc: str = "simulating", plant=None) -> Log:
+    """Run ``controller`` in closed loop for ``duration`` [s] at period ``dt`` [s]; returns the :class:`Log`.
+
+    ``plant`` integrates each of the ``substeps`` steps of a period (default: ``PinocchioPlant(robot,
+    integrator)``); the controller always sees pinocchio states.
+    """
+    plant = plant or PinocchioPlant(robot, integrator)
     q, v = np.array(q0, dtype=float), np.array(v0, dtype=float)
     log = Log()
     steps = int(round(duration / dt))
@@ -84,7 +105,7 @@ def simulate(robot, controller, q0, v0, dt: float, duration: float, substeps: in
             if np.isfinite(level.condition) and level.condition > worst[1]:
                 worst = (level.name, level.condition, k)
         for _ in range(substeps):
-            q, v = integrate(robot, q, v, cmd.tau, dt / substeps, integrator)
+            q, v = plant.step(q, v, cmd.tau, dt / substeps)
         if not (np.isfinite(q).all() and np.isfinite(v).all()):
             raise QpwbcError(
                 f"the closed loop diverged at step {k} (t = {state.t:.4g} s) under torques up to "
