@@ -47,24 +47,39 @@ def _scenario(args):
 
 
 def cmd_run(args) -> int:
+    from .plant_compare import compare_plants, format_plants, make_plant
     from .plots import plot_run
     from .sim import simulate
     from .stats import format_run, summarize_run
 
     scenario = _scenario(args)
+    plant = make_plant(args.plant, scenario.robot)
     controller = _controller(scenario, args.controller, args.solver)
     log = simulate(scenario.robot, controller, scenario.q0, scenario.v0, scenario.dt, scenario.duration,
-                   scenario.substeps, progress=not args.quiet)
+                   scenario.substeps, progress=not args.quiet, plant=plant)
     summary = summarize_run(log, scenario, controller)
-    return _report(args, format_run(summary), summary, lambda path: plot_run(log, scenario, path))
+    text = format_run(summary)
+    if args.plant != "pinocchio":
+        summary["plants"] = compare_plants(scenario, lambda: _controller(scenario, args.controller, args.solver),
+                                           log, plant, progress=not args.quiet)
+        text += "\n" + format_plants(summary["plants"])
+    return _report(args, text, summary, lambda path: plot_run(log, scenario, path))
 
 
 def cmd_compare(args) -> int:
-    from .compare import compare, format_compare
+    from .compare import compare_runs, format_compare
+    from .plant_compare import compare_plants, format_plants, make_plant
     from .plots import plot_compare
 
-    result = compare(_scenario(args), args.solver, progress=not args.quiet)
-    return _report(args, format_compare(result), result, lambda path: plot_compare(result, path))
+    scenario = _scenario(args)
+    plant = make_plant(args.plant, scenario.robot)
+    result, logs = compare_runs(scenario, args.solver, progress=not args.quiet, plant=plant)
+    text = format_compare(result)
+    if args.plant != "pinocchio":
+        result["plants"] = {name: compare_plants(scenario, lambda name=name: _controller(scenario, name, args.solver),
+                                                 log, plant, progress=not args.quiet) for name, log in logs.items()}
+        text += "".join(f"\n  {name}:\n" + format_plants(table) for name, table in result["plants"].items())
+    return _report(args, text, result, lambda path: plot_compare(result, path))
 
 
 def cmd_profile(args) -> int:
@@ -122,6 +137,9 @@ def parser() -> argparse.ArgumentParser:
     cmp_ = common(sub.add_parser("compare", help="analytic vs QP from the same state, step by step"))
     cmp_.add_argument("--plot", metavar="PATH.png")
     cmp_.set_defaults(func=cmd_compare)
+    for sp in (run, cmp_):
+        sp.add_argument("--plant", choices=("pinocchio", "mujoco"), default="pinocchio",
+                        help="what integrates the robot: pinocchio ABA + RK4, or MuJoCo (reported next to pinocchio)")
     prof = common(sub.add_parser("profile", help="solve time per stage, per level and per QP backend"))
     prof.add_argument("--solvers", help="comma-separated backends (default: every installed one)")
     prof.add_argument("--states", type=int, help="profile N random states instead of the closed loop")
