@@ -46,12 +46,31 @@ def _scenario(args):
     return scenario
 
 
+def _html_path(args):
+    """``--html``'s path once it is known to be writable (before any work), or ``None``."""
+    if not args.html:
+        return None
+    from .viz import check_writable
+
+    return check_writable(args.html, "--html")
+
+
+def _write_html(path, logs, scenario) -> None:
+    """``--html``: the animation of ``logs`` (one Log, or label -> Log), with the stack's targets."""
+    if path is not None:
+        from .viz import write_html
+
+        info = write_html(logs, path, scenario.robot, scenario.stack, title=scenario.name)
+        print(f"wrote {path} ({info['bytes'] / 1e6:.1f} MB, {info['frames']} frames at {info['fps']:.1f} fps)")
+
+
 def cmd_run(args) -> int:
     from .plant_compare import compare_plants, format_plants, make_plant
     from .plots import plot_run
     from .sim import simulate
     from .stats import format_run, summarize_run
 
+    html = _html_path(args)
     scenario = _scenario(args)
     plant = make_plant(args.plant, scenario.robot)
     controller = _controller(scenario, args.controller, args.solver)
@@ -63,7 +82,9 @@ def cmd_run(args) -> int:
         summary["plants"] = compare_plants(scenario, lambda: _controller(scenario, args.controller, args.solver),
                                            log, plant, progress=not args.quiet)
         text += "\n" + format_plants(summary["plants"])
-    return _report(args, text, summary, lambda path: plot_run(log, scenario, path))
+    code = _report(args, text, summary, lambda path: plot_run(log, scenario, path))
+    _write_html(html, log, scenario)
+    return code
 
 
 def cmd_compare(args) -> int:
@@ -71,6 +92,7 @@ def cmd_compare(args) -> int:
     from .plant_compare import compare_plants, format_plants, make_plant
     from .plots import plot_compare
 
+    html = _html_path(args)
     scenario = _scenario(args)
     plant = make_plant(args.plant, scenario.robot)
     result, logs = compare_runs(scenario, args.solver, progress=not args.quiet, plant=plant)
@@ -79,7 +101,9 @@ def cmd_compare(args) -> int:
         result["plants"] = {name: compare_plants(scenario, lambda name=name: _controller(scenario, name, args.solver),
                                                  log, plant, progress=not args.quiet) for name, log in logs.items()}
         text += "".join(f"\n  {name}:\n" + format_plants(table) for name, table in result["plants"].items())
-    return _report(args, text, result, lambda path: plot_compare(result, path))
+    code = _report(args, text, result, lambda path: plot_compare(result, path))
+    _write_html(html, logs, scenario)
+    return code
 
 
 def cmd_profile(args) -> int:
@@ -138,6 +162,7 @@ def parser() -> argparse.ArgumentParser:
     cmp_.add_argument("--plot", metavar="PATH.png")
     cmp_.set_defaults(func=cmd_compare)
     for sp in (run, cmp_):
+        sp.add_argument("--html", metavar="PATH.html", help="3-D animation of the run(s): one self-contained file")
         sp.add_argument("--plant", choices=("pinocchio", "mujoco"), default="pinocchio",
                         help="what integrates the robot: pinocchio ABA + RK4, or MuJoCo (reported next to pinocchio)")
     prof = common(sub.add_parser("profile", help="solve time per stage, per level and per QP backend"))
