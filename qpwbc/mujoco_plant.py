@@ -118,7 +118,7 @@ class MujocoPlant:
         """One line: engine version, integrator."""
         import mujoco
 
-        return f"MuJoCo {mujoco.__version__}, {self.integrator.upper() if self.integrator == 'rk4' else self.integrator}"
+        return f"MuJoCo {mujoco.__version__}, {'RK4' if self.integrator == 'rk4' else 'implicit Euler'}"
 
     @staticmethod
     def _rotation(quaternion_xyzw) -> np.ndarray:

@@ -31,11 +31,6 @@ def make_plant(name: str, robot):
     raise QpwbcError(f"expected one of {', '.join(PLANTS)}, got '{name}'", "--plant")
 
 
-def describe(plant) -> str:
-    """``pinocchio ABA, RK4`` or the plant's own description."""
-    return plant.describe() if hasattr(plant, "describe") else f"pinocchio ABA, {plant.integrator.upper()}"
-
-
 def _measures(summary: dict) -> dict:
     return {"tasks": {name: task["final_error"] for name, task in summary["tasks"].items()},
             **{key: summary[key] for key in ("com_drift_m", "momentum_drift", "angular_momentum_drift")}}
@@ -59,7 +54,7 @@ def compare_plants(scenario, make_controller, log, plant, progress: bool = True)
             gap = float(np.linalg.norm(data.oMf[fid].translation - data_ref.oMf[fid].translation))
             frame_diff[name] = max(frame_diff[name], gap)
     return {
-        "reference": describe(reference), "plant": describe(plant), "step_s": scenario.dt / scenario.substeps,
+        "reference": reference.describe(), "plant": plant.describe(), "step_s": scenario.dt / scenario.substeps,
         "steps": len(log.t),
         "columns": {"pinocchio": _measures(summarize_run(ref_log, scenario, ref_controller)),
                     plant.name: _measures(summarize_run(log, scenario, ref_controller))},

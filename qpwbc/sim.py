@@ -1,7 +1,7 @@
 """Closed-loop simulation of the free-floating plant: ``A qdd + h = S^T Gamma``, base unactuated.
 
 The controller runs every ``dt`` and holds its torques (zero-order hold) over ``substeps``
-integrator steps. A plant is any object with a ``name`` and
+integrator steps. A plant is any object with a ``name``, ``describe()`` (one line) and
 ``step(q, v, tau, h) -> (q, v)``: the state ``h`` [s] later under constant joint torques ``tau``,
 in pinocchio's coordinates. The default, :class:`PinocchioPlant`, takes its accelerations from
 pinocchio's ABA and moves the state on the configuration manifold with ``pinocchio.integrate``;
@@ -83,6 +83,10 @@ class PinocchioPlant:
     def step(self, q, v, tau, h: float):
         """``(q, v)`` after ``h`` [s] under constant joint torques ``tau`` [N m]."""
         return integrate(self.robot, q, v, tau, h, self.integrator)
+
+    def describe(self) -> str:
+        """One line: dynamics and integrator."""
+        return f"pinocchio ABA, {'RK4' if self.integrator == 'rk4' else 'semi-implicit Euler'}"
 
 
 def simulate(robot, controller, q0, v0, dt: float, duration: float, substeps: int = 1,
