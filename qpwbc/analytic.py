@@ -1,13 +1,15 @@
 """Sentis and Khatib's nested dynamically consistent null-space controller (THEORY.md section 3)."""
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
 from scipy.linalg import lapack
 
 from .command import Command, LevelReport
-from .stack import Stack
+from .errors import require_between
+from .stack import Stack, checked_stack
 
 
 def singularity_robust_inverse(L: np.ndarray, eps: float, floor: float):
@@ -45,11 +47,12 @@ class AnalyticController:
     name = "analytic"
 
     def __init__(self, robot, stack: Stack, constraints=(), eps: float = 1e-8, floor: float = 1e-12):
-        self.robot, self.stack, self.eps, self.floor = robot, stack, eps, floor
-        self.constraints = list(constraints)
+        self.robot, self.stack, self.constraints = robot, checked_stack(stack), list(constraints)
+        self.eps, self.floor = require_between(eps, "eps", 0.0, 1.0), require_between(floor, "floor", 0.0, math.inf)
 
     def solve(self, state) -> Command:
         """Torques ``Gamma_N`` for ``state``; ``cmd.levels`` has each level's rank and residual."""
+        self.robot.check_state(state)
         start = time.perf_counter_ns()
         timings = dict(state.timings)
         levels = [level.terms(state) for level in self.stack.levels]

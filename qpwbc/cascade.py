@@ -28,8 +28,8 @@ from scipy.linalg import lapack
 from .backends import make_backend
 from .dynamics import cholesky_upper
 from .command import Command, LevelReport
-from .errors import QpwbcError
-from .stack import Stack
+from .errors import QpwbcError, require_between
+from .stack import Stack, checked_stack
 
 REGULARISERS = ("inertia", "euclidean")
 
@@ -71,7 +71,8 @@ class QPController:
                  regulariser: str = "inertia", always_qp: bool = False, tol: float = 1e-9, warm_start: bool = True):
         if regulariser not in REGULARISERS:
             raise QpwbcError(f"expected one of {REGULARISERS}, got '{regulariser}'", "regulariser")
-        self.robot, self.stack, self.constraints = robot, stack, list(constraints)
+        self.robot, self.stack, self.constraints = robot, checked_stack(stack), list(constraints)
+        eps, tol = require_between(eps, "eps", 0.0, 1.0), require_between(tol, "tol", 0.0, 1.0)
         self.solver, self.backend = solver, make_backend(solver)
         #: dense active-set solver tried when the backend fails on a degenerate level
         self.fallback = None if solver == "daqp" else make_backend("daqp")
@@ -100,6 +101,7 @@ class QPController:
     # --- solving -----------------------------------------------------------------------------
     def solve(self, state) -> Command:
         """Torques for ``state``; ``cmd.levels`` reports rank, residual, QP use and limits per level."""
+        self.robot.check_state(state)
         start = time.perf_counter_ns()
         timings = dict(state.timings)
         levels = [level.terms(state) for level in self.stack.levels]

@@ -37,6 +37,13 @@ class Constraint:
             self.enabled[robot.joint_index(joint, f"{self.name}.disabled")] = False
         self.enabled.flags.writeable = False   # fixed at construction: the rows below are computed once
 
+    def _positive(self, value, field: str):
+        """``value`` (a number or one per joint) if every entry is finite and positive, else a located error."""
+        checked = require_finite(value, f"{self.name}.{field}")
+        if not np.all(checked > 0):
+            raise QpwbcError(f"expected a positive {field}, got {value}", f"{self.name}.{field}")
+        return value
+
     def _per_joint(self, base, overrides: dict | None, field: str) -> np.ndarray:
         values = np.array(base, dtype=float) * np.ones(self.robot.n)
         for joint, value in (overrides or {}).items():
@@ -86,9 +93,7 @@ class TorqueLimits(Constraint):
 
     def __init__(self, robot, overrides: dict | None = None, scale: float = 1.0, disabled=(), name=None):
         super().__init__(robot, disabled, name)
-        if not (np.isfinite(scale) and scale > 0):
-            raise QpwbcError(f"expected a positive scale, got {scale}", f"{self.name}.scale")
-        self.tau_max = self._per_joint(scale * robot.tau_max, overrides, "overrides")
+        self.tau_max = self._per_joint(self._positive(scale, "scale") * robot.tau_max, overrides, "overrides")
         self.bounded = np.isfinite(self.tau_max)
 
     def bounds_per_joint(self, state):
@@ -157,7 +162,7 @@ class JointVelocityLimits(AccelerationBounds):
 
     def __init__(self, robot, dt: float, overrides: dict | None = None, scale: float = 1.0, disabled=(), name=None):
         super().__init__(robot, dt, disabled, name)
-        self.qd_max = self._per_joint(scale * robot.qd_max, overrides, "overrides")
+        self.qd_max = self._per_joint(self._positive(scale, "scale") * robot.qd_max, overrides, "overrides")
         self.bounded = np.isfinite(self.qd_max)
 
     def acceleration_bounds(self, state):
@@ -203,7 +208,7 @@ class JointPositionLimits(AccelerationBounds):
         self.q_lo, self.q_hi = robot.q_min + margin, robot.q_max - margin
         if np.any(self.q_lo > self.q_hi):
             raise QpwbcError("the margin is larger than half a joint's range", f"{self.name}.margin")
-        self.qdd_max = self._per_joint(require_finite(qdd_max, f"{self.name}.qdd_max"), overrides, "qdd_max")
+        self.qdd_max = self._per_joint(self._positive(qdd_max, "qdd_max"), overrides, "qdd_max")
         self._q_index = np.maximum(robot.joint_q_index, 0)
         self.bounded = np.isfinite(self.q_lo) & np.isfinite(self.q_hi) & (np.array(robot.joint_q_index) >= 0)
         rows = np.flatnonzero(self.bounded)

@@ -157,6 +157,10 @@ class State:
         """World placement of a frame."""
         return self.data.oMf[frame_id]
 
+    def frame_pose(self, name: str) -> pin.SE3:
+        """World pose of the frame called ``name`` (a copy: ``.translation`` [m], ``.rotation``)."""
+        return pin.SE3(self.data.oMf[self.robot.frame_id(name)])
+
     def frame_jacobian(self, frame_id: int) -> np.ndarray:
         """6 x nv frame Jacobian, LOCAL_WORLD_ALIGNED: rows (linear, angular) in world axes."""
         return pin.getFrameJacobian(self.robot.model, self.data, frame_id, LWA)

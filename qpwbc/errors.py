@@ -27,3 +27,15 @@ def require_finite(value, field: str, source: str = ""):
     if not np.all(np.isfinite(array)):
         raise QpwbcError("expected finite numbers, got NaN or inf", field, source)
     return array
+
+
+def require_between(value, field: str, low: float, high: float, source: str = "") -> float:
+    """``value`` as a float if it is a finite number in ``[low, high]``, else a located :class:`QpwbcError`."""
+    import math
+
+    if isinstance(value, bool) or not isinstance(value, (int, float)) and not hasattr(value, "__float__"):
+        raise QpwbcError(f"expected a number in [{low:g}, {high:g}], got {value!r}", field, source)
+    number = float(value)
+    if not (math.isfinite(number) and low <= number <= high):
+        raise QpwbcError(f"expected a number in [{low:g}, {high:g}], got {value!r}", field, source)
+    return number

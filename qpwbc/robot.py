@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import difflib
 import math
+import weakref
 from pathlib import Path
 
 import numpy as np
@@ -63,6 +64,7 @@ class Robot:
         self.gravity = gravity
         self.data = model.createData()   # scratch for callers (the simulator); states use the pool
         self._data_pool: list = []
+        self._same_models = weakref.WeakSet()   # other Robot objects found to hold this same model
         self.nq, self.nv, self.n = model.nq, model.nv, model.nv - 6
         self.lower_triangle = np.tril(np.ones((self.nv, self.nv), dtype=bool), -1)
         self.zero_velocity = np.zeros(self.nv)
@@ -139,16 +141,31 @@ class Robot:
 
     # --- configurations --------------------------------------------------------------------
     def neutral(self) -> np.ndarray:
-        """pinocchio's neutral configuration (base at the origin, identity orientation)."""
+        """pinocchio's neutral configuration (base at the origin, identity orientation, joints at 0).
+
+        Joint 0 is not always inside the URDF limits: on Talos 8 joints (knees, ``arm_*_2``,
+        ``arm_*_4``, grippers) sit exactly on a limit. :meth:`safe_neutral` is inside them.
+        """
         return pin.neutral(self.model)
 
+    def safe_neutral(self, margin: float = 0.1) -> np.ndarray:
+        """:meth:`neutral` with every joint moved inside its URDF limits by at least ``margin`` [rad or m]:
+        ``q_i = clip(0, q_min_i + margin, q_max_i - margin)``, the middle of the range where it is
+        narrower than ``2 margin``. Joints without finite limits stay at 0."""
+        margin = float(require_finite(margin, "margin"))
+        if margin < 0:
+            raise QpwbcError(f"expected a non-negative margin, got {margin}", "margin")
+        q = self.neutral()
+        limited = np.isfinite(self.q_min)
+        index = np.asarray(self.joint_q_index)[limited]
+        lo, hi = self.q_min[limited], self.q_max[limited]
+        inner_lo, inner_hi = np.minimum(lo + margin, (lo + hi) / 2), np.maximum(hi - margin, (lo + hi) / 2)
+        q[index] = np.clip(q[index], inner_lo, inner_hi)
+        return q
+
     def check_configuration(self, q, v) -> tuple[np.ndarray, np.ndarray]:
-        """``(q, v)`` as float arrays; error on wrong size, non-finite or unnormalised quaternion."""
-        q, v = np.asarray(q, dtype=float).ravel(), np.asarray(v, dtype=float).ravel()
-        if q.size != self.nq:
-            raise QpwbcError(f"expected {self.nq} values, got {q.size}", "q")
-        if v.size != self.nv:
-            raise QpwbcError(f"expected {self.nv} values, got {v.size}", "v")
+        """``(q, v)`` as 1-D float arrays; error on another shape, non-finite or unnormalised quaternion."""
+        q, v = self._vector(q, self.nq, "q"), self._vector(v, self.nv, "v")
         if not math.isfinite(q @ q + v @ v):   # one dot product per step; the checks below locate it
             require_finite(q, "q")
             require_finite(v, "v")
@@ -158,11 +175,52 @@ class Robot:
                 f"base quaternion q[3:7] must have unit norm, got norm {np.linalg.norm(quaternion):.6g}", "q")
         return q, v
 
+    @staticmethod
+    def _vector(value, size: int, field: str) -> np.ndarray:
+        """``value`` as a float array of shape ``(size,)``, or a located error."""
+        try:
+            array = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            raise QpwbcError(f"expected {size} numbers, got {type(value).__name__}", field) from None
+        if array.shape != (size,):
+            raise QpwbcError(f"expected a 1-D array of {size} values, got shape {array.shape}", field)
+        return array
+
+    def check_state(self, state, field: str = "state") -> None:
+        """Error unless ``state`` was computed on this robot's model (or an identical one, by joint and frame names)."""
+        other = state.robot
+        if other is self or other in self._same_models:
+            return
+        if (other.nq, other.nv, other.joint_names) != (self.nq, self.nv, self.joint_names) or \
+                [f.name for f in other.model.frames] != [f.name for f in self.model.frames]:
+            raise QpwbcError(f"a state of robot '{other.name}' (nv={other.nv}) given to a controller built for "
+                             f"'{self.name}' (nv={self.nv})", field)
+        self._same_models.add(other)
+
     def state(self, q, v, t: float = 0.0):
         """All per-step dynamics quantities at ``(q, v)`` and time ``t`` [s]: see :class:`State`."""
         from .dynamics import State
 
+        if not isinstance(t, (int, float, np.floating, np.integer)) or not math.isfinite(t):
+            raise QpwbcError(f"expected a finite time [s], got {t!r}", "t")
         return State(self, q, v, t)
+
+    def describe(self) -> dict:
+        """What ``qpwbc info`` prints: sizes, mass [kg], the actuated joints with their limits
+        (``None`` where the model has none) and every frame with its type and parent joint."""
+        def bound(value):
+            return float(value) if np.isfinite(value) else None
+
+        model = self.model
+        return {
+            "robot": self.name, "nq": self.nq, "nv": self.nv, "actuated": self.n,
+            "mass_kg": float(pin.computeTotalMass(model)), "gravity": self.gravity,
+            "joints": [{"index": i, "name": name, "q_min": bound(self.q_min[i]), "q_max": bound(self.q_max[i]),
+                        "qd_max": bound(self.qd_max[i]), "tau_max": bound(self.tau_max[i])}
+                       for i, name in enumerate(self.joint_names)],
+            "frames": [{"name": f.name, "type": str(f.type).rsplit(".", 1)[-1], "joint": model.names[f.parentJoint]}
+                       for f in model.frames],
+        }
 
     def __repr__(self) -> str:
         return f"Robot({self.name!r}, nv={self.nv}, gravity={self.gravity})"

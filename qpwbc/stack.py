@@ -33,8 +33,14 @@ class Level:
     """Tasks sharing one priority; a task's ``weight`` scales its rows' squared residual."""
 
     def __init__(self, tasks: list[Task], name: str | None = None):
+        if not isinstance(tasks, (list, tuple)):
+            raise QpwbcError(f"expected a list of tasks, got {type(tasks).__name__}", "tasks")
         if not tasks:
-            raise QpwbcError("a level needs at least one task", "levels")
+            raise QpwbcError("a level needs at least one task", "tasks")
+        for i, task in enumerate(tasks):
+            if not isinstance(task, Task):
+                raise QpwbcError(f"expected a Task (PositionTask, PostureTask, ...), got {type(task).__name__} "
+                                 f"{task!r}", f"tasks[{i}]")
         self.tasks = list(tasks)
         self.name = name or "+".join(t.name for t in self.tasks)
 
@@ -64,10 +70,18 @@ class Stack:
     """
 
     def __init__(self, levels):
-        self.levels = [item if isinstance(item, Level) else Level(item if isinstance(item, (list, tuple)) else [item])
-                       for item in levels]
+        if isinstance(levels, (str, bytes, Task, Level)) or not hasattr(levels, "__iter__"):
+            raise QpwbcError(f"expected a list of levels, got {type(levels).__name__}", "Stack(levels)")
+        self.levels = []
+        for i, item in enumerate(levels):
+            grouped = isinstance(item, (list, tuple))
+            try:
+                self.levels.append(item if isinstance(item, Level) else Level(item if grouped else [item]))
+            except QpwbcError as err:   # Level names "tasks[j]": here it is item i, task j of it
+                raise QpwbcError(err.reason, f"Stack(levels)[{i}]" + (err.field.removeprefix("tasks") if grouped
+                                                                      else "")) from None
         if not self.levels:
-            raise QpwbcError("a stack needs at least one level", "levels")
+            raise QpwbcError("a stack needs at least one level", "Stack(levels)")
 
     @property
     def tasks(self) -> list[Task]:
@@ -79,3 +93,10 @@ class Stack:
 
     def __repr__(self) -> str:
         return "Stack(" + " / ".join(level.name for level in self.levels) + ")"
+
+
+def checked_stack(stack) -> Stack:
+    """``stack`` if it is a :class:`Stack`, else a located error (a controller's ``stack`` argument)."""
+    if not isinstance(stack, Stack):
+        raise QpwbcError(f"expected a Stack, got {type(stack).__name__}; wrap the tasks: Stack([task, ...])", "stack")
+    return stack

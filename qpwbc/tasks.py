@@ -39,6 +39,25 @@ class TaskTerms:
     weight: float = 1.0
 
 
+def offset_position(initial, position=None, offset=None) -> np.ndarray:
+    """A position target [m]: ``position`` if given, else ``initial + offset`` (``offset`` defaults to 0)."""
+    if position is not None and offset is not None:
+        raise QpwbcError("give an absolute position or an offset, not both", "target")
+    if position is not None:
+        return np.array(position, dtype=float)
+    return np.array(initial, dtype=float) + (0.0 if offset is None else np.asarray(offset, dtype=float))
+
+
+def offset_rotation(initial, rotation=None, rotation_offset=None) -> np.ndarray:
+    """A rotation target: ``rotation`` if given, else ``rotation_offset @ initial`` (the offset
+    applied in the world; it defaults to the identity)."""
+    if rotation is not None and rotation_offset is not None:
+        raise QpwbcError("give an absolute orientation or an offset, not both", "target")
+    if rotation is not None:
+        return np.array(rotation, dtype=float)
+    return np.array(initial, dtype=float) if rotation_offset is None else np.asarray(rotation_offset) @ initial
+
+
 def at_time(value, t: float):
     """A target is a constant or a function of time ``t`` [s]."""
     return value(t) if callable(value) else value
@@ -155,6 +174,31 @@ class FrameTask(Task):
         self.target = target
         self._ids = None
 
+    @classmethod
+    def from_state(cls, state, frame: str, position=None, offset=None, rotation=None, rotation_offset=None,
+                   reference: str | None = None, **options):
+        """A task whose target is set against ``frame``'s pose at ``state`` (world, or in ``reference``):
+        ``position`` [m] or ``p(state) + offset``; ``rotation`` or ``rotation_offset @ R(state)``.
+
+        What is not given holds the pose at ``state``. ``PositionTask`` takes only the position
+        arguments, ``OrientationTask`` only the rotation ones. ``options`` are the constructor's.
+        """
+        if not cls.linear and (position is not None or offset is not None):
+            raise QpwbcError(f"{cls.__name__} has no position target", "position")
+        if not cls.angular and (rotation is not None or rotation_offset is not None):
+            raise QpwbcError(f"{cls.__name__} has no orientation target", "rotation")
+        pose = state.frame_pose(frame)
+        if reference is not None:
+            pose = state.frame_pose(reference).actInv(pose)
+        target = pin.SE3(offset_rotation(pose.rotation, rotation, rotation_offset),
+                         offset_position(pose.translation, position, offset))
+        return cls(frame, cls.target_of(target), reference=reference, **options)
+
+    @staticmethod
+    def target_of(pose: pin.SE3):
+        """The part of a pose this task type takes as its target (the whole pose here)."""
+        return pose
+
     def bind(self, robot) -> None:
         """Resolve frame names against ``robot`` (done on first use)."""
         self._ids = (robot.frame_id(self.frame, f"{self.name}.frame"),
@@ -211,6 +255,10 @@ class PositionTask(FrameTask):
     rows = slice(0, 3)
     angular = False
 
+    @staticmethod
+    def target_of(pose: pin.SE3) -> np.ndarray:
+        return pose.translation.copy()
+
     def check_target(self, target) -> pin.SE3:
         position = require_finite(np.asarray(target, dtype=float).ravel(), f"{self.name}.target")
         if position.size != 3:
@@ -224,6 +272,10 @@ class OrientationTask(FrameTask):
     size = 3
     rows = slice(3, 6)
     linear = False
+
+    @staticmethod
+    def target_of(pose: pin.SE3) -> np.ndarray:
+        return pose.rotation.copy()
 
     def check_target(self, target) -> pin.SE3:
         rotation = np.asarray(target, dtype=float)
