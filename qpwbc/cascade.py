@@ -25,7 +25,7 @@ import time
 import numpy as np
 from scipy.linalg import lapack
 
-from .backends import make_backend
+from .backends import inconsistent_bounds, make_backend
 from .dynamics import cholesky_upper
 from .command import Command, LevelReport
 from .errors import QpwbcError, require_between
@@ -110,7 +110,8 @@ class QPController:
         G, lo, hi, relaxable = self.inequalities(state)
         timings["constraints"] = (time.perf_counter_ns() - tick) / 1e3
         timings["qp"], timings["qp_solves"] = 0.0, 0
-        outcome = self._cascade(state, levels, G, lo, hi, timings)
+        # a row with lo > hi (a joint already past a limit) cannot hold: no backend is handed it
+        outcome = None if inconsistent_bounds(lo, hi) else self._cascade(state, levels, G, lo, hi, timings)
         if outcome is None:  # the hard constraints cannot all hold: least violation first
             tick = time.perf_counter_ns()
             x_least, lo, hi = self._least_violation(state, G, lo, hi, relaxable, timings)
@@ -142,11 +143,14 @@ class QPController:
         return bool((value < band[0]).any() or (value > band[1]).any())
 
     def _solve_qp(self, H, g, C, lo, hi, key, timings):
-        """The backend's solution, objective scaled to unit size; if it fails, the active-set fallback's."""
+        """The backend's solution, objective scaled to unit size; if it fails (``capped_solves`` counts the
+        solves that hit the backend's iteration cap), the active-set fallback's."""
         tick = time.perf_counter_ns()
         scale = max(1.0, float(np.abs(H).max()))
         y = self.backend.solve(H / scale, g / scale, C, lo, hi, key=key)
         timings["qp_solves"] += 1
+        if y is None and self.backend.status == "capped":
+            timings["capped_solves"] = timings.get("capped_solves", 0) + 1
         if y is None and self.fallback is not None:
             y = self.fallback.solve(H / scale, g / scale, C, lo, hi)
             timings["fallback_solves"] = timings.get("fallback_solves", 0) + 1

@@ -12,27 +12,28 @@ import time
 import numpy as np
 from tqdm import tqdm
 
+from .backends import describe_solver
 from .stats import timing_stats
 
 #: stages that partition a control step (``qp`` and ``fallback`` run inside the levels)
 STATE_STAGES = ("input", "crba", "nle", "kinematics", "factorisation")
 SOLVE_STAGES = ("tasks", "constraints", "least_violation", "regulariser", "output")
 #: entries of ``cmd.timings`` that are counts, not times
-COUNTS = ("qp_solves", "fallback_solves", "warm_starts")
+COUNTS = ("qp_solves", "fallback_solves", "capped_solves", "warm_starts")
 
 
 class Profiler:
     """Collects ``cmd.timings`` step by step: ``profiler.add(cmd)``; ``profiler.stats()``.
 
-    Also counts QP solves (backend calls), warm-started levels (bounded levels solved from the
-    previous step's active set, without the backend) and active-set changes (the set of joints
-    at a bound changes between consecutive steps).
+    Also counts the entries of ``COUNTS`` (QP solves: backend calls; fallback solves: those the
+    backend failed on, handed to DAQP; capped solves: those where the backend hit its iteration
+    cap; warm starts: bounded levels solved from the previous step's active set, without the
+    backend) and active-set changes (the set of joints at a bound changes between consecutive steps).
     """
 
     def __init__(self):
         self.samples: dict[str, list[float]] = {}
-        self.qp_solves = 0
-        self.warm_starts = 0
+        self.counts = dict.fromkeys(COUNTS, 0)
         self.active_set_changes = 0
         self._active = None
         self.steps = 0
@@ -44,12 +45,20 @@ class Profiler:
             if stage in COUNTS:
                 continue
             self.samples.setdefault(stage, []).append(value)
-        self.qp_solves += int(cmd.timings.get("qp_solves", 0))
-        self.warm_starts += int(cmd.timings.get("warm_starts", 0))
+        for count in COUNTS:
+            self.counts[count] += int(cmd.timings.get(count, 0))
         active = frozenset((c.name, j) for c in cmd.constraints for j in c.joints)
         if self._active is not None and active != self._active:
             self.active_set_changes += 1
         self._active = active
+
+    @property
+    def qp_solves(self) -> int:
+        return self.counts["qp_solves"]
+
+    @property
+    def warm_starts(self) -> int:
+        return self.counts["warm_starts"]
 
     def stages(self) -> list[str]:
         """Stage names in step order: state stages, tasks, constraints, levels, the rest."""
@@ -58,12 +67,12 @@ class Profiler:
         return [s for s in order if s in self.samples]
 
     def stats(self) -> dict:
-        """``{stage: {median, p95, max}}`` [us], plus ``total``, ``qp_solves``, ``warm_starts``, ``active_set_changes``."""
+        """``{stage: {median, p95, max}}`` [us], plus ``total``, the ``COUNTS`` and ``active_set_changes``."""
         out = {stage: timing_stats(self.samples[stage]) for stage in self.stages()}
         out["total"] = timing_stats(self.samples.get("total", []))
         out["unaccounted_median"] = self.unaccounted()
-        out["steps"], out["qp_solves"], out["active_set_changes"] = self.steps, self.qp_solves, self.active_set_changes
-        out["warm_starts"] = self.warm_starts
+        out["steps"], out["active_set_changes"] = self.steps, self.active_set_changes
+        out.update(self.counts)
         out["total_samples"] = list(self.samples.get("total", []))
         return out
 
@@ -151,8 +160,9 @@ def format_profile(result: dict) -> str:
         lines.append(f"  {label:<18}" + "".join(f"{controllers[c]['total'][key]:>{width}.1f}" for c in controllers))
     lines.append(f"  {'unaccounted':<18}" + "".join(f"{controllers[c]['unaccounted_median']:>{width}.1f}"
                                                    for c in controllers))
-    lines.append(f"  {'QP solves':<18}" + "".join(f"{controllers[c]['qp_solves']:>{width}d}" for c in controllers))
-    lines.append(f"  {'warm-started':<18}" + "".join(f"{controllers[c]['warm_starts']:>{width}d}" for c in controllers))
-    lines.append(f"  {'active-set changes':<18}" + "".join(f"{controllers[c]['active_set_changes']:>{width}d}"
-                                                          for c in controllers))
+    for key, label in (("qp_solves", "QP solves"), ("capped_solves", "capped out"), ("fallback_solves", "DAQP fallback"),
+                       ("warm_starts", "warm-started"), ("active_set_changes", "active-set changes")):
+        lines.append(f"  {label:<18}" + "".join(f"{controllers[c][key]:>{width}d}" for c in controllers))
+    lines.append("  backends: " + "; ".join(f"{name[3:]}: {describe_solver(name[3:])}" for name in controllers
+                                          if name.startswith("qp/")))
     return "\n".join(lines)
