@@ -128,7 +128,7 @@ class QPController:
         timings["total"] = (time.perf_counter_ns() - start) / 1e3 + state.timings["dynamics"]
         return Command(tau, qdd,
                        lambda: [LevelReport(level.name, t.target.size, rank, s_min, cond, t.residual(qdd),
-                                            rank == t.target.size, limited, qp)
+                                            rank == t.target.size, limited, qp, "singular value")
                                 for level, t, (rank, s_min, cond, limited, qp) in zip(self.stack.levels, levels, info)],
                        timings, lambda: [c.report(state, tau, qdd) for c in self.constraints])
 

@@ -12,22 +12,30 @@ class LevelReport:
     """How one priority level fared.
 
     ``rank``/``rows``: directions the level controls out of those it asks for;
-    ``min_eigenvalue``/``condition``: smallest kept eigenvalue of ``L = J|p A*^-1 J|p^T``
-    (analytic) or singular value of the reduced level matrix (cascade), and their ratio to the
-    largest; ``residual``: ``|| J qdd + drift - acc ||`` achieved [task units/s^2];
-    ``feasible``: every row controllable (``rank == rows``); ``limited``: a hard constraint
-    cost this level accuracy; ``qp``: the level needed a QP solve.
+    ``min_kept``/``condition``: the smallest value above the rank threshold and its ratio to the
+    largest, of the spectrum ``spectrum`` names: the eigenvalues of ``L = J|p A*^-1 J|p^T``
+    (``"eigenvalue"``, analytic) or the singular values of the level's matrix ``J* Z`` in the
+    null space of the levels above (``"singular value"``, cascade); ``residual``:
+    ``|| J qdd + drift - acc ||`` achieved [task units/s^2]; ``feasible``: every row
+    controllable (``rank == rows``); ``limited``: a hard constraint cost this level accuracy;
+    ``qp``: the level needed a QP solve.
     """
 
     name: str
     rows: int
     rank: int
-    min_eigenvalue: float
+    min_kept: float
     condition: float
     residual: float
     feasible: bool
     limited: bool = False
     qp: bool = False
+    spectrum: str = "eigenvalue"
+
+    @property
+    def min_eigenvalue(self) -> float:
+        """The old name of :attr:`min_kept` (a singular value for the cascade's levels)."""
+        return self.min_kept
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
@@ -78,11 +86,13 @@ class Command:
 
     def dump_status(self) -> str:
         """A table of each level's rank, conditioning and residual (and the constraint report)."""
-        lines = [f"{'level':<28}{'rows':>5}{'rank':>5}{'min eig':>11}{'cond':>11}{'residual':>11}  status"]
+        kinds = {lv.spectrum for lv in self.levels}
+        column = "min eig" if kinds == {"eigenvalue"} else "min sv" if kinds == {"singular value"} else "min kept"
+        lines = [f"{'level':<28}{'rows':>5}{'rank':>5}{column:>11}{'cond':>11}{'residual':>11}  status"]
         for i, lv in enumerate(self.levels):
             status = ("ok" if lv.feasible else f"partial ({lv.rank}/{lv.rows} directions)" if lv.rank
                       else "INFEASIBLE") + (" limited" if lv.limited else "")
-            lines.append(f"{i}:{lv.name[:26]:<26}{lv.rows:>5}{lv.rank:>5}{lv.min_eigenvalue:>11.3g}"
+            lines.append(f"{i}:{lv.name[:26]:<26}{lv.rows:>5}{lv.rank:>5}{lv.min_kept:>11.3g}"
                          f"{lv.condition:>11.3g}{lv.residual:>11.3g}  {status}")
         for c in self.constraints:
             state = "VIOLATED" if c.violated else ("active" if c.active else "inactive")

@@ -18,6 +18,10 @@ class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
 
+#: the longest simulated time a file or ``--duration`` may ask for [s]
+MAX_DURATION = 600.0
+
+
 class PoseTarget(Strict):
     """A position and/or orientation target; what is not given holds its initial value."""
 
@@ -82,7 +86,7 @@ class ScenarioSpec(Strict):
     gravity: bool = Field(False, description="g = -9.81 m/s^2 along z; off: free space")
     dt: float = Field(0.002, gt=0, le=0.1, description="control period [s]")
     substeps: int = Field(1, ge=1, le=100, description="integrator steps per control period")
-    duration: float = Field(2.0, gt=0, le=600, description="simulated time [s]")
+    duration: float = Field(2.0, gt=0, le=MAX_DURATION, description="simulated time [s], at least one dt")
     constraints: list[str] | str | None = Field(None, description="constraint files: names in constraints/ or paths")
     initial: InitialSpec = Field(default_factory=InitialSpec)
     levels: list[LevelSpec] = Field(min_length=1, description="priority levels, highest first")

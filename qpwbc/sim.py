@@ -6,6 +6,7 @@ the configuration manifold with ``pinocchio.integrate``.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -13,25 +14,44 @@ import pinocchio as pin
 from tqdm import tqdm
 
 from .errors import QpwbcError
+from .schema import MAX_DURATION
 
 INTEGRATORS = ("rk4", "euler")
 
 
 @dataclass
 class Log:
-    """Per control step: time [s], state, command, task errors, momentum, CoM, reports, timings."""
+    """What :func:`simulate` records, one entry per control step ``k`` (``log.arrays(name)`` stacks a list).
+
+    - ``t``: time ``k dt`` [s]
+    - ``q``, ``v``: the state the controller saw (``q``: nq, base pose then joints; ``v``: nv, base
+      twist in the base frame then joint velocities) [m, rad | m/s, rad/s]
+    - ``tau``: the joint torques sent, held over the step (n) [N m]
+    - ``task_errors``: task name -> list of ``||e||``, the norm of the task's position-level error
+      (task units: m, rad)
+    - ``levels``: the step's list of :class:`~qpwbc.command.LevelReport`, one per priority level
+    - ``constraints``: the step's list of :class:`~qpwbc.command.ConstraintReport`, one per constraint
+    - ``momentum``: total spatial momentum about the world origin, world axes (linear, angular)
+      [kg m/s, kg m^2/s]
+    - ``com``: centre of mass, world [m]
+    - ``base_wrench``: ``||rnea(q, v, qdd)[:6]||`` of the command, the base wrench it implies
+      (0 up to rounding) [N, N m]
+    - ``step_time_us``: ``cmd.timings["total"]``, the controller's time for the step [us]
+    - ``fallbacks``: QP solves the backend failed (or hit its iteration cap) that the fallback took over
+    """
 
     t: list = field(default_factory=list)
     q: list = field(default_factory=list)
     v: list = field(default_factory=list)
     tau: list = field(default_factory=list)
-    task_errors: dict = field(default_factory=dict)      # task name -> [||e||]
-    levels: list = field(default_factory=list)           # [LevelReport per level]
-    constraints: list = field(default_factory=list)      # [ConstraintReport per constraint]
-    momentum: list = field(default_factory=list)         # spatial momentum about the world origin (6)
+    task_errors: dict = field(default_factory=dict)
+    levels: list = field(default_factory=list)
+    constraints: list = field(default_factory=list)
+    momentum: list = field(default_factory=list)
     com: list = field(default_factory=list)
-    base_wrench: list = field(default_factory=list)      # ||rnea(q, v, qdd)[:6]|| of the command
+    base_wrench: list = field(default_factory=list)
     step_time_us: list = field(default_factory=list)
+    fallbacks: list = field(default_factory=list)
 
     def arrays(self, name: str) -> np.ndarray:
         """A logged list as a numpy array."""
@@ -67,14 +87,73 @@ def integrate(robot, q, v, tau, h: float, integrator: str = "rk4"):
     return pin.integrate(model, q, step), v + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
 
 
-def simulate(robot, controller, q0, v0, dt: float, duration: float, substeps: int = 1,
-             integrator: str = "rk4", progress: bool = True, desc: str = "simulating") -> Log:
-    """Run ``controller`` in closed loop for ``duration`` [s] at period ``dt`` [s]; returns the :class:`Log`."""
+def control_steps(duration: float, dt: float, field: str = "duration", source: str = "") -> int:
+    """``round(duration / dt)``, the control steps in ``duration`` [s]; an error unless it is at least one."""
+    if not (isinstance(duration, (int, float, np.number)) and math.isfinite(duration) and 0 < duration <= MAX_DURATION):
+        raise QpwbcError(f"expected a duration in (0, {MAX_DURATION:g}] s, got {duration!r}", field, source)
+    steps = int(round(duration / dt))
+    if steps < 1:
+        raise QpwbcError(f"{duration:g} s is shorter than one control period (dt = {dt:g} s)", field, source)
+    return steps
+
+
+def sampled_loop_growth(kp, kd, dt: float) -> np.ndarray:
+    """Per axis, the spectral radius of the task error's sampled loop: with the acceleration
+    ``a = -kp e - kd ed`` held over a control period ``dt`` (what a feasible task gets),
+
+        e+ = e + dt ed + dt^2 a / 2,   ed+ = ed + dt a.
+
+    Above 1 the error grows every step whatever the robot does: the gains are too high for ``dt``
+    (with ``kd = 2 sqrt(kp)``, exactly when ``kp dt^2 > 1``). Non-finite gains give ``inf``.
+    """
+    kp, kd = np.broadcast_arrays(np.asarray(kp, dtype=float), np.asarray(kd, dtype=float))
+    with np.errstate(all="ignore"):
+        loop = np.array([[1 - kp * dt * dt / 2, dt - kd * dt * dt / 2], [-kp * dt, 1 - kd * dt]])
+        loop = np.moveaxis(loop, (0, 1), (-2, -1)).reshape(-1, 2, 2)
+        finite = np.isfinite(loop).all(axis=(1, 2))
+        growth = np.full(loop.shape[0], np.inf)
+        growth[finite] = np.abs(np.linalg.eigvals(loop[finite])).max(axis=1)
+    return growth
+
+
+#: a loop that multiplies a task's error by more than this over the run is called unstable
+GROWTH_LIMIT = 10.0
+
+
+def unstable_gain(task, dt: float, steps: int) -> str | None:
+    """Why ``task``'s gains diverge at ``dt``, or ``None``: its sampled loop
+    (:func:`sampled_loop_growth`) alone multiplies the error by more than ``GROWTH_LIMIT`` over ``steps``."""
+    growth = sampled_loop_growth(task.kp, task.kd, dt)
+    worst = int(np.argmax(growth))
+    with np.errstate(all="ignore"):
+        if steps * np.log(growth[worst]) <= np.log(GROWTH_LIMIT):
+            return None
+    return (f"kp = {task.kp[worst]:.3g} [1/s^2] with kd = {task.kd[worst]:.3g} [1/s] is unstable at dt = {dt:g} s: "
+            f"the sampled loop multiplies the error by {growth[worst]:.3g} a step (with kd = 2 sqrt(kp), kp must "
+            f"stay below 1/dt^2 = {1 / dt ** 2:.3g})")
+
+
+def check_loop(dt: float, duration: float, substeps: int, integrator: str) -> int:
+    """The number of control steps of a closed loop, after checking its arguments (located errors)."""
     if integrator not in INTEGRATORS:
         raise QpwbcError(f"expected one of {INTEGRATORS}, got '{integrator}'", "integrator")
-    q, v = np.array(q0, dtype=float), np.array(v0, dtype=float)
+    if not (isinstance(dt, (int, float, np.number)) and math.isfinite(dt) and dt > 0):
+        raise QpwbcError(f"expected a positive control period [s], got {dt!r}", "dt")
+    if not (isinstance(substeps, (int, np.integer)) and substeps >= 1):
+        raise QpwbcError(f"expected a positive whole number of integrator steps, got {substeps!r}", "substeps")
+    return control_steps(duration, dt)
+
+
+def simulate(robot, controller, q0, v0, dt: float, duration: float, substeps: int = 1,
+             integrator: str = "rk4", progress: bool = True, desc: str = "simulating") -> Log:
+    """Run ``controller`` in closed loop for ``duration`` [s] at period ``dt`` [s]; returns the :class:`Log`.
+
+    A loop that diverges raises a :class:`QpwbcError` naming the likely cause: a task whose gains
+    are unstable at ``dt`` (:func:`unstable_gain`), else the worst-conditioned level.
+    """
+    steps = check_loop(dt, duration, substeps, integrator)
+    q, v = robot.check_configuration(q0, v0)
     log = Log()
-    steps = int(round(duration / dt))
     worst = ("", 0.0, 0)   # the worst-conditioned level so far: (name, condition, step)
     for k in tqdm(range(steps), desc=desc, disable=not progress, leave=False, unit="step"):
         state = robot.state(q, v, k * dt)
@@ -86,12 +165,22 @@ def simulate(robot, controller, q0, v0, dt: float, duration: float, substeps: in
         for _ in range(substeps):
             q, v = integrate(robot, q, v, cmd.tau, dt / substeps, integrator)
         if not (np.isfinite(q).all() and np.isfinite(v).all()):
-            raise QpwbcError(
-                f"the closed loop diverged at step {k} (t = {state.t:.4g} s) under torques up to "
-                f"{np.abs(cmd.tau).max():.3g} N m; level '{worst[0]}' reached condition {worst[1]:.3g} at step "
-                f"{worst[2]}: a near-singular task: start away from the singularity or raise the controller's eps (Python API)",
-                "simulate")
+            raise QpwbcError(divergence(controller, dt, steps, k, state.t, cmd.tau, worst), "simulate")
     return log
+
+
+def divergence(controller, dt: float, steps: int, step: int, t: float, tau, worst) -> str:
+    """Why a closed loop diverged at ``step``: an unstable gain if a task has one, else the level that
+    reached the worst condition (``worst = (name, condition, step)``)."""
+    torques = np.abs(tau)
+    start = (f"the closed loop diverged at step {step} (t = {t:.4g} s) under torques up to "
+             f"{torques[np.isfinite(torques)].max(initial=0.0):.3g} N m" + ("" if np.isfinite(tau).all() else " and NaN/inf"))
+    for task in controller.stack.tasks:
+        reason = unstable_gain(task, dt, steps)
+        if reason:
+            return f"{start}; task '{task.name}': {reason}"
+    return (f"{start}; level '{worst[0]}' reached condition {worst[1]:.3g} at step {worst[2]}: a near-singular task: "
+            "start away from the singularity or raise the controller's eps (Python API)")
 
 
 def record(log: Log, robot, state, controller, cmd) -> None:
@@ -109,3 +198,4 @@ def record(log: Log, robot, state, controller, cmd) -> None:
     wrench = pin.rnea(robot.model, robot.data, state.q, state.v, cmd.qdd)[:6]
     log.base_wrench.append(float(np.linalg.norm(wrench)))
     log.step_time_us.append(cmd.timings["total"])
+    log.fallbacks.append(int(cmd.timings.get("fallback_solves", 0)))

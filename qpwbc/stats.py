@@ -33,12 +33,21 @@ def summarize_run(log, scenario, controller) -> dict:
         "angular_momentum_drift": float(np.max(np.linalg.norm(momentum[:, 3:] - momentum[0, 3:], axis=1))),
         "max_base_wrench": float(max(log.base_wrench)),
         "max_constraint_violation": float(max(violations, default=0.0)),
-        "constraint_active_steps": {c.name: int(sum(step[i].active for step in log.constraints))
-                                    for i, c in enumerate(log.constraints[0])} if log.constraints else {},
+        "imposes_constraints": controller.name != "analytic",
+        "constraint_active_steps": _steps_where(log, "active"),
+        "constraint_violated_steps": _steps_where(log, "violated"),
+        "fallback_solves": int(sum(log.fallbacks)),
         "tasks": {name: {"final_error": errors[-1], "max_error": float(max(errors))}
                   for name, errors in log.task_errors.items()},
         "step_time_us": timing_stats(log.step_time_us),
     }
+
+
+def _steps_where(log, flag: str) -> dict:
+    """Per constraint, the number of steps whose report has ``flag`` (``active`` or ``violated``) set."""
+    if not log.constraints:
+        return {}
+    return {c.name: int(sum(getattr(step[i], flag) for step in log.constraints)) for i, c in enumerate(log.constraints[0])}
 
 
 def format_run(summary: dict) -> str:
@@ -53,7 +62,12 @@ def format_run(summary: dict) -> str:
               f"  momentum drift            {summary['momentum_drift']:.3e} (angular {summary['angular_momentum_drift']:.3e} kg m^2/s)",
               f"  max base wrench           {summary['max_base_wrench']:.3e}",
               f"  max constraint violation  {summary['max_constraint_violation']:.3e}"]
-    for name, steps in summary["constraint_active_steps"].items():
-        lines.append(f"  {name:<26}active on {steps} of {summary['steps']} steps")
+    how = "" if summary["imposes_constraints"] else " (evaluated only: the analytic controller imposes no constraint)"
+    for name, active in summary["constraint_active_steps"].items():
+        violated = summary["constraint_violated_steps"][name]
+        lines.append(f"  {name:<26}active on {active}, violated on {violated} of {summary['steps']} steps{how}")
+    if summary["fallback_solves"]:
+        lines.append(f"  QP fallback               DAQP solved {summary['fallback_solves']} QPs that the "
+                     f"{summary['solver']} backend failed on or capped out")
     lines.append(f"  step time                 median {s['median']:.0f} us, p95 {s['p95']:.0f} us")
     return "\n".join(lines)
