@@ -1,15 +1,112 @@
-"""The ``qpwbc`` command: run, compare, profile and validate scenarios."""
+"""The ``qpwbc`` command: run, compare, profile, validate scenarios and describe robots.
+
+Every flag is checked when the command line is parsed, and every output path is checked
+writable, before any scenario is loaded or simulated: bad input costs no work and reads as one
+line ``where: what was wrong`` on stderr, exit status 2.
+"""
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 from pathlib import Path
 
 from .errors import QpwbcError
 from .robot import single_threaded_blas
+from .schema import MAX_DURATION
 
+#: the most random states ``profile --states`` takes (each is one solve per controller)
+MAX_STATES = 100_000
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse whose usage errors are a :class:`QpwbcError` (one line, exit 2) instead of usage + message,
+    and which takes no abbreviated flag (``--solver`` is not ``--solvers``)."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, allow_abbrev=False, **kwargs)
+
+    def error(self, message):
+        raise QpwbcError(message.replace("argument ", "", 1), source=self.prog)
+
+
+# --- flag types: each returns the checked value or raises argparse.ArgumentTypeError -------------
+
+def duration(text: str) -> float:
+    """``--duration``: seconds in (0, MAX_DURATION] (the schema's cap for a file's ``duration``)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, got '{text}'") from None
+    if not (math.isfinite(value) and 0 < value <= MAX_DURATION):
+        raise argparse.ArgumentTypeError(f"expected a duration in (0, {MAX_DURATION:g}] s, got {text}")
+    return value
+
+
+def state_count(text: str) -> int:
+    """``--states``: a whole number in [1, MAX_STATES]."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number of states, got '{text}'") from None
+    if not 1 <= value <= MAX_STATES:
+        raise argparse.ArgumentTypeError(f"expected between 1 and {MAX_STATES} states, got {value}")
+    return value
+
+
+def solver_name(text: str) -> str:
+    """``--solver``: an installed backend (:func:`qpwbc.backends.available_solvers`)."""
+    from .backends import available_solvers
+
+    installed = available_solvers()
+    if text not in installed:
+        raise argparse.ArgumentTypeError(f"unknown or uninstalled solver '{text}'; installed: {', '.join(installed)}")
+    return text
+
+
+def solver_list(text: str) -> list[str]:
+    """``--solvers``: comma-separated installed backends, at least one, each once."""
+    names = text.split(",")
+    if not text.strip() or any(not name.strip() for name in names):
+        raise argparse.ArgumentTypeError(f"expected comma-separated solver names, got '{text}'")
+    names = [solver_name(name.strip()) for name in names]
+    if len(set(names)) < len(names):
+        raise argparse.ArgumentTypeError(f"a solver is listed twice in '{text}'")
+    return names
+
+
+def output_path(text: str) -> Path:
+    """An output file that can be written now: its folder exists, it is not a folder, and opening it
+    for appending works (a file this creates is removed again; an existing one is left as it was)."""
+    path = Path(text)
+    if not text or path.is_dir():
+        raise argparse.ArgumentTypeError(f"'{text}' is a directory, expected a file path")
+    existed = path.exists()
+    try:
+        with open(path, "a"):
+            pass
+    except OSError as err:
+        raise argparse.ArgumentTypeError(f"cannot write '{text}': {err.strerror}") from None
+    if not existed:
+        path.unlink()
+    return path
+
+
+def plot_path(text: str) -> Path:
+    """``--plot``: a writable file whose extension matplotlib can write (``.png``, ``.pdf``, ``.svg``, ...)."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    formats = FigureCanvasBase.get_supported_filetypes()
+    extension = Path(text).suffix.lstrip(".").lower()
+    if extension not in formats:
+        raise argparse.ArgumentTypeError(f"expected a file ending in one of .{', .'.join(sorted(formats))}, "
+                                         f"got '{text}'")
+    return output_path(text)
+
+
+# --- commands --------------------------------------------------------------------------------------
 
 def _controller(scenario, name: str, solver: str):
     from .analytic import AnalyticController
@@ -22,7 +119,6 @@ def _controller(scenario, name: str, solver: str):
 
 def _write_json(path, payload) -> None:
     if path:
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
         Path(path).write_text(json.dumps(payload, indent=2))
         print(f"wrote {path}")
 
@@ -37,13 +133,35 @@ def _report(args, summary: str, result, plot=None) -> int:
     return 0
 
 
+def _check_outputs(args) -> None:
+    """``--json`` and ``--plot`` may not name the same file (each is checked writable when parsed)."""
+    plot = getattr(args, "plot", None)
+    if args.json and plot and Path(args.json).resolve() == Path(plot).resolve():
+        raise QpwbcError(f"names the same file as --json, '{plot}'", "--plot", f"qpwbc {args.command}")
+
+
 def _scenario(args):
+    """The scenario of ``args.spec`` (the default one without it), ``--duration`` applied; a warning
+    on stderr when its initial state is outside its constraints."""
+    from .sim import control_steps
     from .spec import DEFAULT_SCENARIO, load_scenario
 
+    _check_outputs(args)
     scenario = load_scenario(args.spec or DEFAULT_SCENARIO)
-    if args.duration:
+    if getattr(args, "duration", None) is not None:
+        control_steps(args.duration, scenario.dt, "--duration", f"qpwbc {args.command}")
         scenario.duration = args.duration
+    _warn_outside(scenario)
     return scenario
+
+
+def _warn_outside(scenario) -> list[str]:
+    """Print (stderr) one line naming where the initial state breaks the constraints; returns them."""
+    outside = scenario.outside_constraints()
+    if outside:
+        print(f"{scenario.path}: initial: warning: the initial state is outside {'; '.join(outside)} "
+              "(the QP starts in least-violation mode)", file=sys.stderr)
+    return outside
 
 
 def cmd_run(args) -> int:
@@ -72,73 +190,120 @@ def cmd_profile(args) -> int:
     from .plots import plot_profile
     from .profiling import format_profile, profile_scenario
 
+    if args.states is not None and args.duration is not None:
+        raise QpwbcError("has no effect with --states (random states are not a trajectory)", "--duration",
+                         "qpwbc profile")
     scenario = _scenario(args)
-    installed = available_solvers()
-    solvers = args.solvers.split(",") if args.solvers else installed
-    for name in solvers:
-        if name not in installed:
-            raise QpwbcError(f"unknown or uninstalled solver '{name}'; installed: {', '.join(installed)}", "--solvers")
-    result = profile_scenario(scenario, solvers, args.states, progress=not args.quiet)
+    result = profile_scenario(scenario, args.solvers or available_solvers(), args.states, progress=not args.quiet)
     return _report(args, format_profile(result), result, lambda path: plot_profile(result, path))
 
 
-def cmd_validate(args) -> int:
-    from .spec import load_scenario
+def _validate_one(path: str, robot) -> dict:
+    """Check one task or constraint file: ``{"file", "ok", "kind", "summary", "warnings"}``; raises QpwbcError."""
+    from .spec import is_constraint_file, load_constraints, load_scenario, read_constraint_file, read_yaml, scenario_path
 
-    failed = 0
-    results = []
+    if is_constraint_file(read_yaml(scenario_path(path))):
+        resolved, spec = read_constraint_file(path)
+        if robot is not None:
+            load_constraints(resolved, robot)
+        checked = f"; joint names checked on {robot.name}" if robot is not None else ""
+        summary = f"constraint file: {', '.join(c.type for c in spec.constraints) or 'no constraints'}{checked}"
+        return {"file": path, "ok": True, "kind": "constraints", "summary": summary, "warnings": []}
+    scenario = load_scenario(path)
+    levels = " / ".join(level.name for level in scenario.stack.levels)
+    summary = f"{scenario.robot.name}, {len(scenario.stack.levels)} levels: {levels}; {len(scenario.constraints)} constraints"
+    return {"file": path, "ok": True, "kind": "scenario", "summary": summary, "warnings": _warn_outside(scenario)}
+
+
+def cmd_validate(args) -> int:
+    from .robot import Robot
+
+    robot = Robot.load(args.robot) if args.robot else None
+    failed, results = 0, []
     for path in args.specs:
         try:
-            scenario = load_scenario(path)
+            result = _validate_one(path, robot)
         except QpwbcError as err:
             failed += 1
             print(str(err), file=sys.stderr)
             results.append({"file": path, "ok": False, "error": str(err)})
             continue
-        levels = " / ".join(level.name for level in scenario.stack.levels)
-        print(f"{path}: ok ({scenario.robot.name}, {len(scenario.stack.levels)} levels: {levels}; "
-              f"{len(scenario.constraints)} constraints)")
-        results.append({"file": path, "ok": True})
+        print(f"{path}: ok ({result['summary']})")
+        results.append(result)
     _write_json(args.json, {"files": results})
     return 2 if failed else 0
 
 
-def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="qpwbc", description="Whole-body control of free-floating robots.")
-    sub = p.add_subparsers(dest="command", required=True)
+def format_info(info: dict) -> str:
+    """The human form of :meth:`qpwbc.robot.Robot.describe`."""
+    def limit(value):
+        return "-" if value is None else f"{value:.4g}"
 
-    def common(sp, spec_help="task file (default: tasks/free_space_reach.yaml)"):
-        sp.add_argument("spec", nargs="?", help=spec_help)
-        sp.add_argument("--json", metavar="PATH", help="write the machine-readable result here")
-        sp.add_argument("--solver", default="proxsuite", help="QP backend: proxsuite, osqp or a qpsolvers name")
-        sp.add_argument("--duration", type=float, help="override the scenario's duration [s]")
+    lines = [f"{info['robot']}: nq={info['nq']}, nv={info['nv']} ({info['actuated']} actuated joints), "
+             f"mass {info['mass_kg']:.3f} kg",
+             f"  {'#':>3}  {'joint':<28}{'q_min [rad]':>12}{'q_max [rad]':>12}{'qd_max [rad/s]':>15}{'tau_max [N m]':>14}"]
+    lines += [f"  {j['index']:>3}  {j['name']:<28}{limit(j['q_min']):>12}{limit(j['q_max']):>12}"
+              f"{limit(j['qd_max']):>15}{limit(j['tau_max']):>14}" for j in info["joints"]]
+    lines.append(f"  frames ({len(info['frames'])}): name, type, parent joint")
+    lines += [f"    {f['name']:<40}{f['type']:<13}{f['joint']}" for f in info["frames"]]
+    return "\n".join(lines)
+
+
+def cmd_info(args) -> int:
+    from .robot import Robot
+
+    info = Robot.load(args.robot).describe()
+    print(format_info(info))
+    _write_json(args.json, info)
+    return 0
+
+
+def parser() -> argparse.ArgumentParser:
+    from .spec import builtin_names
+
+    scenarios = ", ".join(builtin_names("tasks"))
+    p = ArgumentParser(prog="qpwbc", description="Whole-body control of free-floating robots.")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=ArgumentParser)
+
+    def common(sp, solver=True):
+        sp.add_argument("spec", nargs="?", help=f"task file, or a built-in scenario ({scenarios}); "
+                                                "default: free_space_reach")
+        sp.add_argument("--json", metavar="PATH", type=output_path, help="write the machine-readable result here")
+        sp.add_argument("--plot", metavar="PATH.png", type=plot_path, help="write a figure here")
+        if solver:
+            sp.add_argument("--solver", default="proxsuite", type=solver_name,
+                            help="QP backend: proxsuite (default), osqp, daqp or another qpsolvers name")
+        sp.add_argument("--duration", type=duration, help=f"override the scenario's duration, (0, {MAX_DURATION:g}] s")
         sp.add_argument("--quiet", action="store_true", help="no progress bar")
         return sp
 
     run = common(sub.add_parser("run", help="closed loop; no SPEC runs the built-in default"))
     run.add_argument("--controller", choices=("qp", "analytic"), default="qp")
-    run.add_argument("--plot", metavar="PATH.png", help="task errors, torques against limits, momentum")
     run.set_defaults(func=cmd_run)
-    cmp_ = common(sub.add_parser("compare", help="analytic vs QP from the same state, step by step"))
-    cmp_.add_argument("--plot", metavar="PATH.png")
-    cmp_.set_defaults(func=cmd_compare)
-    prof = common(sub.add_parser("profile", help="solve time per stage, per level and per QP backend"))
-    prof.add_argument("--solvers", help="comma-separated backends (default: every installed one)")
-    prof.add_argument("--states", type=int, help="profile N random states instead of the closed loop")
-    prof.add_argument("--plot", metavar="PATH.png")
+    common(sub.add_parser("compare", help="analytic vs QP from the same state, step by step")).set_defaults(
+        func=cmd_compare)
+    prof = common(sub.add_parser("profile", help="solve time per stage, per level and per QP backend"), solver=False)
+    prof.add_argument("--solvers", type=solver_list, help="comma-separated backends (default: every installed one)")
+    prof.add_argument("--states", type=state_count, help=f"profile N random states (1 to {MAX_STATES}) "
+                                                         "instead of the closed loop")
     prof.set_defaults(func=cmd_profile)
-    val = sub.add_parser("validate", help="parse and check task files")
-    val.add_argument("specs", nargs="+", metavar="SPEC")
-    val.add_argument("--json", metavar="PATH")
+    val = sub.add_parser("validate", help="check task files and constraint files")
+    val.add_argument("specs", nargs="+", metavar="FILE")
+    val.add_argument("--robot", help="check constraint files' joint names against this robot")
+    val.add_argument("--json", metavar="PATH", type=output_path)
     val.set_defaults(func=cmd_validate)
+    info = sub.add_parser("info", help="a robot's joints with their limits, and its frames")
+    info.add_argument("robot", help="talos, g1, icub, romeo, sample_humanoid or a URDF path")
+    info.add_argument("--json", metavar="PATH", type=output_path)
+    info.set_defaults(func=cmd_info)
     return p
 
 
 def main(argv=None) -> int:
     """Entry point: exit 0 on success, 2 with one line per error on bad input."""
-    args = parser().parse_args(argv)
-    single_threaded_blas()
     try:
+        args = parser().parse_args(argv)
+        single_threaded_blas()
         return args.func(args)
     except QpwbcError as err:
         print(str(err), file=sys.stderr)

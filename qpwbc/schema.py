@@ -22,13 +22,22 @@ class Strict(BaseModel):
 MAX_DURATION = 600.0
 
 
-class PoseTarget(Strict):
-    """A position and/or orientation target; what is not given holds its initial value."""
+class PositionTarget(Strict):
+    """A position target; not given, the initial position holds. ``position`` and ``offset`` exclude each other."""
 
     position: Vec3 | None = Field(None, description="absolute position [m] (world, or in the reference frame)")
     offset: Vec3 | None = Field(None, description="displacement from the initial position [m]")
+
+
+class OrientationTarget(Strict):
+    """An orientation target; not given, the initial orientation holds. ``rpy`` and ``rpy_offset`` exclude each other."""
+
     rpy: Vec3 | None = Field(None, description="absolute orientation, roll-pitch-yaw [rad]")
     rpy_offset: Vec3 | None = Field(None, description="rotation applied to the initial orientation, rpy [rad]")
+
+
+class PoseTarget(PositionTarget, OrientationTarget):
+    """A position and/or orientation target; what is not given holds its initial value."""
 
 
 class TaskBase(Strict):
@@ -40,15 +49,25 @@ class TaskBase(Strict):
 
 
 class FrameTaskSpec(TaskBase):
-    type: Literal["frame", "position", "orientation"]
+    type: Literal["frame"]
     frame: str = Field(description="frame name in the model")
     reference: str | None = Field(None, description="express the task relative to this frame (default: world)")
     target: PoseTarget = Field(default_factory=PoseTarget)
 
 
+class PositionTaskSpec(FrameTaskSpec):
+    type: Literal["position"]
+    target: PositionTarget = Field(default_factory=PositionTarget)
+
+
+class OrientationTaskSpec(FrameTaskSpec):
+    type: Literal["orientation"]
+    target: OrientationTarget = Field(default_factory=OrientationTarget)
+
+
 class BaseOrientationSpec(TaskBase):
     type: Literal["base_orientation"]
-    target: PoseTarget = Field(default_factory=PoseTarget)
+    target: OrientationTarget = Field(default_factory=OrientationTarget)
 
 
 class JointsSpec(TaskBase):
@@ -61,10 +80,11 @@ class JointsSpec(TaskBase):
 
 class ComSpec(TaskBase):
     type: Literal["com"]
-    target: PoseTarget = Field(default_factory=PoseTarget)
+    target: PositionTarget = Field(default_factory=PositionTarget)
 
 
-TaskSpec = Annotated[Union[FrameTaskSpec, BaseOrientationSpec, JointsSpec, ComSpec], Field(discriminator="type")]
+TaskSpec = Annotated[Union[FrameTaskSpec, PositionTaskSpec, OrientationTaskSpec, BaseOrientationSpec, JointsSpec,
+                           ComSpec], Field(discriminator="type")]
 
 
 class LevelSpec(Strict):

@@ -18,12 +18,29 @@ import yaml
 from . import schema
 from .constraints import JointPositionLimits, JointVelocityLimits, TorqueLimits
 from .errors import QpwbcError
-from .robot import Robot
+from .robot import Robot, suggest
+from .sim import control_steps, unstable_gain
 from .stack import Level, Stack
-from .tasks import BaseOrientationTask, ComTask, FrameTask, JointTask, OrientationTask, PositionTask, PostureTask
+from .tasks import (BaseOrientationTask, ComTask, FrameTask, JointTask, OrientationTask, PositionTask, PostureTask,
+                    offset_position, offset_rotation)
 
-PROJECT_DIR = Path(__file__).resolve().parent.parent
-DEFAULT_SCENARIO = PROJECT_DIR / "tasks" / "free_space_reach.yaml"
+def data_dir(folder: str) -> Path:
+    """Where the built-in ``tasks`` or ``constraints`` files are: the source tree's own folder when
+    qpwbc runs from a checkout (an editable install: edits show at once), else the copy a wheel
+    installs inside the package, ``qpwbc/data/<folder>``."""
+    package = Path(__file__).resolve().parent
+    checkout = package.parent
+    if (checkout / "pyproject.toml").is_file() and (checkout / folder).is_dir():
+        return checkout / folder
+    return package / "data" / folder
+
+
+def builtin_names(folder: str) -> list[str]:
+    """The names (file stems) of the built-in files in ``tasks`` or ``constraints``."""
+    return sorted(p.stem for p in data_dir(folder).glob("*.yaml"))
+
+
+DEFAULT_SCENARIO = data_dir("tasks") / "free_space_reach.yaml"
 FIELD_NAMES = sorted({name for model in vars(schema).values() if isinstance(model, type)
                       and issubclass(model, pydantic.BaseModel) for name in model.model_fields})
 
@@ -49,18 +66,54 @@ class Scenario:
         """Control steps in ``duration``."""
         return int(round(self.duration / self.dt))
 
+    def outside_constraints(self) -> list[str]:
+        """Where the initial state breaks the scenario's constraints, one entry per constraint:
+        ``"joint_position_limits at arm_right_4_joint (0 > -0.05)"``. Each constraint's quantity is
+        read at zero torque and acceleration (the position one step ahead at the initial velocity)."""
+        robot = self.robot
+        state = robot.state(self.q0, self.v0)
+        found = []
+        for constraint in self.constraints:
+            value, lo, hi = constraint.quantity(state, np.zeros(robot.n), np.zeros(robot.nv))
+            tol = 1e-9 * (1 + np.abs(value))
+            joints = np.flatnonzero(constraint.enabled & ((value < lo - tol) | (value > hi + tol)))
+            if joints.size:
+                found.append(f"{constraint.name} at " + ", ".join(
+                    f"{robot.joint_names[i]} ({value[i]:.4g} {'<' if value[i] < lo[i] else '>'} "
+                    f"{lo[i] if value[i] < lo[i] else hi[i]:.4g})" for i in joints))
+        return found
+
+
+def read_text(path: Path) -> str:
+    """The UTF-8 text of a file; located errors for a missing, unreadable, binary or non-UTF-8 file."""
+    if path.is_dir():
+        raise QpwbcError("is a directory, expected a YAML file", source=str(path))
+    if not path.is_file():
+        raise QpwbcError("file not found", source=str(path))
+    try:
+        raw = path.read_bytes()
+    except OSError as err:
+        raise QpwbcError(f"cannot read the file: {err.strerror}", source=str(path)) from None
+    if b"\0" in raw:
+        raise QpwbcError("binary file (it holds NUL bytes), expected YAML text", source=str(path))
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise QpwbcError(f"not UTF-8 text (byte 0x{raw[err.start]:02x} at offset {err.start}), expected YAML",
+                         source=str(path)) from None
+
 
 def read_yaml(path) -> dict:
     """The mapping at the top of a YAML file; located errors for a missing file or bad YAML."""
     path = Path(path)
-    if not path.is_file():
-        raise QpwbcError("file not found", source=str(path))
+    text = read_text(path)
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml.safe_load(text)
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
         where = f"line {mark.line + 1}" if mark else ""
-        raise QpwbcError(f"invalid YAML: {getattr(err, 'problem', err)}", where, str(path)) from None
+        problem = " ".join(str(getattr(err, "problem", None) or err).split())   # one line
+        raise QpwbcError(f"invalid YAML: {problem}", where, str(path)) from None
     if not isinstance(data, dict):
         raise QpwbcError("expected a mapping at the top level", source=str(path))
     return data
@@ -103,12 +156,12 @@ def validate_file(model, data: dict, source: str):
         raise QpwbcError("\n".join(str(QpwbcError(reason, field, source)) for field, reason in first.items())) from None
 
 
-def resolve(name: str, folder: str, relative_to: Path | None) -> Path:
-    """A file given by path, or by name in ``folder`` next to the spec, in the cwd or in the project."""
+def resolve(name: str, folder: str, relative_to: Path | None = None) -> Path:
+    """A file given by path, or by name in ``folder`` next to the spec, in the cwd or among the built-in ones."""
     candidates = [Path(name)]
     if not name.endswith((".yaml", ".yml")):
         bases = [relative_to.parent.parent / folder] if relative_to else []
-        candidates += [base / f"{name}.yaml" for base in (*bases, Path.cwd() / folder, PROJECT_DIR / folder)]
+        candidates += [base / f"{name}.yaml" for base in (*bases, Path.cwd() / folder, data_dir(folder))]
     elif relative_to and not Path(name).is_absolute():
         candidates.append(relative_to.parent / name)
     for candidate in candidates:
@@ -117,10 +170,20 @@ def resolve(name: str, folder: str, relative_to: Path | None) -> Path:
     return candidates[-1]
 
 
+def is_constraint_file(data: dict) -> bool:
+    """Whether a file's top-level mapping is a constraint file (``constraints:`` a list, no robot or levels)."""
+    return isinstance(data.get("constraints"), list) and not {"robot", "levels"} & set(data)
+
+
+def read_constraint_file(path, relative_to: Path | None = None) -> tuple[Path, schema.ConstraintFileSpec]:
+    """The resolved path and validated schema of a constraint file (name in ``constraints/`` or path)."""
+    path = resolve(str(path), "constraints", relative_to)
+    return path, validate_file(schema.ConstraintFileSpec, read_yaml(path), str(path))
+
+
 def load_constraints(path, robot: Robot, dt: float = 0.002, relative_to: Path | None = None) -> list:
     """The constraint objects of a constraint file (name in ``constraints/`` or path)."""
-    path = resolve(str(path), "constraints", relative_to)
-    spec = validate_file(schema.ConstraintFileSpec, read_yaml(path), str(path))
+    path, spec = read_constraint_file(path, relative_to)
     built = []
     for i, c in enumerate(spec.constraints):
         try:
@@ -135,8 +198,16 @@ def load_constraints(path, robot: Robot, dt: float = 0.002, relative_to: Path | 
     return built
 
 
+#: how far outside its URDF range a joint may start [rad or m]: beyond, the value is a mistake
+FAR_OUTSIDE = np.pi
+
+
 def initial_state(robot: Robot, spec: schema.InitialSpec) -> tuple[np.ndarray, np.ndarray]:
-    """``q0, v0`` from the ``initial`` section (joints not named start at 0 / at rest)."""
+    """``q0, v0`` from the ``initial`` section (joints not named start at 0 / at rest).
+
+    A joint more than ``FAR_OUTSIDE`` (half a turn) outside its URDF limits is an error; one
+    outside by less may be a deliberate test of the limits (:func:`outside_constraints` reports it).
+    """
     q, v = robot.neutral(), np.zeros(robot.nv)
     q[:3] = spec.base_position
     q[3:7] = pin.Quaternion(pin.rpy.rpyToMatrix(np.array(spec.base_rpy))).coeffs()
@@ -145,44 +216,47 @@ def initial_state(robot: Robot, spec: schema.InitialSpec) -> tuple[np.ndarray, n
         i = robot.joint_index(name, f"initial.joints.{name}")
         if robot.joint_q_index[i] < 0:
             raise QpwbcError("expected a one-coordinate joint", f"initial.joints.{name}")
+        lo, hi = robot.q_min[i], robot.q_max[i]
+        if not lo - FAR_OUTSIDE <= value <= hi + FAR_OUTSIDE:
+            raise QpwbcError(f"{value:g} is more than pi outside the joint's URDF limits [{lo:.4g}, {hi:.4g}]",
+                             f"initial.joints.{name}")
         q[robot.joint_q_index[i]] = value
     for name, value in spec.joint_velocities.items():
         v[6 + robot.joint_index(name, f"initial.joint_velocities.{name}")] = value
     return q, v
 
 
-def _rotation(target: schema.PoseTarget, initial: np.ndarray) -> np.ndarray:
-    if target.rpy is not None:
-        return pin.rpy.rpyToMatrix(np.array(target.rpy))
-    if target.rpy_offset is not None:
-        return pin.rpy.rpyToMatrix(np.array(target.rpy_offset)) @ initial
-    return initial
+def _rpy(angles) -> np.ndarray | None:
+    """The rotation of roll-pitch-yaw ``angles`` [rad], or ``None``."""
+    return None if angles is None else pin.rpy.rpyToMatrix(np.array(angles))
 
 
-def _position(target: schema.PoseTarget, initial: np.ndarray) -> np.ndarray:
-    if target.position is not None:
-        return np.array(target.position)
-    return initial + (np.array(target.offset) if target.offset is not None else 0.0)
+def _targets(target) -> dict:
+    """A file's target as :meth:`FrameTask.from_state` arguments (those its type has)."""
+    found = {"position": getattr(target, "position", None), "offset": getattr(target, "offset", None),
+             "rotation": _rpy(getattr(target, "rpy", None)), "rotation_offset": _rpy(getattr(target, "rpy_offset", None))}
+    return {key: value for key, value in found.items() if value is not None}
+
+
+FRAME_TASKS = {"frame": FrameTask, "position": PositionTask, "orientation": OrientationTask}
 
 
 def build_task(spec, robot: Robot, state0):
     """One task object from its spec, with targets resolved against the initial state ``state0``."""
     gains = dict(kp=spec.kp, kd=spec.kd, mask=spec.mask, weight=spec.weight)
-    if spec.type in ("frame", "position", "orientation"):
+    if spec.type in FRAME_TASKS:
         robot.frame_id(spec.frame, "frame")
         if spec.reference is not None:
             robot.frame_id(spec.reference, "reference")
-        cls = {"frame": FrameTask, "position": PositionTask, "orientation": OrientationTask}[spec.type]
-        task = cls(spec.frame, None, reference=spec.reference, name=spec.name, **gains)
-        pose = task.current_pose(state0)
-        p, R = _position(spec.target, pose.translation), _rotation(spec.target, pose.rotation)
-        task.target = {"frame": pin.SE3(R, p), "position": p, "orientation": R}[spec.type]
-        return task
+        return FRAME_TASKS[spec.type].from_state(state0, spec.frame, reference=spec.reference, name=spec.name,
+                                                 **_targets(spec.target), **gains)
     if spec.type == "base_orientation":
-        R0 = state0.frame_placement(robot.frame_id("root_joint")).rotation
-        return BaseOrientationTask(_rotation(spec.target, R0), name=spec.name or "base_orientation", **gains)
+        R0 = state0.frame_pose("root_joint").rotation
+        rotation = offset_rotation(R0, _rpy(spec.target.rpy), _rpy(spec.target.rpy_offset))
+        return BaseOrientationTask(rotation, name=spec.name or "base_orientation", **gains)
     if spec.type == "com":
-        return ComTask(_position(spec.target, state0.com), name=spec.name or "com", **gains)
+        position = offset_position(state0.com, spec.target.position, spec.target.offset)
+        return ComTask(position, name=spec.name or "com", **gains)
     q_r = state0.q[np.maximum(robot.joint_q_index, 0)]
     indices = {name: robot.joint_index(name, f"joints.{name}") for name in spec.joints}
     if spec.type == "joints" and not indices:
@@ -196,11 +270,26 @@ def build_task(spec, robot: Robot, state0):
     return JointTask(list(indices), np.array(target), name=spec.name or "joints", **gains)
 
 
+def scenario_path(path) -> Path:
+    """A task file's path: as given, or a built-in scenario's name (``tight_torque_reach``)."""
+    given = Path(path)
+    if given.suffix or given.exists() or len(given.parts) != 1:
+        return given
+    found = data_dir("tasks") / f"{given}.yaml"
+    if not found.is_file():
+        raise QpwbcError(f"no such file, nor a built-in scenario ({', '.join(builtin_names('tasks'))})"
+                         f"{suggest(str(given), builtin_names('tasks'))}", source=str(given))
+    return found
+
+
 def load_scenario(path=DEFAULT_SCENARIO) -> Scenario:
-    """Read, validate and build a task file: robot, stack, constraints, ``q0``, ``v0``, ``dt``, duration."""
-    path = Path(path)
-    spec = validate_file(schema.ScenarioSpec, read_yaml(path), str(path))
+    """Read, validate and build a task file (a path, or a built-in scenario's name): robot, stack,
+    constraints, ``q0``, ``v0``, ``dt``, duration. Tasks whose gains are unstable at ``dt``
+    (:func:`qpwbc.sim.unstable_gain`) are errors."""
+    path = scenario_path(path)
     source = str(path)
+    spec = validate_file(schema.ScenarioSpec, read_yaml(path), source)
+    steps = control_steps(spec.duration, spec.dt, "duration", source)
     try:
         robot = Robot.load(spec.robot, gravity=spec.gravity)
     except QpwbcError as err:
@@ -223,6 +312,9 @@ def load_scenario(path=DEFAULT_SCENARIO) -> Scenario:
                 raise QpwbcError(err.reason, f"{where}.{field}", source) from None
             if task.name in names:
                 raise QpwbcError(f"duplicate task name '{task.name}' (set 'name')", f"{where}.name", source)
+            unstable = unstable_gain(task, spec.dt, steps)
+            if unstable:
+                raise QpwbcError(unstable, f"{where}.kp", source)
             names.add(task.name)
             tasks.append(task)
         levels.append(Level(tasks, level.name))

@@ -77,6 +77,10 @@ BAD = {
                           ["positon", "type"]),
 }
 RUN_BAD = ("unknown_frame", "unknown_key")   # also through `qpwbc run`
+#: a few rows of test_cli_inputs.py through the console script: exit status 2 and one line at the process level
+PROCESS_BAD = {"duration_nan": ("run", "--duration", "nan"), "json_directory": ("run", "--json", ROOT / "tasks"),
+               "plot_missing_folder": ("compare", "--plot", "/nonexistent/dir/out.png"),
+               "states_negative": ("profile", "--states", "-5")}
 
 
 @pytest.fixture(scope="module")
@@ -100,6 +104,7 @@ def cli(tmp_path_factory):
         "validate_good": ("validate", *[p.relative_to(ROOT) for p in TASK_FILES]),
         "validate_bad": ("validate", *files.values()),
         **{f"run_{case}": ("run", files[case], "--duration", "0.01", "--quiet") for case in RUN_BAD},
+        **{f"process_{name}": args for name, args in PROCESS_BAD.items()},
     }
     with ThreadPoolExecutor(max_workers=2) as pool:
         futures = {name: pool.submit(run_cli, *args) for name, args in jobs.items()}
@@ -227,3 +232,11 @@ def test_run_bad_input_exits_2_with_one_line(cli, case):
     assert lines[0].startswith(f"{path}: {field}:"), lines[0]
     for word in words:
         assert word in lines[0]
+
+
+@pytest.mark.parametrize("name", list(PROCESS_BAD))
+def test_bad_flag_through_the_console_script(cli, name):
+    proc = cli["results"][f"process_{name}"]
+    assert proc.returncode == 2, proc.stderr
+    assert "Traceback" not in proc.stderr and proc.stdout == ""
+    assert len(proc.stderr.splitlines()) == 1 and proc.stderr.startswith("qpwbc "), proc.stderr

@@ -222,3 +222,112 @@ def test_bad_constraint_file_is_located(tmp_path, talos):
     with pytest.raises(QpwbcError) as info:
         load_constraints(path, talos)
     assert str(info.value).startswith(f"{path}: constraints[0].scal: unknown key"), str(info.value)
+
+
+# --- built-in scenarios, constraint files on their own, the initial state against the constraints ----
+
+def test_builtin_scenarios_by_name(scenarios):
+    """A bare name is the file of that name among the built-in tasks (the source tree's, in a checkout)."""
+    from qpwbc.spec import builtin_names, data_dir
+
+    assert data_dir("tasks") == ROOT / "tasks" and data_dir("constraints") == ROOT / "constraints"
+    assert builtin_names("tasks") == sorted(p.stem for p in TASK_FILES)
+    by_name = load_scenario("tight_torque_reach")
+    assert by_name.path == ROOT / "tasks" / "tight_torque_reach.yaml"
+    np.testing.assert_array_equal(by_name.q0, scenarios["tight_torque_reach"][1].q0)
+
+
+def _model_bounds(robot, margin):
+    """Per actuated one-coordinate joint: (name, q_min + margin, q_max - margin), from the pinocchio model."""
+    model = robot.model
+    for j in range(2, model.njoints):
+        iq = model.joints[j].idx_q
+        lo, hi = model.lowerPositionLimit[iq], model.upperPositionLimit[iq]
+        if model.joints[j].nq == 1 and np.isfinite(lo) and np.isfinite(hi) and abs(lo) < 1e10 and lo < hi:
+            yield model.names[j], lo + margin, hi - margin
+
+
+NEUTRAL = """
+robot: talos
+constraints: model_limits
+levels:
+  - tasks:
+      - {type: posture, kp: 4}
+"""
+
+
+def test_an_initial_state_outside_the_constraints_is_reported_by_joint(tmp_path, talos):
+    """Talos at pinocchio's neutral with model_limits' 0.05 rad margin: exactly the joints whose margin
+    excludes 0 (computed from the model here) are named."""
+    path = tmp_path / "neutral.yaml"
+    path.write_text(NEUTRAL)
+    (report,) = load_scenario(path).outside_constraints()
+    margin = yaml.safe_load((ROOT / "constraints" / "model_limits.yaml").read_text())["constraints"][2]["margin"]
+    outside = {name for name, lo, hi in _model_bounds(talos, margin) if not lo <= 0.0 <= hi}
+    assert len(outside) == 8
+    assert report.startswith("joint_position_limits at ")
+    named = {part.split(" (")[0] for part in report[len("joint_position_limits at "):].split(", ")}
+    assert named == outside
+
+
+def test_validate_and_run_warn_about_the_initial_state(tmp_path, capsys, monkeypatch):
+    """One warning line on stderr, the file still valid (exit 0)."""
+    from qpwbc.cli import main
+
+    path = tmp_path / "neutral.yaml"
+    path.write_text(NEUTRAL)
+    assert main(["validate", str(path)]) == 0
+    out, err = capsys.readouterr()
+    assert out.startswith(f"{path}: ok (talos")
+    (line,) = err.splitlines()
+    assert line.startswith(f"{path}: initial: warning: the initial state is outside joint_position_limits")
+    assert "arm_right_4_joint (0 > -0.05)" in line and "leg_left_4_joint (0 < 0.05)" in line
+    monkeypatch.setattr("qpwbc.sim.simulate", lambda *a, **k: (_ for _ in ()).throw(KeyboardInterrupt))
+    assert main(["run", str(path), "--quiet"]) == 130          # the warning comes before the simulation
+    assert capsys.readouterr().err.splitlines() == [line]
+
+
+def test_shipped_scenarios_start_inside_their_constraints(scenarios):
+    for name, (_, scenario) in scenarios.items():
+        assert scenario.outside_constraints() == [], name
+
+
+def test_constraint_files_validate_on_their_own(tmp_path, capsys):
+    """One clean line per file (no pydantic noise), a typo located, joint names checked with --robot."""
+    from qpwbc.cli import main
+
+    shipped = sorted((ROOT / "constraints").glob("*.yaml"))
+    assert main(["validate", *map(str, shipped)]) == 0
+    out, err = capsys.readouterr()
+    assert err == ""
+    for path, line in zip(shipped, out.splitlines(), strict=True):
+        kinds = ", ".join(c["type"] for c in yaml.safe_load(path.read_text())["constraints"])
+        assert line == f"{path}: ok (constraint file: {kinds})"
+    typo = tmp_path / "typo.yaml"
+    typo.write_text(yaml.safe_dump({"constraints": [{"type": "torque_limits", "scal": 0.5}]}))
+    unknown = tmp_path / "unknown_joint.yaml"
+    unknown.write_text(yaml.safe_dump({"constraints": [{"type": "torque_limits", "overrides": {"arm_rigth_4_joint": 5}}]}))
+    assert main(["validate", str(typo)]) == 2
+    assert capsys.readouterr().err.splitlines() == [f"{typo}: constraints[0].scal: unknown key (did you mean 'scale'?)"]
+    assert main(["validate", str(unknown)]) == 0                       # no robot: the names cannot be checked
+    capsys.readouterr()
+    assert main(["validate", str(unknown), "--robot", "talos"]) == 2
+    (line,) = capsys.readouterr().err.splitlines()
+    assert line.startswith(f"{unknown}: constraints[0].torque_limits.overrides: unknown joint 'arm_rigth_4_joint'")
+
+
+def test_info_lists_joints_limits_and_frames(tmp_path, capsys, talos):
+    import json
+
+    from qpwbc.cli import main
+
+    out_json = tmp_path / "info.json"
+    assert main(["info", "talos", "--json", str(out_json)]) == 0
+    out = capsys.readouterr().out
+    info = json.loads(out_json.read_text())
+    model = talos.model
+    assert [j["name"] for j in info["joints"]] == [model.names[j] for j in range(2, model.njoints)]
+    assert [f["name"] for f in info["frames"]] == [f.name for f in model.frames]
+    for name in ("arm_right_4_joint", "gripper_right_base_link", "torso_2_link"):
+        assert name in out
+    assert out.startswith(f"talos: nq={model.nq}, nv={model.nv}")
