@@ -14,8 +14,28 @@ def _figure(rows: int, height: float = 2.6):
     return plt, fig, np.atleast_1d(axes)
 
 
+def _save(plt, fig, path) -> None:
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def plot_run(log, scenario, path) -> None:
-    """Task errors, torques over their limits, momentum and CoM drift against time."""
+    """:func:`run_figure`, written to ``path``."""
+    _save(*run_figure(log, scenario), path)
+
+
+def plot_compare(result: dict, path) -> None:
+    """:func:`compare_figure`, written to ``path``."""
+    _save(*compare_figure(result), path)
+
+
+def plot_profile(result: dict, path) -> None:
+    """:func:`profile_figure`, written to ``path``."""
+    _save(*profile_figure(result), path)
+
+
+def run_figure(log, scenario):
+    """``(pyplot, figure)``: task errors, torques over their limits, momentum and CoM drift against time."""
     from .constraints import TorqueLimits
 
     plt, fig, (ax_err, ax_tau, ax_mom) = _figure(3)
@@ -31,34 +51,35 @@ def plot_run(log, scenario, path) -> None:
     ax_tau.axhline(1.0, color="k", ls="--", lw=1)
     ax_tau.set_ylabel("|tau| / tau_max")
     momentum, com = log.arrays("momentum"), log.arrays("com")
-    ax_mom.semilogy(t, np.maximum(np.linalg.norm(momentum[:, :3] - momentum[0, :3], axis=1), 1e-16), label="linear momentum drift")
-    ax_mom.semilogy(t, np.maximum(np.linalg.norm(momentum[:, 3:] - momentum[0, 3:], axis=1), 1e-16), label="angular momentum drift")
+    ax_mom.semilogy(t, np.maximum(np.linalg.norm(momentum[:, :3] - momentum[0, :3], axis=1), 1e-16), label="linear momentum drift [kg m/s]")
+    ax_mom.semilogy(t, np.maximum(np.linalg.norm(momentum[:, 3:] - momentum[0, 3:], axis=1), 1e-16), label="angular momentum drift [kg m^2/s]")
     ax_mom.semilogy(t, np.maximum(np.linalg.norm(com - com[0], axis=1), 1e-16), label="CoM drift [m]")
     ax_mom.set_xlabel("time [s]")
+    ax_mom.set_ylabel("drift from t = 0\n[kg m/s, kg m^2/s, m]")
     ax_mom.legend(fontsize=7)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return plt, fig
 
 
-def plot_compare(result: dict, path) -> None:
-    """``max |tau_qp - tau_analytic|`` per step on the same states, active-constraint steps shaded."""
+def compare_figure(result: dict):
+    """``(pyplot, figure)``: ``max |tau_qp - tau_analytic|`` per step on the same states, active-constraint steps shaded."""
     plt, fig, (ax,) = _figure(1, 3.2)
     s = result["same_states"]
     diff, active = np.array(s["tau_diff"]), np.array(s["active"], dtype=bool)
     steps = np.arange(diff.size)
-    ax.semilogy(steps, np.maximum(diff, 1e-16), lw=0.8, label="max |tau_qp - tau_analytic| [N m]")
+    ax.semilogy(steps, np.maximum(diff, 1e-16), lw=0.8, label="max |tau_qp - tau_analytic|")
     if active.any():
         ax.fill_between(steps, 1e-16, diff.max() * 10, where=active, color="tab:red", alpha=0.15,
                         label="QP constraint active")
     ax.set_xlabel("control step")
+    ax.set_ylabel("max |tau_qp - tau_analytic| [N m]")
     ax.set_title(f"{result['scenario']}: analytic vs QP ({result['solver']})")
     ax.legend(fontsize=8)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return plt, fig
 
 
-def plot_profile(result: dict, path) -> None:
-    """Stacked median stage times per controller, and the distribution of step times per backend."""
+def profile_figure(result: dict):
+    """``(pyplot, figure)``: stacked median stage times per controller, and the distribution of step times per
+    backend, both on a log scale (one slow backend would flatten the others' bars)."""
     from .profiling import SOLVE_STAGES, STATE_STAGES
 
     plt, fig, (ax_bar, ax_box) = _figure(2, 3.4)
@@ -73,12 +94,14 @@ def plot_profile(result: dict, path) -> None:
         if heights.any():
             ax_bar.bar(names, heights, bottom=bottom, label=stage)
             bottom += heights
+    ax_bar.set_yscale("log")
+    ax_bar.set_ylim(bottom=1.0)   # the first stage starts at 0
     ax_bar.set_ylabel("median time per step [us]")
     ax_bar.legend(fontsize=7, ncol=4)
     ax_bar.set_title(f"{result['scenario']}: {result['robot']} (nv={result['nv']}), {result['states']} states")
     samples = [result["controllers"][n].get("total_samples", []) for n in names]
     ax_box.boxplot(samples, showfliers=False)
     ax_box.set_xticks(range(1, len(names) + 1), names)
+    ax_box.set_yscale("log")
     ax_box.set_ylabel("step time [us]")
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return plt, fig

@@ -163,6 +163,5 @@ def format_profile(result: dict) -> str:
     for key, label in (("qp_solves", "QP solves"), ("capped_solves", "capped out"), ("fallback_solves", "DAQP fallback"),
                        ("warm_starts", "warm-started"), ("active_set_changes", "active-set changes")):
         lines.append(f"  {label:<18}" + "".join(f"{controllers[c][key]:>{width}d}" for c in controllers))
-    lines.append("  backends: " + "; ".join(f"{name[3:]}: {describe_solver(name[3:])}" for name in controllers
-                                          if name.startswith("qp/")))
+    lines += [f"  qp/{name[3:]:<15} {describe_solver(name[3:])}" for name in controllers if name.startswith("qp/")]
     return "\n".join(lines)

@@ -1,0 +1,54 @@
+"""The figures of --plot: every axis labelled, times on a log scale, each written as a PNG."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from qpwbc import QPController, load_scenario
+from qpwbc.compare import compare
+from qpwbc.plots import (compare_figure, plot_compare, plot_profile, plot_run, profile_figure, run_figure)
+from qpwbc.profiling import profile_scenario
+from qpwbc.sim import simulate
+
+ROOT = Path(__file__).resolve().parent.parent
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def tight():
+    scenario = load_scenario(ROOT / "tasks" / "tight_torque_reach.yaml")
+    scenario.duration = 0.02
+    return scenario
+
+
+def labelled(fig):
+    return all(ax.get_ylabel().strip() for ax in fig.axes)
+
+
+def test_run_figure(tight, tmp_path):
+    log = simulate(tight.robot, QPController(tight.robot, tight.stack, tight.constraints), tight.q0, tight.v0,
+                   tight.dt, tight.duration, progress=False)
+    plt, fig = run_figure(log, tight)
+    assert len(fig.axes) >= 3 and labelled(fig)
+    plt.close(fig)
+    plot_run(log, tight, tmp_path / "run.png")
+    assert (tmp_path / "run.png").read_bytes()[:8] == PNG
+
+
+def test_compare_figure_labels_its_axis(tight, tmp_path):
+    result = compare(tight, "daqp", progress=False)
+    plt, fig = compare_figure(result)
+    assert labelled(fig) and "tau_qp - tau_analytic" in fig.axes[0].get_ylabel()
+    plt.close(fig)
+    plot_compare(result, tmp_path / "compare.png")
+    assert (tmp_path / "compare.png").read_bytes()[:8] == PNG
+
+
+def test_profile_figure_is_on_a_log_scale(tight, tmp_path):
+    result = profile_scenario(tight, ["daqp"], progress=False)
+    plt, fig = profile_figure(result)
+    assert labelled(fig) and all(ax.get_yscale() == "log" for ax in fig.axes)
+    plt.close(fig)
+    plot_profile(result, tmp_path / "profile.png")
+    assert (tmp_path / "profile.png").read_bytes()[:8] == PNG
