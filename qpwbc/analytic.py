@@ -1,4 +1,4 @@
-"""Sentis and Khatib's nested dynamically consistent null-space controller (THEORY.md section 3)."""
+"""Sentis and Khatib's nested dynamically consistent null-space controller (docs/theory.md section 3)."""
 from __future__ import annotations
 
 import math

@@ -1,4 +1,4 @@
-"""The hierarchical QP cascade over joint torques (THEORY.md sections 4-5).
+"""The hierarchical QP cascade over joint torques (docs/theory.md sections 4-5).
 
 Level ``k`` minimises ``|| W^1/2 (J*_k A*^-1 Gamma - (a_k - d_k)) ||^2`` with every higher
 level held at its optimum and every hard constraint ``lo <= G Gamma <= hi`` satisfied; a final

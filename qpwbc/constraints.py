@@ -1,4 +1,4 @@
-"""Hard constraints as linear inequalities on the joint torques ``Gamma`` (THEORY.md section 5).
+"""Hard constraints as linear inequalities on the joint torques ``Gamma`` (docs/theory.md section 5).
 
 Each constraint turns the state into rows ``lo <= G Gamma <= hi``. Joint accelerations are
 linear in ``Gamma``: ``qdd_r = A*^-1 (Gamma - h*)``, so a bound ``a_lo <= qdd_r <= a_hi`` on the

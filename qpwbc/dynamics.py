@@ -1,4 +1,4 @@
-"""Per-step free-floating dynamics, computed once per control step (THEORY.md sections 1-2)."""
+"""Per-step free-floating dynamics, computed once per control step (docs/theory.md sections 1-2)."""
 from __future__ import annotations
 
 import time

@@ -98,7 +98,7 @@ def control_steps(duration: float, dt: float, field: str = "duration", source: s
 
 
 def sampled_loop_growth(kp, kd, dt: float) -> np.ndarray:
-    """Per axis, the spectral radius of the task error's sampled loop: with the acceleration
+    """Per axis, the spectral radius of the task error's sampled loop (docs/theory.md section 7): with the acceleration
     ``a = -kp e - kd ed`` held over a control period ``dt`` (what a feasible task gets),
 
         e+ = e + dt ed + dt^2 a / 2,   ed+ = ed + dt a.

@@ -1,4 +1,4 @@
-"""Task types: each maps the state to ``J qdd + drift = acc`` rows (DESIGN.md conventions).
+"""Task types: each maps the state to ``J qdd + drift = acc`` rows (docs/theory.md sections 2 and 7).
 
 Every task's desired acceleration is ``acc = acc_ff + Kd (v_des - v) + Kp e`` [task units/s^2],
 with ``e`` the position-level error, ``Kp`` [1/s^2] and ``Kd`` [1/s] per task or per axis

@@ -1,4 +1,4 @@
-"""Analytic nested null-space controller vs QP cascade (THEORY.md sections 3-4).
+"""Analytic nested null-space controller vs QP cascade (docs/theory.md sections 3-4).
 
 The two controllers are two formulas for the same torques: with the inertia-weighted final
 level and no active inequality they must agree, also when a lower task conflicts with a higher

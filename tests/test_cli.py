@@ -1,4 +1,4 @@
-"""The ``qpwbc`` console script end to end, through subprocesses (DESIGN.md, CLI contract).
+"""The ``qpwbc`` console script end to end, through subprocesses (the README's command line).
 
 Every command this module needs is started once, two at a time, by the ``cli`` fixture (an
 interpreter start costs ~2 s); the tests read the results. Subprocesses get

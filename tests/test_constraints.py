@@ -1,4 +1,4 @@
-"""Hard constraints of the QP cascade (THEORY.md sections 5-6), checked without trusting them.
+"""Hard constraints of the QP cascade (docs/theory.md sections 5-6), checked without trusting them.
 
 Every bound is checked on quantities the test computes itself: the joint accelerations a torque
 produces come from pinocchio's ABA (or RNEA for the converse), the next-step velocity and
@@ -381,7 +381,7 @@ def test_recovery_from_outside_a_position_limit(talos, scale):
     """Elbow 0.05 rad past ``q_max`` moving out at 1 rad/s, torques at ``scale`` of the model's.
 
     Stopping in one step would need ``-500 rad/s^2``; the LP over the torque box shows that less
-    is reachable (``a_min = -439`` at 20 %, ``-110`` at 5 %). Every command must be finite (THEORY.md
+    is reachable (``a_min = -439`` at 20 %, ``-110`` at 5 %). Every command must be finite (docs/theory.md
     section 5: never an infeasible QP), the constraint reports the elbow violated while it is
     outside, the first command decelerates it as hard as the box allows, and it is back inside
     within the time of a bang-bang return at ``|a_min|`` (stop, then come back) plus 50 %, and

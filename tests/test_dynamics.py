@@ -1,4 +1,4 @@
-"""The free-floating reduction (THEORY.md sections 1-2) against pinocchio, computed independently.
+"""The free-floating reduction (docs/theory.md sections 1-2) against pinocchio, computed independently.
 
 Every reference value comes from pinocchio on a fresh ``Data`` (ABA, RNEA, CRBA, frame and CoM
 Jacobians) or from plain linear algebra on the full inertia, never from ``State`` itself.
@@ -110,7 +110,7 @@ def test_projection_identities(robots, name, seed):
 @PROPERTY
 @given(seed=SEEDS)
 def test_generalised_jacobian_velocity(robots, name, seed):
-    """``J* qd_r + J_b A_bb^-1 p_b = J v`` for a hand frame Jacobian, any momentum (THEORY.md sec. 2)."""
+    """``J* qd_r + J_b A_bb^-1 p_b = J v`` for a hand frame Jacobian, any momentum (docs/theory.md section 2)."""
     robot, rng, q, v, state = sampled_state(robots[name], seed)
     model, data = robot.model, robot.model.createData()
     A = full_inertia(model, q)
@@ -183,7 +183,7 @@ def test_com_is_not_controllable(robots, name, seed):
 @PROPERTY
 @given(seed=SEEDS)
 def test_gravity_needs_no_joint_torque(gravity_robots, name, seed):
-    """In uniform gravity ``h*(q, 0) = 0`` (THEORY.md sec. 1): with ``Gamma = 0`` pinocchio's ABA
+    """In uniform gravity ``h*(q, 0) = 0`` (docs/theory.md section 1): with ``Gamma = 0`` pinocchio's ABA
     gives ``qdd_r = 0`` and a base in free fall (``-9.81`` m/s^2 along world z at every body)."""
     robot = gravity_robots[name]
     rng = np.random.default_rng(seed)

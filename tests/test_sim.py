@@ -1,4 +1,4 @@
-"""Closed-loop simulation (qpwbc.sim) against conservation laws and closed forms (THEORY.md 6).
+"""Closed-loop simulation (qpwbc.sim) against conservation laws and closed forms (docs/theory.md section 6).
 
 Nothing here trusts the code under test for a reference value: momenta are summed body by body
 from pinocchio's kinematics on a fresh ``Data``, the mass from ``computeTotalMass``, the free
