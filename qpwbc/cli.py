@@ -134,10 +134,20 @@ def _report(args, summary: str, result, plot=None) -> int:
 
 
 def _check_outputs(args) -> None:
-    """``--json`` and ``--plot`` may not name the same file (each is checked writable when parsed)."""
-    plot = getattr(args, "plot", None)
-    if args.json and plot and Path(args.json).resolve() == Path(plot).resolve():
-        raise QpwbcError(f"names the same file as --json, '{plot}'", "--plot", f"qpwbc {args.command}")
+    """``--json`` and ``--plot`` may name neither the same file nor an input file (each was checked
+    writable when parsed), and ``--solver`` must mean something."""
+    source = f"qpwbc {args.command}"
+    inputs = [getattr(args, "spec", None), getattr(args, "robot", None), *getattr(args, "specs", [])]
+    inputs = {Path(name).resolve(): name for name in inputs if name and Path(name).is_file()}
+    outputs = {flag: getattr(args, flag[2:], None) for flag in ("--json", "--plot")}
+    for flag, path in outputs.items():
+        if path is not None and path.resolve() in inputs:
+            raise QpwbcError(f"would overwrite the input file '{inputs[path.resolve()]}'", flag, source)
+    json_path, plot = outputs.values()
+    if json_path and plot and json_path.resolve() == plot.resolve():
+        raise QpwbcError(f"names the same file as --json, '{plot}'", "--plot", source)
+    if getattr(args, "controller", None) == "analytic" and getattr(args, "solver", None) is not None:
+        raise QpwbcError("has no effect with --controller analytic (it solves no QP)", "--solver", source)
 
 
 def _scenario(args):
@@ -170,7 +180,7 @@ def cmd_run(args) -> int:
     from .stats import format_run, summarize_run
 
     scenario = _scenario(args)
-    controller = _controller(scenario, args.controller, args.solver)
+    controller = _controller(scenario, args.controller, args.solver or "proxsuite")
     log = simulate(scenario.robot, controller, scenario.q0, scenario.v0, scenario.dt, scenario.duration,
                    scenario.substeps, progress=not args.quiet)
     summary = summarize_run(log, scenario, controller)
@@ -181,7 +191,7 @@ def cmd_compare(args) -> int:
     from .compare import compare, format_compare
     from .plots import plot_compare
 
-    result = compare(_scenario(args), args.solver, progress=not args.quiet)
+    result = compare(_scenario(args), args.solver or "proxsuite", progress=not args.quiet)
     return _report(args, format_compare(result), result, lambda path: plot_compare(result, path))
 
 
@@ -218,6 +228,7 @@ def _validate_one(path: str, robot) -> dict:
 def cmd_validate(args) -> int:
     from .robot import Robot
 
+    _check_outputs(args)
     robot = Robot.load(args.robot) if args.robot else None
     failed, results = 0, []
     for path in args.specs:
@@ -252,6 +263,7 @@ def format_info(info: dict) -> str:
 def cmd_info(args) -> int:
     from .robot import Robot
 
+    _check_outputs(args)
     info = Robot.load(args.robot).describe()
     print(format_info(info))
     _write_json(args.json, info)
@@ -271,7 +283,7 @@ def parser() -> argparse.ArgumentParser:
         sp.add_argument("--json", metavar="PATH", type=output_path, help="write the machine-readable result here")
         sp.add_argument("--plot", metavar="PATH.png", type=plot_path, help="write a figure here")
         if solver:
-            sp.add_argument("--solver", default="proxsuite", type=solver_name,
+            sp.add_argument("--solver", type=solver_name,
                             help="QP backend: proxsuite (default), osqp, daqp or another qpsolvers name")
         sp.add_argument("--duration", type=duration, help=f"override the scenario's duration, (0, {MAX_DURATION:g}] s")
         sp.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -75,6 +75,7 @@ ROWS = [
     ("run --solver=", "qpwbc run: --solver:", ["solver ''"], False),
     ("compare --solver quadprogg", "qpwbc compare: --solver:", ["'quadprogg'"], False),
     ("run --controller foo", "qpwbc run: --controller:", ["invalid choice", "'qp', 'analytic'"], False),
+    ("run --controller analytic --solver daqp", "qpwbc run: --solver:", ["no effect with --controller analytic"], False),
     # --states, --solvers (profile)
     ("profile --states 0", "qpwbc profile: --states:", ["between 1 and 100000", "got 0"], False),
     ("profile --states -5", "qpwbc profile: --states:", ["got -5"], False),
@@ -99,6 +100,8 @@ ROWS = [
     ("run --json {regular_file}/run.json", "qpwbc run: --json:", ["Not a directory"], False),
     ("run --json /proc/qpwbc.json", "qpwbc run: --json:", ["cannot write"], False),
     ("run --json {tmp}/same.png --plot {tmp}/same.png", "qpwbc run: --plot:", ["same file as --json"], False),
+    ("run {regular_file} --json {regular_file}", "qpwbc run: --json:", ["would overwrite the input file"], False),
+    ("validate {latin1} {regular_file} --json {regular_file}", "qpwbc validate: --json:", ["would overwrite"], False),
     ("compare --plot /nonexistent/dir/out.png", "qpwbc compare: --plot:", ["cannot write"], False),
     ("compare --json {tmp}", "qpwbc compare: --json:", ["is a directory"], False),
     ("profile --plot {tmp}/figure.png", "qpwbc profile: --plot:", ["is a directory"], False),
