@@ -154,7 +154,7 @@ class OsqpBackend(Backend):
         try:
             solver.setup(sparse.csc_matrix(np.triu(H)), g, sparse.csc_matrix(C), lo, hi, verbose=False,
                          eps_abs=self.eps, eps_rel=self.eps, polishing=False, max_iter=self.max_iter)
-            result = solver.solve()
+            result = solver.solve(raise_error=False)   # a status, not an exception (the default will change)
         except (ValueError, self._osqp.OSQPException):   # OSQP raises on data it rejects
             self.status = "failed"
             return None

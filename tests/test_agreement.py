@@ -35,7 +35,6 @@ from conftest import FRAMES, ROBOT_NAMES, position_rows, random_posture, random_
 from qpwbc import (AnalyticController, FrameTask, PositionTask, PostureTask, QPController, Stack,
                    TorqueLimits)
 
-pytestmark = pytest.mark.filterwarnings("ignore:The default value of raise_error:PendingDeprecationWarning")
 
 SEEDS = st.integers(min_value=0, max_value=2**32 - 1)
 PROPERTY = settings(max_examples=10, deadline=None)

@@ -20,7 +20,6 @@ from qpwbc.backends import (DIRECT, DaqpBackend, OsqpBackend, ProxsuiteBackend, 
                             describe_solver, make_backend)
 from qpwbc.sim import simulate
 
-pytestmark = pytest.mark.filterwarnings("ignore:The default value of raise_error:PendingDeprecationWarning")
 
 DT = 0.002
 SOLVERS = available_solvers()

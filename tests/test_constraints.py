@@ -44,7 +44,6 @@ from qpwbc import (AnalyticController, FrameTask, JointPositionLimits, JointTask
                    PositionTask, PostureTask, QPController, Stack, TorqueLimits)
 from qpwbc.sim import integrate, simulate
 
-pytestmark = pytest.mark.filterwarnings("ignore:The default value of raise_error:PendingDeprecationWarning")
 
 DT = 0.002
 ELBOW = "arm_right_4_joint"   # Talos right elbow, range [-2.356, 0] rad, 17.86 N m, 4.58 rad/s

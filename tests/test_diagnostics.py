@@ -47,6 +47,7 @@ def test_critically_damped_gains_turn_unstable_at_kp_dt2_1():
     assert np.isinf(sampled_loop_growth(np.inf, 1.0, dt)[0])
 
 
+@pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning")   # the divergence itself
 def test_a_divergence_from_a_huge_gain_names_the_gain(talos):
     """kp = 1e300 used to be blamed on 'a near-singular task'."""
     q = talos.safe_neutral()

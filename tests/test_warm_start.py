@@ -19,7 +19,6 @@ from qpwbc.cascade import svd
 from qpwbc.sim import integrate
 from qpwbc.spec import load_scenario
 
-pytestmark = pytest.mark.filterwarnings("ignore:The default value of raise_error:PendingDeprecationWarning")
 
 SCENARIO = Path(__file__).resolve().parent.parent / "tasks" / "bench_talos.yaml"
 TORSO = "torso_2_joint"
