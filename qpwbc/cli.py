@@ -170,7 +170,7 @@ def _warn_outside(scenario) -> list[str]:
     outside = scenario.outside_constraints()
     if outside:
         print(f"{scenario.path}: initial: warning: the initial state is outside {'; '.join(outside)} "
-              "(the QP starts in least-violation mode)", file=sys.stderr)
+              "(a QP controller starts in its least-violation mode)", file=sys.stderr)
     return outside
 
 
