@@ -25,13 +25,13 @@ AnalyticController::AnalyticController(int n, std::vector<std::shared_ptr<TaskLe
 }
 
 void AnalyticController::invert(bool restricted, LevelReport& report) {
-  const MatrixXd& S = report.spectrum;
+  const MatrixXd& S = report.decomposed;
   const int size = int(S.rows());
   const double nan = std::numeric_limits<double>::quiet_NaN();
-  spectrum_llt_.compute(S);
-  if (size && spectrum_llt_.info() == Eigen::Success) {
+  decomposed_llt_.compute(S);
+  if (size && decomposed_llt_.info() == Eigen::Success) {
     inverse_factor_.setIdentity(size, size);
-    spectrum_llt_.matrixU().solveInPlace(inverse_factor_);  // R^-1, with S^-1 = R^-1 R^-T
+    decomposed_llt_.matrixU().solveInPlace(inverse_factor_);  // R^-1, with S^-1 = R^-1 R^-T
     const double lower = 1.0 / inverse_factor_.squaredNorm(), upper = S.trace();
     if (lower > std::max(settings_.eps * upper, settings_.floor)) {  // every eigenvalue is kept
       report.rank = size;
@@ -92,7 +92,7 @@ const Command& AnalyticController::solve(const RobotSample& sample) {
     const bool needs_inverse = k < last || !(restricted && identity);
     if (needs_inverse) inertia_inv_jt_ = llt.solve(projected_.transpose());
     if (!restricted) {
-      report.spectrum.noalias() = projected_ * inertia_inv_jt_;
+      report.decomposed.noalias() = projected_ * inertia_inv_jt_;
     } else {
       // Y: null space of the kept rows above, from the QR of their transpose (n x controlled)
       qr_.compute(controlled_.leftCols(controlled));
@@ -100,11 +100,11 @@ const Command& AnalyticController::solve(const RobotSample& sample) {
       if (identity) {  // Q = Y and Q^T L Q = (L^-1 G)^T (L^-1 G), G = N^T Y, A* = L L^T
         gram_factor_.noalias() = nullspace_.transpose() * basis_;
         llt.matrixL().solveInPlace(gram_factor_);
-        report.spectrum.noalias() = gram_factor_.transpose() * gram_factor_;
+        report.decomposed.noalias() = gram_factor_.transpose() * gram_factor_;
       } else {  // Q: orthonormal basis of range(A Y)
         qr_.compute(A * basis_);
         basis_.noalias() = qr_.householderQ() * MatrixXd::Identity(m, d);
-        report.spectrum.noalias() = basis_.transpose() * (projected_ * inertia_inv_jt_) * basis_;
+        report.decomposed.noalias() = basis_.transpose() * (projected_ * inertia_inv_jt_) * basis_;
       }
     }
     invert(restricted, report);

@@ -67,7 +67,7 @@ class AnalyticController {
   VectorXd force_;              // F_k
   VectorXd weights_;            // kept_^T residual
   Eigen::SelfAdjointEigenSolver<MatrixXd> eigen_;
-  Eigen::LLT<MatrixXd> spectrum_llt_;
+  Eigen::LLT<MatrixXd> decomposed_llt_;
   Eigen::HouseholderQR<MatrixXd> qr_;
 };
 

@@ -16,7 +16,7 @@ namespace qpwbc {
 /// accuracy; `bounded`: the level's solve had to respect an active bound.
 ///
 /// The analytic controller skips its eigendecomposition when a Cholesky bound proves every
-/// eigenvalue is kept; `smallest` and `condition` are then NaN, and `spectrum` holds the
+/// eigenvalue is kept; `smallest` and `condition` are then NaN, and `decomposed` holds the
 /// decomposed matrix (L_k, or its restriction to the level's range) for the caller to compute them.
 struct LevelReport {
   std::string name;
@@ -24,7 +24,7 @@ struct LevelReport {
   int rank = 0;
   double smallest = 0.0;
   double condition = 0.0;
-  Eigen::MatrixXd spectrum;
+  Eigen::MatrixXd decomposed;
   double residual = 0.0;
   bool limited = false;
   bool bounded = false;

@@ -22,17 +22,20 @@ double viable_acceleration(double distance, double qd, double dt, double qdd_max
 JointLimit::JointLimit(std::string name, std::vector<int> joints, bool relaxable)
     : name_(std::move(name)), joints_(std::move(joints)), relaxable_(relaxable) {}
 
-void JointLimit::fill_report(const ConstVectorRef& value, const ConstVectorRef& lo, const ConstVectorRef& hi,
-                             const ConstVectorRef& quantity, const ConstVectorRef& q_lo, const ConstVectorRef& q_hi,
-                             LimitReport& report) const {
+void JointLimit::report(const RobotSample& sample, const ConstVectorRef& torque, const ConstVectorRef& acceleration,
+                        LimitReport& report) const {
+  const int m = rows();
+  for (VectorXd* w : {&value_, &lo_, &hi_, &quantity_, &q_lo_, &q_hi_}) w->resize(m);
+  bounded_value(sample, torque, acceleration, value_, lo_, hi_);
+  quantity(sample, torque, acceleration, quantity_, q_lo_, q_hi_);
   report.name = name_;
   report.active = report.violated = false;
   report.violation = 0.0;
   report.joints.clear();
-  for (int i = 0; i < rows(); ++i) {
-    const bool active = std::abs(value(i) - lo(i)) <= kReportTolerance * (1 + std::abs(lo(i))) ||
-                        std::abs(value(i) - hi(i)) <= kReportTolerance * (1 + std::abs(hi(i)));
-    const double excess = std::max(q_lo(i) - quantity(i), quantity(i) - q_hi(i));
+  for (int i = 0; i < m; ++i) {
+    const bool active = std::abs(value_(i) - lo_(i)) <= kReportTolerance * (1 + std::abs(lo_(i))) ||
+                        std::abs(value_(i) - hi_(i)) <= kReportTolerance * (1 + std::abs(hi_(i)));
+    const double excess = std::max(q_lo_(i) - quantity_(i), quantity_(i) - q_hi_(i));
     const bool violated = excess > kReportTolerance;
     report.active |= active;
     report.violated |= violated;
@@ -44,8 +47,6 @@ void JointLimit::fill_report(const ConstVectorRef& value, const ConstVectorRef& 
 TorqueLimit::TorqueLimit(std::string name, std::vector<int> joints, VectorXd tau_max)
     : JointLimit(std::move(name), std::move(joints), false), tau_max_(std::move(tau_max)) {
   if (tau_max_.size() != rows()) throw std::invalid_argument("one torque limit per joint");
-  tau_min_ = -tau_max_;
-  value_.resize(rows());
 }
 
 void TorqueLimit::bounds(const RobotSample& sample, Eigen::Ref<RowMatrixXd> G, VectorRef lo, VectorRef hi) const {
@@ -58,10 +59,16 @@ void TorqueLimit::bounds(const RobotSample& sample, Eigen::Ref<RowMatrixXd> G, V
   }
 }
 
-void TorqueLimit::report(const RobotSample&, const ConstVectorRef& torque, const ConstVectorRef&,
-                         LimitReport& report) const {
-  for (int i = 0; i < rows(); ++i) value_(i) = torque(joints()[i]);
-  fill_report(value_, tau_min_, tau_max_, value_, tau_min_, tau_max_, report);
+void TorqueLimit::bounded_value(const RobotSample&, const ConstVectorRef& torque, const ConstVectorRef&,
+                                VectorRef value, VectorRef lo, VectorRef hi) const {
+  for (int i = 0; i < rows(); ++i) value(i) = torque(joints()[i]);
+  lo.noalias() = -tau_max_;
+  hi = tau_max_;
+}
+
+void TorqueLimit::quantity(const RobotSample& sample, const ConstVectorRef& torque, const ConstVectorRef& acceleration,
+                           VectorRef value, VectorRef lo, VectorRef hi) const {
+  bounded_value(sample, torque, acceleration, value, lo, hi);
 }
 
 AccelerationLimit::AccelerationLimit(std::string name, std::vector<int> joints, double dt)
@@ -76,14 +83,11 @@ void AccelerationLimit::bounds(const RobotSample& sample, Eigen::Ref<RowMatrixXd
   acceleration_bounds(sample, lo, hi);
 }
 
-void AccelerationLimit::report(const RobotSample& sample, const ConstVectorRef&, const ConstVectorRef& acceleration,
-                               LimitReport& report) const {
-  const int m = rows();
-  a_lo_.resize(m), a_hi_.resize(m), value_.resize(m), q_value_.resize(m), q_lo_.resize(m), q_hi_.resize(m);
-  acceleration_bounds(sample, a_lo_, a_hi_);
-  for (int i = 0; i < m; ++i) value_(i) = acceleration(6 + joints()[i]);
-  quantity(sample, value_, q_value_, q_lo_, q_hi_);
-  fill_report(value_, a_lo_, a_hi_, q_value_, q_lo_, q_hi_, report);
+void AccelerationLimit::bounded_value(const RobotSample& sample, const ConstVectorRef&,
+                                      const ConstVectorRef& acceleration, VectorRef value, VectorRef lo,
+                                      VectorRef hi) const {
+  for (int i = 0; i < rows(); ++i) value(i) = acceleration(6 + joints()[i]);
+  acceleration_bounds(sample, lo, hi);
 }
 
 VelocityLimit::VelocityLimit(std::string name, std::vector<int> joints, double dt, VectorXd qd_max)
@@ -99,9 +103,12 @@ void VelocityLimit::acceleration_bounds(const RobotSample& sample, VectorRef lo,
   }
 }
 
-void VelocityLimit::quantity(const RobotSample& sample, const ConstVectorRef& acceleration, VectorRef value,
-                             VectorRef lo, VectorRef hi) const {
-  for (int i = 0; i < rows(); ++i) value(i) = sample.v()(6 + joints()[i]) + dt_ * acceleration(i);
+void VelocityLimit::quantity(const RobotSample& sample, const ConstVectorRef&, const ConstVectorRef& acceleration,
+                             VectorRef value, VectorRef lo, VectorRef hi) const {
+  for (int i = 0; i < rows(); ++i) {
+    const int j = 6 + joints()[i];
+    value(i) = sample.v()(j) + dt_ * acceleration(j);
+  }
   lo.noalias() = -qd_max_;
   hi = qd_max_;
 }
@@ -128,11 +135,12 @@ void PositionLimit::acceleration_bounds(const RobotSample& sample, VectorRef lo,
   }
 }
 
-void PositionLimit::quantity(const RobotSample& sample, const ConstVectorRef& acceleration, VectorRef value,
-                             VectorRef lo, VectorRef hi) const {
+void PositionLimit::quantity(const RobotSample& sample, const ConstVectorRef&, const ConstVectorRef& acceleration,
+                             VectorRef value, VectorRef lo, VectorRef hi) const {
   for (int i = 0; i < rows(); ++i) {
-    const double q = sample.q()(q_indices_[i]), qd = sample.v()(6 + joints()[i]);
-    const double q_next = q + dt_ * qd + 0.5 * dt_ * dt_ * acceleration(i);
+    const int j = 6 + joints()[i];
+    const double q = sample.q()(q_indices_[i]), qd = sample.v()(j);
+    const double q_next = q + dt_ * qd + 0.5 * dt_ * dt_ * acceleration(j);
     const double past_hi = std::max(q, q_next), past_lo = std::min(q, q_next);
     value(i) = past_hi - q_hi_(i) > q_lo_(i) - past_lo ? past_hi : past_lo;
   }

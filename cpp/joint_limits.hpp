@@ -41,21 +41,24 @@ class JointLimit {
 
   /// The rows lo <= G qdd_r <= hi at `sample` (G: rows() x n).
   virtual void bounds(const RobotSample& sample, Eigen::Ref<RowMatrixXd> G, VectorRef lo, VectorRef hi) const = 0;
-  /// The report for the command (Gamma, qdd) at `sample`.
-  virtual void report(const RobotSample& sample, const ConstVectorRef& torque, const ConstVectorRef& acceleration,
-                      LimitReport& report) const = 0;
-
- protected:
-  /// Fill `report` from per-row values and their bounds (active) and per-row quantities and their
-  /// limits (violated).
-  void fill_report(const ConstVectorRef& value, const ConstVectorRef& lo, const ConstVectorRef& hi,
-                   const ConstVectorRef& quantity, const ConstVectorRef& q_lo, const ConstVectorRef& q_hi,
-                   LimitReport& report) const;
+  /// Per row, the value the rows bound directly under the command (Gamma, qdd), with its bounds:
+  /// the torque, or the joint acceleration.
+  virtual void bounded_value(const RobotSample& sample, const ConstVectorRef& torque,
+                             const ConstVectorRef& acceleration, VectorRef value, VectorRef lo, VectorRef hi) const = 0;
+  /// Per row, the physical quantity the limit is about under the command (Gamma, qdd), with its
+  /// limits: the torque, the next-step velocity, the worse of the position and the next one.
+  virtual void quantity(const RobotSample& sample, const ConstVectorRef& torque, const ConstVectorRef& acceleration,
+                        VectorRef value, VectorRef lo, VectorRef hi) const = 0;
+  /// Active: a bounded value within 1e-6 (relative) of a bound; violated: the quantity past a
+  /// limit by more than 1e-6.
+  void report(const RobotSample& sample, const ConstVectorRef& torque, const ConstVectorRef& acceleration,
+              LimitReport& report) const;
 
  private:
   std::string name_;
   std::vector<int> joints_;
   bool relaxable_;
+  mutable VectorXd value_, lo_, hi_, quantity_, q_lo_, q_hi_;  // report workspaces
 };
 
 /// -tau_max <= Gamma <= tau_max [N m] on `joints`.
@@ -63,12 +66,13 @@ class TorqueLimit : public JointLimit {
  public:
   TorqueLimit(std::string name, std::vector<int> joints, VectorXd tau_max);
   void bounds(const RobotSample& sample, Eigen::Ref<RowMatrixXd> G, VectorRef lo, VectorRef hi) const override;
-  void report(const RobotSample& sample, const ConstVectorRef& torque, const ConstVectorRef& acceleration,
-              LimitReport& report) const override;
+  void bounded_value(const RobotSample& sample, const ConstVectorRef& torque, const ConstVectorRef& acceleration,
+                     VectorRef value, VectorRef lo, VectorRef hi) const override;
+  void quantity(const RobotSample& sample, const ConstVectorRef& torque, const ConstVectorRef& acceleration,
+                VectorRef value, VectorRef lo, VectorRef hi) const override;
 
  private:
-  VectorXd tau_max_, tau_min_;  // per row
-  mutable VectorXd value_;      // report workspace
+  VectorXd tau_max_;  // per row
 };
 
 /// a_lo <= qdd_j <= a_hi per joint (rows of the identity); subclasses give the bounds.
@@ -76,19 +80,13 @@ class AccelerationLimit : public JointLimit {
  public:
   AccelerationLimit(std::string name, std::vector<int> joints, double dt);
   void bounds(const RobotSample& sample, Eigen::Ref<RowMatrixXd> G, VectorRef lo, VectorRef hi) const override;
-  void report(const RobotSample& sample, const ConstVectorRef& torque, const ConstVectorRef& acceleration,
-              LimitReport& report) const override;
+  void bounded_value(const RobotSample& sample, const ConstVectorRef& torque, const ConstVectorRef& acceleration,
+                     VectorRef value, VectorRef lo, VectorRef hi) const override;
 
  protected:
   /// (a_lo, a_hi) per row at `sample`.
   virtual void acceleration_bounds(const RobotSample& sample, VectorRef lo, VectorRef hi) const = 0;
-  /// The limited quantity under joint accelerations qdd_j (per row), with its limits.
-  virtual void quantity(const RobotSample& sample, const ConstVectorRef& acceleration, VectorRef value,
-                        VectorRef lo, VectorRef hi) const = 0;
   double dt_;
-
- private:
-  mutable VectorXd a_lo_, a_hi_, value_, q_value_, q_lo_, q_hi_;  // report workspaces
 };
 
 /// |qd + dt qdd| <= qd_max [rad/s].
@@ -98,8 +96,8 @@ class VelocityLimit : public AccelerationLimit {
 
  protected:
   void acceleration_bounds(const RobotSample& sample, VectorRef lo, VectorRef hi) const override;
-  void quantity(const RobotSample& sample, const ConstVectorRef& acceleration, VectorRef value, VectorRef lo,
-                VectorRef hi) const override;
+  void quantity(const RobotSample& sample, const ConstVectorRef& torque, const ConstVectorRef& acceleration,
+                VectorRef value, VectorRef lo, VectorRef hi) const override;
 
  private:
   VectorXd qd_max_;
@@ -114,8 +112,8 @@ class PositionLimit : public AccelerationLimit {
 
  protected:
   void acceleration_bounds(const RobotSample& sample, VectorRef lo, VectorRef hi) const override;
-  void quantity(const RobotSample& sample, const ConstVectorRef& acceleration, VectorRef value, VectorRef lo,
-                VectorRef hi) const override;
+  void quantity(const RobotSample& sample, const ConstVectorRef& torque, const ConstVectorRef& acceleration,
+                VectorRef value, VectorRef lo, VectorRef hi) const override;
 
  private:
   std::vector<int> q_indices_;

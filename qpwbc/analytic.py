@@ -1,12 +1,13 @@
 """Sentis and Khatib's nested dynamically consistent null-space controller (docs/theory.md, section 3)."""
 from __future__ import annotations
 
+import math
 import time
 
 from . import _core
 from .command import Command, level_reports
-from .errors import QpwbcError
-from .stack import Stack
+from .errors import require_between
+from .stack import Stack, checked_stack
 
 
 class AnalyticController:
@@ -27,17 +28,15 @@ class AnalyticController:
     name = "analytic"
 
     def __init__(self, robot, stack: Stack, constraints=(), eps: float = 1e-8, floor: float = 1e-12):
-        for value, field in ((eps, "eps"), (floor, "floor")):
-            if not (value >= 0 and value < float("inf")):
-                raise QpwbcError(f"expected a finite non-negative threshold, got {value}", field)
-        self.robot, self.stack, self.eps, self.floor = robot, stack, eps, floor
-        self.constraints = list(constraints)
+        self.robot, self.stack, self.constraints = robot, checked_stack(stack), list(constraints)
+        self.eps, self.floor = require_between(eps, "eps", 0.0, 1.0), require_between(floor, "floor", 0.0, math.inf)
         settings = _core.AnalyticSettings()
-        settings.eps, settings.floor = eps, floor
+        settings.eps, settings.floor = self.eps, self.floor
         self._core = _core.AnalyticController(robot.n, stack.bind(robot), settings)
 
     def solve(self, state) -> Command:
         """Torques ``Gamma_N`` for ``state``; ``cmd.levels`` has each level's rank and residual."""
+        self.robot.check_state(state)
         start = time.perf_counter_ns()
         self.stack.prepare(state)
         prepared = time.perf_counter_ns()

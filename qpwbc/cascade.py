@@ -1,4 +1,4 @@
-"""The hierarchical QP cascade over joint torques (THEORY.md sections 4-5).
+"""The hierarchical QP cascade over joint torques (docs/theory.md sections 4-5).
 
 Level ``k`` minimises ``|| W^1/2 (J*_k A*^-1 Gamma - (a_k - d_k)) ||^2`` with every higher
 level held at its optimum and every hard constraint ``lo <= G Gamma <= hi`` satisfied; a final
@@ -25,10 +25,10 @@ import time
 import numpy as np
 from scipy.linalg import lapack
 
-from .backends import make_backend
+from .backends import inconsistent_bounds, make_backend
 from .command import Command, LevelReport
-from .errors import QpwbcError
-from .stack import Stack
+from .errors import QpwbcError, require_between
+from .stack import Stack, checked_stack
 
 REGULARISERS = ("inertia", "euclidean")
 
@@ -92,7 +92,8 @@ class QPController:
                  regulariser: str = "inertia", always_qp: bool = False, tol: float = 1e-9, warm_start: bool = True):
         if regulariser not in REGULARISERS:
             raise QpwbcError(f"expected one of {REGULARISERS}, got '{regulariser}'", "regulariser")
-        self.robot, self.stack, self.constraints = robot, stack, list(constraints)
+        self.robot, self.stack, self.constraints = robot, checked_stack(stack), list(constraints)
+        eps, tol = require_between(eps, "eps", 0.0, 1.0), require_between(tol, "tol", 0.0, 1.0)
         self.solver, self.backend = solver, make_backend(solver)
         #: dense active-set solver tried when the backend fails on a degenerate level
         self.fallback = None if solver == "daqp" else make_backend("daqp")
@@ -122,6 +123,7 @@ class QPController:
     # --- solving -----------------------------------------------------------------------------
     def solve(self, state) -> Command:
         """Torques for ``state``; ``cmd.levels`` reports rank, residual, QP use and limits per level."""
+        self.robot.check_state(state)
         start = time.perf_counter_ns()
         timings = dict(state.timings)
         self.stack.prepare(state)
@@ -131,7 +133,8 @@ class QPController:
         G, lo, hi, relaxable = self.inequalities(state)
         timings["constraints"] = (time.perf_counter_ns() - tick) / 1e3
         timings["qp"], timings["qp_solves"] = 0.0, 0
-        outcome = self._cascade(state, levels, G, lo, hi, timings)
+        # a row with lo > hi (a joint already past a limit) cannot hold: no backend is handed it
+        outcome = None if inconsistent_bounds(lo, hi) else self._cascade(state, levels, G, lo, hi, timings)
         if outcome is None:  # the hard constraints cannot all hold: least violation first
             tick = time.perf_counter_ns()
             x_least, lo, hi = self._least_violation(state, G, lo, hi, relaxable, timings)
@@ -148,7 +151,7 @@ class QPController:
         timings["total"] = (time.perf_counter_ns() - start) / 1e3 + state.timings["dynamics"]
         return Command(tau, qdd,
                        lambda: [LevelReport(level.name, t.rows, rank, s_min, cond, t.residual(qdd),
-                                            rank == t.rows, limited, qp)
+                                            rank == t.rows, limited, qp, "singular value")
                                 for level, t, (rank, s_min, cond, limited, qp) in zip(self.stack.levels, levels, info)],
                        timings, lambda: [c.report(state, tau, qdd) for c in self.constraints])
 
@@ -163,11 +166,14 @@ class QPController:
         return bool((value < band[0]).any() or (value > band[1]).any())
 
     def _solve_qp(self, H, g, C, lo, hi, key, timings):
-        """The backend's solution, objective scaled to unit size; if it fails, the active-set fallback's."""
+        """The backend's solution, objective scaled to unit size; if it fails (``capped_solves`` counts the
+        solves that hit the backend's iteration cap), the active-set fallback's."""
         tick = time.perf_counter_ns()
         scale = max(1.0, float(np.abs(H).max()))
         y = self.backend.solve(H / scale, g / scale, C, lo, hi, key=key)
         timings["qp_solves"] += 1
+        if y is None and self.backend.status == "capped":
+            timings["capped_solves"] = timings.get("capped_solves", 0) + 1
         if y is None and self.fallback is not None:
             y = self.fallback.solve(H / scale, g / scale, C, lo, hi)
             timings["fallback_solves"] = timings.get("fallback_solves", 0) + 1

@@ -31,6 +31,20 @@ class Constraint:
         for joint in disabled:
             self.enabled[robot.joint_index(joint, f"{self.name}.disabled")] = False
 
+    def _positive(self, value, field: str):
+        """``value`` (a number or one per joint) if every entry is finite and positive, else a located error."""
+        checked = require_finite(value, f"{self.name}.{field}")
+        if not np.all(checked > 0):
+            raise QpwbcError(f"expected a positive {field}, got {value}", f"{self.name}.{field}")
+        return value
+
+    def _positive(self, value, field: str):
+        """``value`` (a number or one per joint) if every entry is finite and positive, else a located error."""
+        checked = require_finite(value, f"{self.name}.{field}")
+        if not np.all(checked > 0):
+            raise QpwbcError(f"expected a positive {field}, got {value}", f"{self.name}.{field}")
+        return value
+
     def _per_joint(self, base, overrides: dict | None, field: str) -> np.ndarray:
         values = np.array(base, dtype=float) * np.ones(self.robot.n)
         for joint, value in (overrides or {}).items():
@@ -48,6 +62,11 @@ class Constraint:
     def acceleration_rows(self, state):
         """``(G, lo, hi)``: the rows ``lo <= G qdd_r <= hi`` at ``state``."""
         return self.core.bounds(state.sample)
+
+    def quantity(self, state, tau, qdd):
+        """``(value, lo, hi)`` per row (joint :attr:`rows`): the physical quantity under the command
+        ``(tau, qdd)`` (torque, next-step velocity, worse of current and next-step position) and its limits."""
+        return self.core.quantity(state.sample, tau, qdd)
 
     def report(self, state, tau, qdd) -> ConstraintReport:
         """Active: a bound reached within 1e-6 (relative); violated: the physical quantity (torque,
@@ -69,9 +88,7 @@ class TorqueLimits(Constraint):
 
     def __init__(self, robot, overrides: dict | None = None, scale: float = 1.0, disabled=(), name=None):
         super().__init__(robot, disabled, name)
-        if not (np.isfinite(scale) and scale > 0):
-            raise QpwbcError(f"expected a positive scale, got {scale}", f"{self.name}.scale")
-        self.tau_max = self._per_joint(scale * robot.tau_max, overrides, "overrides")
+        self.tau_max = self._per_joint(self._positive(scale, "scale") * robot.tau_max, overrides, "overrides")
         self.bounded = np.isfinite(self.tau_max)
         rows = self.rows
         self.core = _core.TorqueLimit(self.name, rows.tolist(), self.tau_max[rows])
@@ -94,7 +111,7 @@ class JointVelocityLimits(Constraint):
     def __init__(self, robot, dt: float, overrides: dict | None = None, scale: float = 1.0, disabled=(), name=None):
         super().__init__(robot, disabled, name)
         self.dt = check_period(dt, self.name)
-        self.qd_max = self._per_joint(scale * robot.qd_max, overrides, "overrides")
+        self.qd_max = self._per_joint(self._positive(scale, "scale") * robot.qd_max, overrides, "overrides")
         self.bounded = np.isfinite(self.qd_max)
         rows = self.rows
         self.core = _core.VelocityLimit(self.name, rows.tolist(), self.dt, self.qd_max[rows])
@@ -119,7 +136,7 @@ class JointPositionLimits(Constraint):
         self.q_lo, self.q_hi = robot.q_min + margin, robot.q_max - margin
         if np.any(self.q_lo > self.q_hi):
             raise QpwbcError("the margin is larger than half a joint's range", f"{self.name}.margin")
-        self.qdd_max = self._per_joint(require_finite(qdd_max, f"{self.name}.qdd_max"), overrides, "qdd_max")
+        self.qdd_max = self._per_joint(self._positive(qdd_max, "qdd_max"), overrides, "qdd_max")
         q_index = np.array(robot.joint_q_index)
         self.bounded = np.isfinite(self.q_lo) & np.isfinite(self.q_hi) & (q_index >= 0)
         rows = self.rows

@@ -18,13 +18,26 @@ class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
 
-class PoseTarget(Strict):
-    """A position and/or orientation target; what is not given holds its initial value."""
+#: the longest simulated time a file or ``--duration`` may ask for [s]
+MAX_DURATION = 600.0
+
+
+class PositionTarget(Strict):
+    """A position target; not given, the initial position holds. ``position`` and ``offset`` exclude each other."""
 
     position: Vec3 | None = Field(None, description="absolute position [m] (world, or in the reference frame)")
     offset: Vec3 | None = Field(None, description="displacement from the initial position [m]")
+
+
+class OrientationTarget(Strict):
+    """An orientation target; not given, the initial orientation holds. ``rpy`` and ``rpy_offset`` exclude each other."""
+
     rpy: Vec3 | None = Field(None, description="absolute orientation, roll-pitch-yaw [rad]")
     rpy_offset: Vec3 | None = Field(None, description="rotation applied to the initial orientation, rpy [rad]")
+
+
+class PoseTarget(PositionTarget, OrientationTarget):
+    """A position and/or orientation target; what is not given holds its initial value."""
 
 
 class TaskBase(Strict):
@@ -36,15 +49,25 @@ class TaskBase(Strict):
 
 
 class FrameTaskSpec(TaskBase):
-    type: Literal["frame", "position", "orientation"]
+    type: Literal["frame"]
     frame: str = Field(description="frame name in the model")
     reference: str | None = Field(None, description="express the task relative to this frame (default: world)")
     target: PoseTarget = Field(default_factory=PoseTarget)
 
 
+class PositionTaskSpec(FrameTaskSpec):
+    type: Literal["position"]
+    target: PositionTarget = Field(default_factory=PositionTarget)
+
+
+class OrientationTaskSpec(FrameTaskSpec):
+    type: Literal["orientation"]
+    target: OrientationTarget = Field(default_factory=OrientationTarget)
+
+
 class BaseOrientationSpec(TaskBase):
     type: Literal["base_orientation"]
-    target: PoseTarget = Field(default_factory=PoseTarget)
+    target: OrientationTarget = Field(default_factory=OrientationTarget)
 
 
 class JointsSpec(TaskBase):
@@ -57,10 +80,11 @@ class JointsSpec(TaskBase):
 
 class ComSpec(TaskBase):
     type: Literal["com"]
-    target: PoseTarget = Field(default_factory=PoseTarget)
+    target: PositionTarget = Field(default_factory=PositionTarget)
 
 
-TaskSpec = Annotated[Union[FrameTaskSpec, BaseOrientationSpec, JointsSpec, ComSpec], Field(discriminator="type")]
+TaskSpec = Annotated[Union[FrameTaskSpec, PositionTaskSpec, OrientationTaskSpec, BaseOrientationSpec, JointsSpec,
+                           ComSpec], Field(discriminator="type")]
 
 
 class LevelSpec(Strict):
@@ -82,7 +106,7 @@ class ScenarioSpec(Strict):
     gravity: bool = Field(False, description="g = -9.81 m/s^2 along z; off: free space")
     dt: float = Field(0.002, gt=0, le=0.1, description="control period [s]")
     substeps: int = Field(1, ge=1, le=100, description="integrator steps per control period")
-    duration: float = Field(2.0, gt=0, le=600, description="simulated time [s]")
+    duration: float = Field(2.0, gt=0, le=MAX_DURATION, description="simulated time [s], at least one dt")
     constraints: list[str] | str | None = Field(None, description="constraint files: names in constraints/ or paths")
     initial: InitialSpec = Field(default_factory=InitialSpec)
     levels: list[LevelSpec] = Field(min_length=1, description="priority levels, highest first")

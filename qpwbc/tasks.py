@@ -1,4 +1,4 @@
-"""Task types: each maps the state to ``J qdd + drift = acc`` rows (DESIGN.md conventions).
+"""Task types: each maps the state to ``J qdd + drift = acc`` rows (docs/theory.md sections 2 and 7).
 
 Every task's desired acceleration is ``acc = acc_ff + Kd (v_des - v) + Kp e`` [task units/s^2],
 with ``e`` the position-level error, ``Kp`` [1/s^2] and ``Kd`` [1/s] per task or per axis
@@ -37,6 +37,25 @@ class TaskTerms:
     acc: np.ndarray     # desired acceleration (m)
     error: np.ndarray   # position-level error e (m)
     weight: float = 1.0
+
+
+def offset_position(initial, position=None, offset=None) -> np.ndarray:
+    """A position target [m]: ``position`` if given, else ``initial + offset`` (``offset`` defaults to 0)."""
+    if position is not None and offset is not None:
+        raise QpwbcError("give an absolute position or an offset, not both", "target")
+    if position is not None:
+        return np.array(position, dtype=float)
+    return np.array(initial, dtype=float) + (0.0 if offset is None else np.asarray(offset, dtype=float))
+
+
+def offset_rotation(initial, rotation=None, rotation_offset=None) -> np.ndarray:
+    """A rotation target: ``rotation`` if given, else ``rotation_offset @ initial`` (the offset
+    applied in the world; it defaults to the identity)."""
+    if rotation is not None and rotation_offset is not None:
+        raise QpwbcError("give an absolute orientation or an offset, not both", "target")
+    if rotation is not None:
+        return np.array(rotation, dtype=float)
+    return np.array(initial, dtype=float) if rotation_offset is None else np.asarray(rotation_offset) @ initial
 
 
 def at_time(value, t: float):
@@ -184,7 +203,8 @@ class FrameTask(Task):
     """
 
     size = 6
-    first_row = 0   # rows of (linear, angular) the task keeps
+    first_row = 0             # rows of (linear, angular) the task keeps
+    linear = angular = True   # which parts of a pose its target holds
 
     def __init__(self, frame: str, target, kp=10.0, kd=None, mask=None, weight: float = 1.0,
                  reference: str | None = None, name: str | None = None, **feedforward):
@@ -192,6 +212,31 @@ class FrameTask(Task):
         super().__init__(name or frame, kp, kd, mask, weight, **feedforward)
         self.target = target
         self._frame_ids = ()
+
+    @classmethod
+    def from_state(cls, state, frame: str, position=None, offset=None, rotation=None, rotation_offset=None,
+                   reference: str | None = None, **options):
+        """A task whose target is set against ``frame``'s pose at ``state`` (world, or in ``reference``):
+        ``position`` [m] or ``p(state) + offset``; ``rotation`` or ``rotation_offset @ R(state)``.
+
+        What is not given holds the pose at ``state``. ``PositionTask`` takes only the position
+        arguments, ``OrientationTask`` only the rotation ones. ``options`` are the constructor's.
+        """
+        if not cls.linear and (position is not None or offset is not None):
+            raise QpwbcError(f"{cls.__name__} has no position target", "position")
+        if not cls.angular and (rotation is not None or rotation_offset is not None):
+            raise QpwbcError(f"{cls.__name__} has no orientation target", "rotation")
+        pose = state.frame_pose(frame)
+        if reference is not None:
+            pose = state.frame_pose(reference).actInv(pose)
+        target = pin.SE3(offset_rotation(pose.rotation, rotation, rotation_offset),
+                         offset_position(pose.translation, position, offset))
+        return cls(frame, cls.target_of(target), reference=reference, **options)
+
+    @staticmethod
+    def target_of(pose: pin.SE3):
+        """The part of a pose this task type takes as its target (the whole pose here)."""
+        return pose
 
     def _build(self, robot):
         frame_id = robot.frame_id(self.frame, f"{self.name}.frame")
@@ -226,6 +271,11 @@ class PositionTask(FrameTask):
     """Position of ``frame``'s origin (3 rows) [m]; ``target`` a 3-vector (world or ``reference``)."""
 
     size = 3
+    angular = False
+
+    @staticmethod
+    def target_of(pose: pin.SE3) -> np.ndarray:
+        return pose.translation.copy()
 
     def check_target(self, target) -> pin.SE3:
         position = require_finite(np.asarray(target, dtype=float).ravel(), f"{self.name}.target")
@@ -239,6 +289,11 @@ class OrientationTask(FrameTask):
 
     size = 3
     first_row = 3
+    linear = False
+
+    @staticmethod
+    def target_of(pose: pin.SE3) -> np.ndarray:
+        return pose.rotation.copy()
 
     def check_target(self, target) -> pin.SE3:
         rotation = np.asarray(target, dtype=float)

@@ -54,24 +54,6 @@ class RecordingWindow:
         self.commands.append(command.lower())
 
 
-def check_writable(path, field: str = "--html") -> Path:
-    """``path`` as a ``Path`` once a file can be written there (parents created); else :class:`QpwbcError`.
-
-    Meant to run before any work: a file that did not exist is removed again.
-    """
-    path = Path(path)
-    existed = path.exists()
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with open(path, "ab"):
-            pass
-    except OSError as err:
-        raise QpwbcError(f"cannot write this file: {err.strerror}", field, str(path)) from None
-    if not existed:
-        path.unlink()
-    return path
-
-
 def visual_model(robot) -> pin.GeometryModel:
     """The visual geometry of ``robot``: its URDF's ``<visual>`` meshes, or pinocchio's sample humanoid's."""
     if robot.urdf is None:

@@ -30,10 +30,10 @@ from conftest import FRAMES, random_state
 from qpwbc import QPController, QpwbcError, load_scenario
 from qpwbc.mujoco_plant import MujocoPlant, mujoco_model
 from qpwbc.sim import simulate
-from qpwbc.spec import PROJECT_DIR
+from qpwbc.spec import data_dir
 from test_cli import run_cli
 
-REACH = PROJECT_DIR / "tasks" / "free_space_reach.yaml"
+REACH = data_dir("tasks") / "free_space_reach.yaml"
 HAND = FRAMES["talos"][0]
 
 

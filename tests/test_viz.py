@@ -21,6 +21,8 @@ import struct
 import subprocess
 from functools import lru_cache
 
+from pathlib import Path
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -29,12 +31,12 @@ import umsgpack
 from conftest import FRAMES
 from qpwbc import QPController, load_scenario
 from qpwbc.sim import simulate
-from qpwbc.spec import PROJECT_DIR
+from qpwbc.spec import data_dir
 from qpwbc.viz import visual_model, write_html
 from test_cli import run_cli
 
-REACH = PROJECT_DIR / "tasks" / "free_space_reach.yaml"
-BROWSER = PROJECT_DIR / "tests" / "browser"
+REACH = data_dir("tasks") / "free_space_reach.yaml"
+BROWSER = Path(__file__).resolve().parent / "browser"
 HAND = FRAMES["talos"][0]
 
 
@@ -124,9 +126,9 @@ def test_cli_html_unwritable_path_fails_before_the_run_with_one_line(tmp_path):
 
 
 def test_cli_run_writes_the_html(tmp_path):
-    proc = run_cli("run", "--duration", "0.1", "--html", tmp_path / "deep" / "run.html", "--quiet")
+    proc = run_cli("run", "--duration", "0.1", "--html", tmp_path / "run.html", "--quiet")
     assert proc.returncode == 0, proc.stderr
-    assert (tmp_path / "deep" / "run.html").stat().st_size > 1e6
+    assert (tmp_path / "run.html").stat().st_size > 1e6
     assert "wrote" in proc.stdout and "MB" in proc.stdout
 
 

@@ -18,7 +18,7 @@ void expose_controllers(nb::module_& m) {
       .def_ro("rank", &LevelReport::rank)
       .def_ro("smallest", &LevelReport::smallest)
       .def_ro("condition", &LevelReport::condition)
-      .def_ro("spectrum", &LevelReport::spectrum, nb::rv_policy::copy)
+      .def_ro("decomposed", &LevelReport::decomposed, nb::rv_policy::copy)
       .def_ro("residual", &LevelReport::residual)
       .def_ro("limited", &LevelReport::limited)
       .def_ro("bounded", &LevelReport::bounded);

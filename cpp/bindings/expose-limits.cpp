@@ -32,6 +32,15 @@ void expose_limits(nb::module_& m) {
             return nb::make_tuple(G, lo, hi);
           },
           "sample"_a, "(G, lo, hi) on qdd_r at `sample`")
+      .def(
+          "quantity",
+          [](const JointLimit& limit, const RobotSample& sample, const ConstVectorRef& torque,
+             const ConstVectorRef& acceleration) {
+            VectorXd value(limit.rows()), lo(limit.rows()), hi(limit.rows());
+            limit.quantity(sample, torque, acceleration, value, lo, hi);
+            return nb::make_tuple(value, lo, hi);
+          },
+          "sample"_a, "torque"_a, "acceleration"_a, "(value, lo, hi): the limited quantity per row under a command")
       .def("report", &JointLimit::report, "sample"_a, "torque"_a, "acceleration"_a, "report"_a);
   nb::class_<TorqueLimit, JointLimit>(m, "TorqueLimit")
       .def(nb::init<std::string, std::vector<int>, VectorXd>(), "name"_a, "joints"_a, "tau_max"_a);
