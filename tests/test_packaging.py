@@ -108,3 +108,16 @@ def test_the_wheel_runs_its_builtin_scenarios_outside_the_source_tree(installed_
                           "0.02", "--quiet")
     assert tight.returncode == 0, tight.stderr
     assert "torque_limits" in tight.stdout     # its constraint file was found next to it, inside the package
+
+
+def test_pinocchio_libraries_are_pinned_to_what_it_links():
+    """pin 3.8.0's libraries need liburdfdom 4.0 and libtinyxml2 10 (a fresh resolve of ``pin`` alone
+    takes newer ones and ``import pinocchio`` fails): qpwbc's own requirements pin exactly the
+    versions this environment loads, whose libraries carry the sonames pinocchio needs."""
+    from importlib import metadata
+
+    requires = {r.split(";")[0].replace(" ", "") for r in metadata.requires("qpwbc")}
+    prefix = Path(metadata.distribution("cmeel-urdfdom").locate_file("cmeel.prefix/lib"))
+    for package, soname in (("cmeel-urdfdom", "liburdfdom_sensor.so.4.0"), ("cmeel-tinyxml2", "libtinyxml2.so.10")):
+        assert f"{package}=={metadata.version(package)}" in requires, package
+        assert (prefix / soname).exists(), soname
