@@ -245,9 +245,25 @@ def cmd_profile(args) -> int:
     if args.states is not None and args.duration is not None:
         raise QpwbcError("has no effect with --states (random states are not a trajectory)", "--duration",
                          "qpwbc profile")
+    if args.hard is not None:
+        return _profile_hard(args)
     scenario = _scenario(args)
     result = profile_scenario(scenario, args.solvers or available_solvers(), args.states, progress=not args.quiet)
     return _report(args, format_profile(result), result, lambda path: plot_profile(result, path))
+
+
+def _profile_hard(args) -> int:
+    """``profile --hard N``: worst and cold steps on hard states of SPEC, or of every shipped scenario."""
+    from .hard_states import format_hard, profile_hard
+    from .spec import builtin_names, load_scenario
+
+    for flag in ("states", "duration", "plot", "solvers"):
+        if getattr(args, flag) is not None:
+            raise QpwbcError("has no effect with --hard", f"--{flag}", "qpwbc profile")
+    _check_outputs(args)
+    scenarios = [load_scenario(args.spec)] if args.spec else [load_scenario(name) for name in builtin_names("tasks")]
+    result = profile_hard(scenarios, args.hard, args.solver or DEFAULT_SOLVER, progress=not args.quiet)
+    return _report(args, format_hard(result), result)
 
 
 def _validate_one(path: str, robot) -> dict:
@@ -345,6 +361,10 @@ def parser() -> argparse.ArgumentParser:
     prof.add_argument("--solvers", type=solver_list, help="comma-separated backends (default: every installed one)")
     prof.add_argument("--states", type=state_count, help=f"profile N random states (1 to {MAX_STATES}) "
                                                          "instead of the closed loop")
+    prof.add_argument("--hard", type=state_count, metavar="N",
+                      help="worst case: N random states with three joints past a limit and moving out, on SPEC or on "
+                           "every shipped scenario, with the model's limits; cold and worst step per controller")
+    prof.add_argument("--solver", type=solver_name, help="with --hard: the QP controller's backend")
     prof.set_defaults(func=cmd_profile)
     val = sub.add_parser("validate", help="check task files and constraint files")
     val.add_argument("specs", nargs="+", metavar="FILE")
