@@ -1,0 +1,45 @@
+// The QR factorisation of the working-set rows of an active-set method, kept up to date as rows
+// enter and leave instead of being refactorised:
+//
+//   D^T = Q [R; 0],   D (k x d): the k working rows in the current null-space coordinates,
+//   Q = [Q1 Q2] (d x d) orthogonal, R (k x k) upper triangular.
+//
+// append: one Householder reflection on Q^T v below row k (O(d^2)); remove: Givens rotations that
+// restore R's triangle (O(k^2 + d k)). Q2 spans the directions that keep every working row, and
+// D y = c  has the minimum-norm solution  y = Q1 R^-T c.
+#pragma once
+
+#include <Eigen/Core>
+
+namespace qpwbc {
+
+class WorkingSetQr {
+ public:
+  /// Workspaces for dimension up to d (grows only).
+  void reserve(int d);
+  /// Empty working set in dimension d (Q = I).
+  void reset(int d);
+  /// Appends row v (length dim()) unless its part orthogonal to the current rows is at most
+  /// dependence_eps ||v|| (then nothing changes and false is returned).
+  bool append(const Eigen::Ref<const Eigen::VectorXd>& v, double dependence_eps);
+  /// Removes the row at `position` (0-based, in order of entry).
+  void remove(int position);
+
+  int size() const { return count_; }
+  int dim() const { return dim_; }
+  /// Q1, d x k: spans the working rows
+  auto range() const { return Q_.block(0, 0, dim_, count_); }
+  /// Q2, d x (d - k): the directions that keep every working row
+  auto null_space() const { return Q_.block(0, count_, dim_, dim_ - count_); }
+  /// out = Q1 R^-T c: the minimum-norm y with D y = c (c: length size(), out: length dim())
+  void particular(const Eigen::Ref<const Eigen::VectorXd>& c, Eigen::Ref<Eigen::VectorXd> out);
+  /// lambda = -R^-1 Q1^T g: the multipliers of  g + D^T lambda = 0  (g in range(D^T) at an optimum)
+  void multipliers(const Eigen::Ref<const Eigen::VectorXd>& g, Eigen::Ref<Eigen::VectorXd> lambda);
+
+ private:
+  Eigen::MatrixXd Q_, R_;
+  Eigen::VectorXd t_, work_;
+  int dim_ = 0, count_ = 0;
+};
+
+}  // namespace qpwbc
