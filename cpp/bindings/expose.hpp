@@ -6,5 +6,6 @@
 namespace qpwbc::bindings {
 
 void expose_floating_base(nanobind::module_& m);
+void expose_hierarchical_solver(nanobind::module_& m);
 
 }  // namespace qpwbc::bindings

@@ -5,4 +5,5 @@ NB_MODULE(_core, m) {
   m.doc() = "qpwbc's compiled core: free-floating reduction, task terms, both controllers";
   m.attr("native_build") = bool(QPWBC_NATIVE_BUILD);
   qpwbc::bindings::expose_floating_base(m);
+  qpwbc::bindings::expose_hierarchical_solver(m);
 }

@@ -1,0 +1,1101 @@
+#include "hierarchical_solver.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <stdexcept>
+#include <string>
+
+namespace qpwbc {
+
+namespace {
+
+constexpr double kInf = std::numeric_limits<double>::infinity();
+/// a row outside [lo, hi] by more than this (relative to max(1, |bound|)) is not feasible (warm checks)
+constexpr double kBoundSlack = 1e-13;
+/// a seed row within this (relative) of its bound counts as active at the start point
+constexpr double kActiveTol = 1e-9;
+/// |G_j dx| below this times ||G_j|| ||dx|| is rounding: the row does not move
+constexpr double kMoving = 1e-13;
+/// ratio-test steps closer than this are ties (the lowest row wins)
+constexpr double kTie = 1e-13;
+/// rows the canonical point may take in to stay inside bounds it touches (see solve_level)
+constexpr int kRepairPasses = 4;
+/// consecutive zero steps after which rows leave by Bland's rule (lowest index)
+constexpr int kDegenerateSteps = 3;
+/// a step below this, relative to the size of the point and of the level, is rounding: the working
+/// set's optimum is reached (its direction would be noise for the ratio test)
+constexpr double kNullStep = 1e-13;
+
+double scale_of(double bound) { return std::max(1.0, std::abs(bound)); }
+
+// the message is built only when the check fails: the per-call path allocates nothing
+#define QPWBC_REQUIRE(condition, message)                              \
+  do {                                                                 \
+    if (!(condition)) throw std::invalid_argument(std::string(message)); \
+  } while (false)
+
+}  // namespace
+
+HierarchicalSolver::HierarchicalSolver(int n, int max_rows, const SolverSettings& settings)
+    : n_(n), settings_(settings) {
+  QPWBC_REQUIRE(n > 0, "HierarchicalSolver: n must be positive, got " + std::to_string(n));
+  for (auto& z : z_) z.resize(n, n);
+  const int k = n + 1;
+  for (auto* v : {&x_, &x_ls_, &beta_, &w_, &w_star_, &dw_, &dx_, &x_trial_, &row_w_, &u_, &lambda_, &grad_, &c_, &tmp_n_,
+                  &held_norm_, &x_start_})
+    v->resize(k);
+  tmp_matrix_.resize(n, n);
+  ws_.reserve(n);
+  held_.reserve(n);
+  reserve(std::max(max_rows, 0), n, 1);
+  solution_.x.setZero(n);
+}
+
+void HierarchicalSolver::reserve(int rows, int level_rows, int levels) {
+  if (static_cast<int>(kind_.size()) < rows) {
+    lo_.resize(rows);
+    hi_.resize(rows);
+    row_norm_.resize(rows);
+    gx_.resize(rows);
+    gd_.resize(rows);
+    gtmp_.resize(rows);
+    kind_.resize(rows);
+    position_.assign(rows, -1);
+    skip_.assign(rows, 0);
+    weak_tried_.assign(rows, 0);
+    in_objective_.assign(rows, 0);
+    equality_rows_.reserve(rows);
+    seed_.reserve(rows + n_);
+    sorted_.reserve(rows + n_);
+    previous_level_.reserve(rows + n_);
+    lv_objective_.reserve(rows);
+    memory_objective_.reserve(rows);
+    solution_.relaxation.resize(rows);
+    rows_buffer_.resize(rows, n_);
+    for (auto& memory : memory_) memory.reserve(rows + n_);
+    for (auto& level : solution_.levels) level.active.reserve(rows + n_);
+  }
+  const int vec = std::max({rows, level_rows, n_}) + 1;
+  if (rhs_.size() < vec) rhs_.resize(vec);
+  const int cod_rows = std::max({rows, level_rows, n_});
+  cod_.reserve(cod_rows, n_);
+  cod_small_.reserve(cod_rows, n_);
+  if (static_cast<int>(memory_.size()) < levels + 1) {
+    const int capacity = static_cast<int>(kind_.size()) + n_;
+    memory_.resize(levels + 1);
+    solution_.levels.resize(levels + 1);
+    for (auto& memory : memory_) memory.reserve(capacity);
+    for (auto& level : solution_.levels) level.active.reserve(capacity);
+  }
+}
+
+void HierarchicalSolver::reset() {
+  for (auto& memory : memory_) memory.clear();
+  memory_objective_.clear();
+}
+
+Eigen::Ref<const Eigen::MatrixXd> HierarchicalSolver::z_block(const NullSpace& z) const {
+  return z_[z.buffer].block(0, z.offset, n_, z.cols);
+}
+
+// ---------------------------------------------------------------------------------------------
+// the call
+
+const Solution& HierarchicalSolver::solve(const std::vector<Level>& levels, const Bounds& bounds,
+                                          const ConstVectorXdRef& x_start) {
+  const int m = static_cast<int>(bounds.G.rows());
+  QPWBC_REQUIRE(bounds.G.cols() == n_ || m == 0,
+                "bounds.G: expected " + std::to_string(n_) + " columns, got " + std::to_string(bounds.G.cols()));
+  QPWBC_REQUIRE(bounds.lo.size() == m && bounds.hi.size() == m && bounds.relaxable.size() == m,
+                "bounds: lo, hi and relaxable need one entry per row of G (" + std::to_string(m) + ")");
+  QPWBC_REQUIRE(x_start.size() == n_,
+                "x_start: expected " + std::to_string(n_) + " entries, got " + std::to_string(x_start.size()));
+  int level_rows = 0;
+  for (std::size_t k = 0; k < levels.size(); ++k) {
+    const Level& level = levels[k];
+#define QPWBC_LEVEL "levels[" + std::to_string(k) + "]"
+    if (level.identity) {
+      QPWBC_REQUIRE(level.b.size() == n_, QPWBC_LEVEL ".b: an identity level needs " + std::to_string(n_) + " entries");
+    } else {
+      QPWBC_REQUIRE(level.A.cols() == n_, QPWBC_LEVEL ".A: expected " + std::to_string(n_) + " columns, got " +
+                                              std::to_string(level.A.cols()));
+      QPWBC_REQUIRE(level.A.rows() == level.b.size(), QPWBC_LEVEL ": A has " + std::to_string(level.A.rows()) +
+                                                          " rows but b has " + std::to_string(level.b.size()));
+      level_rows = std::max(level_rows, static_cast<int>(level.A.rows()));
+    }
+    // NaN or inf in A or b shows in the level's residual, checked by finish()
+#undef QPWBC_LEVEL
+  }
+  reserve(m, level_rows, static_cast<int>(levels.size()));
+  m_ = m;
+  const int p = static_cast<int>(levels.size());
+  if (static_cast<int>(solution_.levels.size()) != p + 1) solution_.levels.resize(p + 1);  // a new shape
+  if (solution_.relaxation.size() != m) solution_.relaxation.resize(m);
+  for (int k = 0; k <= p; ++k) {
+    LevelReport& report = solution_.levels[k];
+    report.rank = 0;
+    report.sigma_min = report.sigma_ratio = 0.0;
+    report.residual = 0.0;
+    report.active.clear();
+    report.iterations = 0;
+    report.limited = report.capped = report.finished = false;
+  }
+  solution_.status = SolveStatus::ok;
+  solution_.capped_level = -1;
+  iterations_left_ = settings_.max_iterations;
+  degenerate_steps_ = 0;
+
+  try {
+    prepare(bounds, x_start);
+    x_ = x_start;
+    bool running = least_violation(bounds);
+    if (running) {
+      equality_null_space(bounds, true);
+      previous_level_.clear();
+      for (int k = 1; k <= p && running; ++k) running = solve_level(k, levels[k - 1], bounds);
+    }
+    finish(levels);
+  } catch (...) {
+    reset();  // the working sets of a failed call are no guess for the next one
+    throw;
+  }
+  return solution_;
+}
+
+void HierarchicalSolver::prepare(const Bounds& bounds, const ConstVectorXdRef& x_start) {
+  const int m = m_;
+  violated_ = false;
+  QPWBC_REQUIRE(x_start.allFinite(), "x_start: NaN or inf");
+  if (m == 0) return;
+  // G x_start and the row norms are finite exactly when G is (x_start is finite): no extra pass over G
+  gx_.head(m).noalias() = bounds.G * x_start;
+  row_norm_.head(m) = bounds.G.rowwise().norm();
+  const double tol = settings_.feasibility_tol;
+  for (int j = 0; j < m; ++j) {
+    QPWBC_REQUIRE(std::isfinite(row_norm_[j]) && std::isfinite(gx_[j]),
+                  "bounds.G: NaN or inf in row " + std::to_string(j));
+    const double lo = bounds.lo[j], hi = bounds.hi[j];
+    QPWBC_REQUIRE(!std::isnan(lo) && !std::isnan(hi) && lo <= hi && lo < kInf && hi > -kInf,
+                  "bounds row " + std::to_string(j) + ": expected lo <= hi with lo < inf and hi > -inf, got [" +
+                      std::to_string(lo) + ", " + std::to_string(hi) + "]");
+    lo_[j] = lo;
+    hi_[j] = hi;
+    position_[j] = -1;
+    skip_[j] = 0;
+    kind_[j] = (lo == -kInf && hi == kInf) ? kFree : (lo == hi ? kEquality : kInequality);
+    if (kind_[j] == kFree) continue;
+    const double g = gx_[j];
+    const double excess = std::max(lo - g, g - hi);
+    const double scale = 1.0 + std::abs(g > hi ? hi : lo);
+    if (excess > tol * scale) {
+      QPWBC_REQUIRE(bounds.relaxable[j], "x_start violates the non-relaxable row " + std::to_string(j) + " by " +
+                                             std::to_string(excess) + " (G x = " + std::to_string(g) +
+                                             ", bounds [" + std::to_string(lo) + ", " + std::to_string(hi) + "])");
+      violated_ = true;  // the least-violation level decides
+    } else {
+      lo_[j] = std::min(lo_[j], g);  // within tolerance: the start point is feasible exactly
+      hi_[j] = std::max(hi_[j], g);
+    }
+  }
+}
+
+int HierarchicalSolver::canonical_row(const Bounds& bounds, int j) const {
+  // the lowest row that is a bit-identical copy of row j (G row and bounds): holding it instead
+  // makes the sorted working set independent of which copy the path met first
+  const auto row = bounds.G.row(j);
+  for (int i = 0; i < j; ++i) {
+    if (kind_[i] != kind_[j] || lo_[i] != lo_[j] || hi_[i] != hi_[j] || bounds.relaxable[i] != bounds.relaxable[j])
+      continue;
+    if (bounds.G.row(i) == row) return i;
+  }
+  return j;
+}
+
+void HierarchicalSolver::equality_null_space(const Bounds& bounds, bool relaxable_too) {
+  equality_rows_.clear();
+  for (int j = 0; j < m_; ++j)
+    if (kind_[j] == kEquality && (relaxable_too || !bounds.relaxable[j])) equality_rows_.push_back(j);
+  z_cur_ = NullSpace{};
+  z_cur_.cols = n_;
+  if (equality_rows_.empty()) return;
+  const int e = static_cast<int>(equality_rows_.size());
+  auto C = cod_.input(e, n_);
+  double scale = 0.0;
+  for (int i = 0; i < e; ++i) {
+    C.row(i) = bounds.G.row(equality_rows_[i]);
+    scale = std::max(scale, row_norm_[equality_rows_[i]]);
+  }
+  const int r = cod_.compute(settings_.rank_eps, settings_.rank_floor * scale);
+  tmp_matrix_.setIdentity();
+  cod_.apply_v_right(tmp_matrix_, z_[0]);
+  z_cur_ = NullSpace{false, 0, r, n_ - r};
+}
+
+HierarchicalSolver::Held HierarchicalSolver::most_violated(const Eigen::Ref<const Eigen::VectorXd>& gx) const {
+  Held worst{-1, 0};
+  double largest = kBoundSlack;
+  for (int j = 0; j < m_; ++j) {
+    if (kind_[j] != kInequality || position_[j] >= 0) continue;
+    const double over = (gx[j] - hi_[j]) / scale_of(hi_[j]), under = (lo_[j] - gx[j]) / scale_of(lo_[j]);
+    if (over > largest) {
+      largest = over;
+      worst = {j, 1};
+    } else if (under > largest) {
+      largest = under;
+      worst = {j, -1};
+    }
+  }
+  return worst;
+}
+
+bool HierarchicalSolver::feasible(const Eigen::Ref<const Eigen::VectorXd>& gx, double slack) const {
+  for (int j = 0; j < m_; ++j) {
+    if (kind_[j] != kInequality || position_[j] >= 0) continue;
+    if (gx[j] > hi_[j] + slack * scale_of(hi_[j]) || gx[j] < lo_[j] - slack * scale_of(lo_[j])) return false;
+  }
+  return true;
+}
+
+int HierarchicalSolver::ratio_test(const Eigen::Ref<const Eigen::VectorXd>& gx, const Eigen::Ref<const Eigen::VectorXd>& gd,
+                                   double dx_norm, double& alpha, int& side) const {
+  int best = -1;
+  alpha = 1.0;
+  side = 0;
+  for (int j = 0; j < m_; ++j) {
+    if (kind_[j] != kInequality || position_[j] >= 0 || skip_[j]) continue;
+    const double g = gd[j], threshold = kMoving * row_norm_[j] * dx_norm;
+    double a;
+    int s;
+    if (g > threshold && hi_[j] < kInf) {
+      a = (hi_[j] - gx[j]) / g;
+      s = 1;
+    } else if (g < -threshold && lo_[j] > -kInf) {
+      a = (lo_[j] - gx[j]) / g;
+      s = -1;
+    } else {
+      continue;
+    }
+    a = std::max(a, 0.0);
+    if (best < 0 ? a < 1.0 : a < alpha - kTie) {  // rows come in ascending order: a tie keeps the lower one
+      best = j;
+      alpha = a;
+      side = s;
+    } else if (best >= 0 && a < alpha) {
+      alpha = a;  // a near-tie: step to the smaller ratio, hold the lower row
+    }
+  }
+  return best;
+}
+
+// ---------------------------------------------------------------------------------------------
+// level 0: least violation of the relaxable rows
+
+void HierarchicalSolver::lv_row(const Bounds& bounds, int j, Eigen::Ref<Eigen::VectorXd> out) {
+  if (z_cur_.identity)
+    out = bounds.G.row(j).transpose();
+  else
+    out.noalias() = z_block(z_cur_).transpose() * bounds.G.row(j).transpose();
+}
+
+bool HierarchicalSolver::lv_build_working_set(const Bounds& bounds, const std::vector<Held>& rows, bool only_active) {
+  const int nz = z_cur_.cols;
+  for (const Held& h : held_) position_[h.row] = -1;
+  held_.clear();
+  ws_.reset(nz);
+  held_sorted_fresh_ = true;
+  auto v = row_w_.head(nz);
+  for (const Held& h : rows) {
+    const int j = h.row;
+    if (j >= m_ || kind_[j] != kInequality || bounds.relaxable[j] || position_[j] >= 0) continue;
+    const double bound = bound_of(j, h.side);
+    if (!std::isfinite(bound)) continue;
+    if (only_active && std::abs(gx_[j] - bound) > kActiveTol * scale_of(bound)) continue;
+    lv_row(bounds, j, v);
+    if (!ws_.append(v, settings_.dependence_eps)) continue;
+    held_norm_[static_cast<int>(held_.size())] = v.norm();
+    position_[j] = static_cast<int>(held_.size());
+    held_.push_back(h);
+  }
+  return !held_.empty();
+}
+
+void HierarchicalSolver::lv_eqp(const Bounds& bounds, Eigen::Ref<Eigen::VectorXd> y) {
+  // min || G_V (x_start + Z y) - t_V ||^2  s.t.  G_W (x_start + Z y) = bounds of W,  minimum-norm y
+  const int nz = z_cur_.cols, k = static_cast<int>(held_.size());
+  const auto x_start = x_start_.head(n_);
+  auto c = c_.head(k);
+  for (int i = 0; i < k; ++i) {
+    const int j = held_[i].row;
+    c[i] = bound_of(j, held_[i].side) - bounds.G.row(j).dot(x_start);
+  }
+  ws_.particular(c, y);
+  const int free = nz - k, v = static_cast<int>(lv_objective_.size());
+  lv_rank_ = 0;
+  lv_sigma_min_ = lv_sigma_max_ = 0.0;
+  if (v == 0) return;
+  // rows G_V Z (v x nz), kept for the gradient; then F = G_V Z Q2 (v x free)
+  auto GZ = rows_buffer_.block(0, 0, v, nz);
+  auto t = rhs_.head(v);
+  double scale = 0.0;
+  for (int i = 0; i < v; ++i) {
+    const int j = lv_objective_[i].row;
+    scale = std::max(scale, row_norm_[j]);
+    if (z_cur_.identity)
+      GZ.row(i) = bounds.G.row(j);
+    else
+      GZ.row(i).noalias() = bounds.G.row(j) * z_block(z_cur_);
+    t[i] = bound_of(j, lv_objective_[i].side) - bounds.G.row(j).dot(x_start);
+  }
+  if (free == 0) return;
+  t.noalias() -= GZ * y;
+  auto F = cod_small_.input(v, free);
+  F.noalias() = GZ * ws_.null_space();
+  lv_rank_ = cod_small_.compute(settings_.rank_eps, settings_.rank_floor * scale);
+  if (lv_rank_ > 0) {
+    lv_sigma_min_ = cod_small_.pivot(lv_rank_ - 1);
+    lv_sigma_max_ = cod_small_.pivot(0);
+  }
+  auto u = u_.head(free);
+  cod_small_.solve_min_norm(t, u);
+  y.noalias() += ws_.null_space() * u;
+}
+
+void HierarchicalSolver::lv_initial_objective(const Bounds& bounds) {
+  // relaxable equalities (target lo = hi) and the relaxable inequalities x_start violates
+  lv_objective_.clear();
+  const double tol = settings_.feasibility_tol;
+  for (int j = 0; j < m_; ++j) {
+    in_objective_[j] = 0;
+    if (!bounds.relaxable[j] || kind_[j] == kFree) continue;
+    const double g = gx_[j];
+    int side = 0;
+    if (kind_[j] == kEquality)
+      side = 2;
+    else if (g > hi_[j] + tol * (1.0 + std::abs(hi_[j])))
+      side = 1;
+    else if (g < lo_[j] - tol * (1.0 + std::abs(lo_[j])))
+      side = -1;
+    if (side == 0) continue;
+    in_objective_[j] = static_cast<std::int8_t>(side);
+    lv_objective_.push_back({j, side == 2 ? 0 : side});
+  }
+}
+
+bool HierarchicalSolver::lv_consistent(const Bounds& bounds, const Eigen::Ref<const Eigen::VectorXd>& gx,
+                                       double slack) const {
+  // every held-out non-relaxable row inside its bounds, every relaxed row on its violated side
+  for (int j = 0; j < m_; ++j) {
+    if (kind_[j] != kInequality || position_[j] >= 0) continue;
+    const double up = hi_[j] + slack * scale_of(hi_[j]), down = lo_[j] - slack * scale_of(lo_[j]);
+    const int side = bounds.relaxable[j] ? in_objective_[j] : 0;
+    if (side == 1 ? gx[j] < hi_[j] - slack * scale_of(hi_[j])
+                  : side == -1 ? gx[j] > lo_[j] + slack * scale_of(lo_[j]) : (gx[j] > up || gx[j] < down))
+      return false;
+  }
+  return true;
+}
+
+bool HierarchicalSolver::least_violation(const Bounds& bounds) {
+  LevelReport& report = solution_.levels[0];
+  const int m = m_;
+  if (m > 0) solution_.relaxation.setZero();
+  if (!violated_) {
+    report.finished = true;
+    memory_[0].clear();
+    memory_objective_.clear();
+    return true;
+  }
+  // search space: x = x_start + Z y, Z the null space of the non-relaxable equalities
+  equality_null_space(bounds, false);
+  const int nz = z_cur_.cols;
+  x_start_.head(n_) = x_.head(n_);
+  report.rank = nz;
+  lv_initial_objective(bounds);
+  std::fill(skip_.begin(), skip_.begin() + m, 0);
+  degenerate_steps_ = 0;
+  // the gradient scale the multipliers are measured against: sum_V |violation at x_start| ||G_i||
+  lv_gradient_scale_ = 0.0;
+  for (const Held& h : lv_objective_)
+    lv_gradient_scale_ += std::abs(gx_[h.row] - bound_of(h.row, h.side)) * row_norm_[h.row];
+  auto y = w_.head(nz), y_star = w_star_.head(nz), dy = dw_.head(nz);
+  auto x = x_.head(n_), dx = dx_.head(n_), x_trial = x_trial_.head(n_);
+  const auto x_start = x_start_.head(n_);
+  auto gx = gx_.head(m), gd = gd_.head(m), gtrial = gtmp_.head(m);
+  auto to_x = [&](const Eigen::Ref<const Eigen::VectorXd>& yy, Eigen::Ref<Eigen::VectorXd> out) {
+    if (z_cur_.identity)
+      out = yy;
+    else
+      out.noalias() = z_block(z_cur_) * yy;
+  };
+  auto by_row = [](const Held& a, const Held& b) { return a.row < b.row; };
+  y.setZero();
+  for (const Held& h : held_) position_[h.row] = -1;
+  held_.clear();
+  ws_.reset(nz);
+  bool at_optimum_of_working_set = false;
+
+  // warm start: last call's held and relaxed rows, if their solution is consistent here
+  if (settings_.warm_start && (!memory_[0].empty() || !memory_objective_.empty()) && iterations_left_ > 0) {
+    for (const Held& h : memory_objective_) {
+      const int j = h.row;
+      if (j >= m || !bounds.relaxable[j] || kind_[j] != kInequality || in_objective_[j]) continue;
+      if (!std::isfinite(bound_of(j, h.side))) continue;
+      lv_objective_.push_back(h);
+      in_objective_[j] = static_cast<std::int8_t>(h.side);
+    }
+    std::sort(lv_objective_.begin(), lv_objective_.end(), by_row);
+    lv_build_working_set(bounds, memory_[0], false);
+    --iterations_left_;
+    ++report.iterations;
+    lv_eqp(bounds, y_star);
+    to_x(y_star, dx);
+    x_trial = x_start + dx;
+    gtrial.noalias() = bounds.G * x_trial;
+    if (lv_consistent(bounds, gtrial, kBoundSlack)) {
+      y = y_star;
+      x = x_trial;
+      gx = gtrial;
+      at_optimum_of_working_set = true;
+    } else {  // back to the cold start
+      lv_initial_objective(bounds);
+      for (const Held& h : held_) position_[h.row] = -1;
+      held_.clear();
+      ws_.reset(nz);
+    }
+  }
+
+  bool converged = false;
+  while (true) {
+    if (!at_optimum_of_working_set) {
+      if (iterations_left_ <= 0) break;
+      --iterations_left_;
+      ++report.iterations;
+      lv_eqp(bounds, y_star);
+      dy = y_star - y;
+      to_x(dy, dx);
+      const double dx_norm = dx.norm();
+      if (dx_norm <= kNullStep * (1.0 + x.norm() + x_start.norm())) {
+        at_optimum_of_working_set = true;  // already there (up to rounding)
+        continue;
+      }
+      gd.noalias() = bounds.G * dx;
+      // ratio test: non-relaxable rows block; relaxable rows enter the objective when they leave
+      // their bounds and leave it when they come back inside (breakpoints of ||s||^2)
+      int best = -1, best_side = 0;
+      double alpha = 1.0;
+      for (int j = 0; j < m; ++j) {
+        if (kind_[j] != kInequality || position_[j] >= 0 || skip_[j]) continue;
+        const double g = gd[j], threshold = kMoving * row_norm_[j] * dx_norm;
+        const int relaxed = bounds.relaxable[j] ? in_objective_[j] : 0;
+        double a;
+        int s;
+        if (relaxed == 1 && g < -threshold) {
+          a = (hi_[j] - gx[j]) / g;
+          s = 0;
+          if (a >= 1.0 - kTie) continue;  // meets its bound only at the optimum: it stays (residual 0)
+        } else if (relaxed == -1 && g > threshold) {
+          a = (lo_[j] - gx[j]) / g;
+          s = 0;
+          if (a >= 1.0 - kTie) continue;
+        } else if (relaxed != 0) {
+          continue;
+        } else if (g > threshold && hi_[j] < kInf) {
+          a = (hi_[j] - gx[j]) / g;
+          s = 1;
+        } else if (g < -threshold && lo_[j] > -kInf) {
+          a = (lo_[j] - gx[j]) / g;
+          s = -1;
+        } else {
+          continue;
+        }
+        a = std::max(a, 0.0);
+        if (best < 0 ? a < 1.0 : a < alpha - kTie) {
+          best = j;
+          alpha = a;
+          best_side = s;
+        } else if (best >= 0 && a < alpha) {
+          alpha = a;
+        }
+      }
+      if (best >= 0) {
+        y += alpha * dy;
+        x += alpha * dx;
+        gx += alpha * gd;
+        degenerate_steps_ = alpha > 0.0 ? 0 : degenerate_steps_ + 1;
+        const int j = best;
+        if (bounds.relaxable[j]) {
+          if (best_side == 0) {  // back inside its bounds: out of the objective
+            lv_objective_.erase(std::find_if(lv_objective_.begin(), lv_objective_.end(),
+                                             [j](const Held& h) { return h.row == j; }));
+            in_objective_[j] = 0;
+          } else {  // leaves its bounds: its violation joins the objective
+            const Held h{j, best_side};
+            lv_objective_.insert(std::upper_bound(lv_objective_.begin(), lv_objective_.end(), h, by_row), h);
+            in_objective_[j] = static_cast<std::int8_t>(best_side);
+          }
+        } else {
+          auto v = row_w_.head(nz);
+          lv_row(bounds, j, v);
+          if (!ws_.append(v, settings_.dependence_eps)) {
+            skip_[j] = 1;  // dependent on the working rows: its motion is rounding
+            continue;
+          }
+          held_norm_[static_cast<int>(held_.size())] = v.norm();
+          position_[j] = static_cast<int>(held_.size());
+          held_.push_back({j, best_side});
+        }
+        for (int i = 0; i < m; ++i) skip_[i] = 0;
+        continue;
+      }
+      y = y_star;
+      to_x(y, dx);
+      x = x_start + dx;
+      gx.noalias() = bounds.G * x;
+      at_optimum_of_working_set = true;
+    }
+    // at the working set's optimum: a held row whose multiplier points inwards leaves
+    const int k = static_cast<int>(held_.size()), v = static_cast<int>(lv_objective_.size());
+    int drop = -1;
+    if (k > 0 && v > 0) {
+      auto residual = rhs_.head(v);
+      for (int i = 0; i < v; ++i) residual[i] = gx[lv_objective_[i].row] - bound_of(lv_objective_[i].row, lv_objective_[i].side);
+      auto grad = grad_.head(nz);
+      grad.noalias() = rows_buffer_.block(0, 0, v, nz).transpose() * residual;  // G_V Z from lv_eqp
+      const double grad_norm = grad.norm();
+      const double grad_ref = std::max(grad_norm, lv_gradient_scale_);  // see solve_level
+      if (grad_norm > 0.0) {
+        auto lambda = lambda_.head(k);
+        ws_.multipliers(grad, lambda);
+        const bool bland = degenerate_steps_ >= kDegenerateSteps;
+        double worst = 0.0;
+        for (int i = 0; i < k; ++i) {
+          const double mu = held_[i].side * lambda[i] * held_norm_[i] / grad_ref;  // >= 0 at the optimum
+          if (mu < -settings_.dual_tol && (drop < 0 || (bland ? held_[i].row < held_[drop].row : mu < worst))) {
+            drop = i;
+            worst = mu;
+          }
+        }
+      }
+    }
+    if (drop < 0) {
+      converged = true;
+      break;
+    }
+    remove_held(drop);
+    at_optimum_of_working_set = false;
+  }
+
+  if (converged) {
+    // canonical point: the final sets in ascending order, the working rows factorised afresh
+    sorted_.clear();
+    for (const Held& h : held_) sorted_.push_back({canonical_row(bounds, h.row), h.side});
+    std::sort(sorted_.begin(), sorted_.end(), by_row);
+    lv_build_working_set(bounds, sorted_, false);
+    lv_eqp(bounds, y_star);
+    // one step of iterative refinement of the held rows (see refine)
+    auto lv_refine = [&]() {
+      to_x(y_star, dx);
+      x_trial = x_start + dx;
+      const int k = static_cast<int>(held_.size());
+      if (k == 0) return;
+      auto c = c_.head(k);
+      for (int i = 0; i < k; ++i) c[i] = bound_of(held_[i].row, held_[i].side) - bounds.G.row(held_[i].row).dot(x_trial);
+      ws_.particular(c, dy);
+      y_star += dy;
+      to_x(y_star, dx);
+      x_trial = x_start + dx;
+    };
+    lv_refine();
+    gtrial.noalias() = bounds.G * x_trial;
+    for (int pass = 0; pass < kRepairPasses; ++pass) {  // as in solve_level, for the non-relaxable rows
+      Held out{-1, 0};
+      double largest = kBoundSlack;
+      for (int j = 0; j < m; ++j) {
+        if (kind_[j] != kInequality || bounds.relaxable[j] || position_[j] >= 0) continue;
+        const double over = (gtrial[j] - hi_[j]) / scale_of(hi_[j]), under = (lo_[j] - gtrial[j]) / scale_of(lo_[j]);
+        if (over > largest) {
+          largest = over;
+          out = {j, 1};
+        } else if (under > largest) {
+          largest = under;
+          out = {j, -1};
+        }
+      }
+      if (out.row < 0) break;
+      sorted_.insert(std::upper_bound(sorted_.begin(), sorted_.end(), out, by_row), out);
+      lv_build_working_set(bounds, sorted_, false);
+      if (position_[out.row] < 0) break;
+      lv_eqp(bounds, y_star);
+      lv_refine();
+      gtrial.noalias() = bounds.G * x_trial;
+    }
+    if (lv_consistent(bounds, gtrial, 1e3 * kBoundSlack)) {
+      y = y_star;
+      x = x_trial;
+      gx = gtrial;
+    }
+    report.finished = true;
+    report.rank = lv_rank_;
+    report.sigma_min = lv_sigma_min_;
+    report.sigma_ratio = lv_sigma_max_ > 0.0 ? lv_sigma_min_ / lv_sigma_max_ : 0.0;
+  } else {
+    report.capped = true;
+    solution_.status = SolveStatus::capped;
+    solution_.capped_level = 0;
+  }
+  for (const Held& h : held_) report.active.push_back(h.row);
+  std::sort(report.active.begin(), report.active.end());
+  if (settings_.warm_start) {
+    memory_[0] = held_;
+    std::sort(memory_[0].begin(), memory_[0].end(), by_row);
+    memory_objective_.clear();
+    for (const Held& h : lv_objective_)
+      if (h.side != 0) memory_objective_.push_back(h);
+  }
+  // relax: every relaxable row keeps its (least) violation; a violated one is pinned to it
+  for (int j = 0; j < m; ++j) {
+    if (!bounds.relaxable[j] || kind_[j] == kFree) continue;
+    const double g = gx[j];
+    const double s = g - std::min(std::max(g, bounds.lo[j]), bounds.hi[j]);
+    solution_.relaxation[j] = s;
+    if (std::abs(s) > settings_.feasibility_tol * (1.0 + std::abs(s > 0 ? bounds.hi[j] : bounds.lo[j]))) {
+      kind_[j] = kEquality;  // every point of the relaxed bounds has exactly this violation
+      report.limited = true;
+    }
+    lo_[j] = std::min(lo_[j], g);
+    hi_[j] = std::max(hi_[j], g);
+  }
+  for (const Held& h : held_) position_[h.row] = -1;
+  held_.clear();
+  for (int j = 0; j < m; ++j) in_objective_[j] = 0;
+  return converged;
+}
+
+void HierarchicalSolver::remove_held(int position) {
+  const int k = static_cast<int>(held_.size());
+  ws_.remove(position);
+  position_[held_[position].row] = -1;
+  held_.erase(held_.begin() + position);
+  for (int i = position; i < k - 1; ++i) {
+    position_[held_[i].row] = i;
+    held_norm_[i] = held_norm_[i + 1];
+  }
+  held_sorted_fresh_ = false;
+  for (int i = 0; i < m_; ++i) skip_[i] = 0;
+}
+
+// ---------------------------------------------------------------------------------------------
+// levels 1..p
+
+void HierarchicalSolver::level_row(const Bounds& bounds, int j, Eigen::Ref<Eigen::VectorXd> out) {
+  // E_j = [T^-T (Z V_1)^T G_j^T ; Z_k^T G_j^T]
+  if (lvl_zt_.identity)
+    out = bounds.G.row(j).transpose();
+  else
+    out.noalias() = z_block(lvl_zt_).transpose() * bounds.G.row(j).transpose();
+  if (!lvl_identity_ && lvl_rank_ > 0) cod_.triangular().adjoint().solveInPlace(out.head(lvl_rank_));
+}
+
+void HierarchicalSolver::level_direction(const Eigen::Ref<const Eigen::VectorXd>& dw, Eigen::Ref<Eigen::VectorXd> dx) {
+  // dx = Zt [T^-1 de; df]
+  auto t = tmp_n_.head(lvl_dim_);
+  t = dw;
+  if (!lvl_identity_ && lvl_rank_ > 0) cod_.triangular().solveInPlace(t.head(lvl_rank_));
+  if (lvl_zt_.identity)
+    dx = t;
+  else
+    dx.noalias() = z_block(lvl_zt_) * t;
+}
+
+void HierarchicalSolver::level_point(const Eigen::Ref<const Eigen::VectorXd>& w, Eigen::Ref<Eigen::VectorXd> x) {
+  level_direction(w, x);
+  x += x_ls_.head(n_);
+}
+
+void HierarchicalSolver::level_eqp(const Bounds& bounds, Eigen::Ref<Eigen::VectorXd> w) {
+  // min ||e||^2  s.t.  E_W w = c_W,  minimum-norm w;  c_j = bound_j - G_j x_LS
+  const int d = lvl_dim_, r = lvl_rank_, k = static_cast<int>(held_.size());
+  if (k == 0) {
+    w.setZero();
+    return;
+  }
+  auto c = c_.head(k);
+  for (int i = 0; i < k; ++i) {
+    const int j = held_[i].row;
+    c[i] = bound_of(j, held_[i].side) - bounds.G.row(j).dot(x_ls_.head(n_));
+  }
+  ws_.particular(c, w);
+  const int free = d - k;
+  if (r == d || free == 0) return;  // full-rank level: the particular solution is the minimiser
+  // w = w_p + Q2 u: min || w_p[:r] + Q2[:r, :] u ||, minimum-norm u
+  auto B = cod_small_.input(r, free);
+  B = ws_.null_space().topRows(r);
+  cod_small_.compute(settings_.rank_eps, settings_.rank_eps);
+  auto t = rhs_.head(r);
+  t = -w.head(r);
+  auto u = u_.head(free);
+  cod_small_.solve_min_norm(t, u);
+  w.noalias() += ws_.null_space() * u;
+}
+
+void HierarchicalSolver::refine(const Bounds& bounds, Eigen::Ref<Eigen::VectorXd> w, Eigen::Ref<Eigen::VectorXd> x) {
+  // one step of iterative refinement of the held rows: E_W dw = bound_W - G_W x (in x, afresh)
+  const int k = static_cast<int>(held_.size());
+  if (k == 0) return;
+  auto c = c_.head(k);
+  for (int i = 0; i < k; ++i) {
+    const int j = held_[i].row;
+    c[i] = bound_of(j, held_[i].side) - bounds.G.row(j).dot(x);
+  }
+  auto correction = dw_.head(lvl_dim_);
+  ws_.particular(c, correction);
+  w += correction;
+  level_point(w, x);
+}
+
+bool HierarchicalSolver::build_working_set(const Bounds& bounds, const std::vector<Held>& rows, bool only_active) {
+  for (const Held& h : held_) position_[h.row] = -1;
+  held_.clear();
+  ws_.reset(lvl_dim_);
+  held_sorted_fresh_ = true;
+  auto v = row_w_.head(lvl_dim_);
+  for (const Held& h : rows) {
+    const int j = h.row;
+    if (j >= m_ || kind_[j] != kInequality || position_[j] >= 0) continue;
+    const double bound = bound_of(j, h.side);
+    if (!std::isfinite(bound)) continue;
+    if (only_active && std::abs(gx_[j] - bound) > kActiveTol * scale_of(bound)) continue;
+    level_row(bounds, j, v);
+    if (!ws_.append(v, settings_.dependence_eps)) continue;
+    held_norm_[static_cast<int>(held_.size())] = v.norm();
+    position_[j] = static_cast<int>(held_.size());
+    held_.push_back(h);
+  }
+  return !held_.empty();
+}
+
+bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bounds) {
+  LevelReport& report = solution_.levels[k];
+  const int n = n_, m = m_;
+  const int d = z_cur_.cols;
+  std::vector<Held>& memory = memory_[k];
+  if (d == 0) {  // the levels above leave nothing free
+    report.finished = true;
+    memory.clear();
+    return true;
+  }
+  auto x = x_.head(n);
+  // --- the level's decomposition: Zt = Z V = [Z V_1 | Z_k], T, beta = (U^T (b - A x))_{1..r}
+  NullSpace next = z_cur_;
+  if (level.identity) {
+    lvl_identity_ = true;
+    lvl_rank_ = d;
+    lvl_zt_ = z_cur_;
+    auto beta = beta_.head(d);
+    if (z_cur_.identity)
+      beta = level.b - x;
+    else
+    {
+      auto difference = tmp_n_.head(n);
+      difference = level.b - x;
+      beta.noalias() = z_block(z_cur_).transpose() * difference;
+    }
+    report.rank = d;
+    report.sigma_min = report.sigma_ratio = 1.0;
+    next.identity = false;
+    next.cols = 0;
+  } else {
+    lvl_identity_ = false;
+    const int rows = static_cast<int>(level.A.rows());
+    auto C = cod_.input(rows, d);
+    if (z_cur_.identity)
+      C = level.A;
+    else
+      C.noalias() = level.A * z_block(z_cur_);
+    auto residual = rhs_.head(rows);
+    residual = level.b;
+    residual.noalias() -= level.A * x;
+    const double scale = rows > 0 ? level.A.rowwise().norm().maxCoeff() : 0.0;
+    const int r = rows > 0 ? cod_.compute(settings_.rank_eps, settings_.rank_floor * scale) : 0;
+    report.rank = r;
+    if (r == 0) {  // nothing this level can move: x and Z stay
+      report.finished = true;
+      memory.clear();
+      return true;
+    }
+    report.sigma_min = cod_.pivot(r - 1);
+    report.sigma_ratio = cod_.pivot(r - 1) / cod_.pivot(0);
+    lvl_rank_ = r;
+    cod_.apply_ut(residual);
+    beta_.head(r) = residual.head(r);
+    const int other = z_cur_.identity ? 0 : 1 - z_cur_.buffer;
+    if (z_cur_.identity) {
+      tmp_matrix_.setIdentity();
+      cod_.apply_v_right(tmp_matrix_, z_[other]);
+    } else {
+      tmp_matrix_.leftCols(d) = z_block(z_cur_);
+      cod_.apply_v_right(tmp_matrix_.leftCols(d), z_[other].leftCols(d));
+    }
+    lvl_zt_ = NullSpace{false, other, 0, d};
+    next = NullSpace{false, other, r, d - r};
+  }
+  lvl_dim_ = d;
+  const int r = lvl_rank_;
+  const double beta_norm = beta_.head(r).norm();
+  // unconstrained minimum-norm solution: x_LS = x + Z V_1 T^-1 beta, i.e. w = 0
+  auto w = w_.head(d), w_star = w_star_.head(d), dw = dw_.head(d);
+  auto dx = dx_.head(n), x_trial = x_trial_.head(n);
+  auto gx = gx_.head(m), gd = gd_.head(m), gtrial = gtmp_.head(m);
+  w.setZero();
+  w.head(r) = beta_.head(r);
+  level_direction(w, dx);
+  x_ls_.head(n) = x + dx;
+  w.head(r) = -beta_.head(r);  // the start point x_{k-1}: e = -beta, f = 0
+
+  // --- seed: last call's working set at this level and the rows the level above left held
+  seed_.clear();
+  if (settings_.warm_start)
+    for (const Held& h : memory) seed_.push_back(h);
+  for (const Held& h : previous_level_) seed_.push_back(h);
+  std::sort(seed_.begin(), seed_.end(),
+            [](const Held& a, const Held& b) { return a.row < b.row || (a.row == b.row && a.side < b.side); });
+  seed_.erase(std::unique(seed_.begin(), seed_.end(), [](const Held& a, const Held& b) { return a.row == b.row; }),
+              seed_.end());
+  for (const Held& h : held_) position_[h.row] = -1;
+  held_.clear();
+  ws_.reset(d);
+  held_sorted_fresh_ = true;
+  // nothing of the level above may steer this one: per-level marks start clean
+  std::fill(weak_tried_.begin(), weak_tried_.begin() + m, 0);
+  std::fill(skip_.begin(), skip_.begin() + m, 0);
+  degenerate_steps_ = 0;
+  bool at_optimum_of_working_set = false;
+  // try a seed: its equality-constrained optimum, if feasible, is the start point
+  auto try_seed = [&](const std::vector<Held>& seed) {
+    if (seed.empty() || !build_working_set(bounds, seed, false) || iterations_left_ <= 0) return false;
+    --iterations_left_;
+    ++report.iterations;
+    level_eqp(bounds, w_star);
+    level_point(w_star, x_trial);
+    gtrial.noalias() = bounds.G * x_trial;
+    if (!feasible(gtrial, kBoundSlack)) return false;
+    w = w_star;
+    x = x_trial;
+    gx = gtrial;
+    return true;
+  };
+  // the warm seed first; when it fails, exactly the cold start (so that a failed guess leaves no
+  // trace in the path): the rows the level above held, then those of them still active
+  const bool warm_seed = seed_.size() > previous_level_.size();
+  at_optimum_of_working_set = warm_seed && try_seed(seed_);
+  if (!at_optimum_of_working_set) {
+    at_optimum_of_working_set = try_seed(previous_level_);
+    if (!at_optimum_of_working_set) build_working_set(bounds, previous_level_, true);
+  }
+
+  bool converged = false;
+  while (true) {
+    if (!at_optimum_of_working_set) {
+      if (iterations_left_ <= 0) break;
+      --iterations_left_;
+      ++report.iterations;
+      level_eqp(bounds, w_star);
+      dw = w_star - w;
+      level_direction(dw, dx);
+      const double dx_norm = dx.norm();
+      if (dx_norm <= kNullStep * (1.0 + x.norm() + x_ls_.head(n).norm())) {
+        at_optimum_of_working_set = true;  // already there (up to rounding)
+        continue;
+      }
+      gd.noalias() = bounds.G * dx;
+      double alpha = 1.0;
+      int side = 0;
+      const int j = ratio_test(gx, gd, dx_norm, alpha, side);
+      if (j >= 0) {
+        w += alpha * dw;
+        x += alpha * dx;
+        gx += alpha * gd;
+        degenerate_steps_ = alpha > 0.0 ? 0 : degenerate_steps_ + 1;
+        auto v = row_w_.head(d);
+        level_row(bounds, j, v);
+        if (ws_.append(v, settings_.dependence_eps)) {
+          if (!held_.empty() && held_.back().row > j) held_sorted_fresh_ = false;
+          held_norm_[static_cast<int>(held_.size())] = v.norm();
+          position_[j] = static_cast<int>(held_.size());
+          held_.push_back({j, side});
+          for (int i = 0; i < m; ++i) skip_[i] = 0;
+        } else {
+          skip_[j] = 1;  // dependent on the working rows: its motion is rounding
+        }
+        continue;
+      }
+      w = w_star;
+      level_point(w, x);
+      gx += gd;  // G x up to rounding; the canonical point and finish() take fresh products
+      at_optimum_of_working_set = true;
+    }
+    const int held = static_cast<int>(held_.size());
+    if (held == 0) {
+      converged = true;
+      break;
+    }
+    // multipliers of  grad + E_W^T lambda = 0,  grad = [e; 0]
+    auto grad = grad_.head(d);
+    grad.setZero();
+    grad.head(r) = w.head(r);
+    const double grad_norm = grad.norm();
+    // multipliers are measured against the level's own gradient scale ||e_0|| = ||beta||: when the
+    // level is met exactly (e = 0 up to rounding) they are rounding too and nothing leaves
+    const double grad_ref = std::max(grad_norm, beta_norm);
+    int drop = -1;
+    double worst = 0.0;
+    lambda_.head(held).setZero();
+    if (grad_norm > 0.0 && grad_ref > 0.0) {
+      auto lambda = lambda_.head(held);
+      ws_.multipliers(grad, lambda);
+      const bool bland = degenerate_steps_ >= kDegenerateSteps;
+      for (int i = 0; i < held; ++i) {
+        const double mu = held_[i].side * lambda[i] * held_norm_[i] / grad_ref;  // >= 0 at the optimum
+        if (mu < -settings_.dual_tol && (drop < 0 || (bland ? held_[i].row < held_[drop].row : mu < worst))) {
+          drop = i;
+          worst = mu;
+        }
+      }
+    }
+    if (drop < 0) {
+      // a held row with a zero multiplier is not needed by the level's optimum: it goes if the
+      // point without it is feasible (minimum-norm again in the free directions), so the working
+      // set does not depend on whether the path met the row; each row is tried once per level
+      int weak = -1;
+      for (int i = 0; i < held; ++i) {
+        const int row = held_[i].row;
+        if (weak_tried_[row]) continue;
+        const double mu = grad_ref > 0.0 ? held_[i].side * lambda_[i] * held_norm_[i] / grad_ref : 0.0;
+        if (std::abs(mu) <= settings_.dual_tol && (weak < 0 || row < held_[weak].row)) weak = i;
+      }
+      if (weak < 0 || iterations_left_ <= 0) {
+        converged = true;
+        break;
+      }
+      --iterations_left_;
+      ++report.iterations;
+      const Held kept = held_[weak];
+      weak_tried_[kept.row] = 1;
+      remove_held(weak);
+      level_eqp(bounds, w_star);
+      level_point(w_star, x_trial);
+      // usually the row that left is what the minimum-norm point violates: test it first
+      const double g_kept = bounds.G.row(kept.row).dot(x_trial), bound_kept = bound_of(kept.row, kept.side);
+      bool ok = kept.side > 0 ? g_kept <= bound_kept + kBoundSlack * scale_of(bound_kept)
+                              : g_kept >= bound_kept - kBoundSlack * scale_of(bound_kept);
+      if (ok) {
+        gtrial.noalias() = bounds.G * x_trial;
+        ok = feasible(gtrial, kBoundSlack);
+      }
+      if (ok) {
+        w = w_star;
+        x = x_trial;
+        gx = gtrial;
+      } else {  // it is needed after all: hold it again
+        auto v = row_w_.head(d);
+        level_row(bounds, kept.row, v);
+        if (ws_.append(v, settings_.dependence_eps)) {
+          held_norm_[static_cast<int>(held_.size())] = v.norm();
+          position_[kept.row] = static_cast<int>(held_.size());
+          held_.push_back(kept);
+        }
+      }
+      continue;  // at the optimum of the (possibly smaller) working set: multipliers again
+    }
+    remove_held(drop);
+    at_optimum_of_working_set = false;
+  }
+
+  if (!converged) {  // capped: x is feasible and keeps every level above; this one is unfinished
+    report.capped = true;
+    solution_.status = SolveStatus::capped;
+    solution_.capped_level = k;
+    for (const Held& h : held_) report.active.push_back(h.row);
+    std::sort(report.active.begin(), report.active.end());
+    if (settings_.warm_start) {
+      memory = held_;
+      std::sort(memory.begin(), memory.end(), [](const Held& a, const Held& b) { return a.row < b.row; });
+    }
+    return false;
+  }
+  // canonical point: the final working set in ascending order, factorised afresh (the path that
+  // found it leaves no trace in x)
+  sorted_.clear();
+  for (const Held& h : held_) sorted_.push_back({canonical_row(bounds, h.row), h.side});
+  std::sort(sorted_.begin(), sorted_.end(), [](const Held& a, const Held& b) { return a.row < b.row; });
+  bool same = held_sorted_fresh_ && sorted_.size() == held_.size();
+  for (std::size_t i = 0; same && i < sorted_.size(); ++i) same = sorted_[i].row == held_[i].row;
+  if (same) {  // the path already factorised the sorted rows afresh: its point is the canonical one
+    w_star = w;
+    x_trial = x;
+  } else {
+    build_working_set(bounds, sorted_, false);
+    level_eqp(bounds, w_star);
+    level_point(w_star, x_trial);
+  }
+  refine(bounds, w_star, x_trial);
+  gtrial.noalias() = bounds.G * x_trial;
+  // a fresh factorisation moves x by rounding, and G x was updated incrementally: a row that sat
+  // exactly at its bound without being held can end up outside it; hold it too (this depends on the
+  // canonical point only, not on the path)
+  for (int pass = 0; pass < kRepairPasses; ++pass) {
+    const Held out = most_violated(gtrial);
+    if (out.row < 0) break;
+    sorted_.insert(std::upper_bound(sorted_.begin(), sorted_.end(), out,
+                                    [](const Held& a, const Held& b) { return a.row < b.row; }),
+                   out);
+    build_working_set(bounds, sorted_, false);
+    if (position_[out.row] < 0) break;  // dependent on the held rows: its violation is rounding
+    level_eqp(bounds, w_star);
+    level_point(w_star, x_trial);
+    refine(bounds, w_star, x_trial);
+    gtrial.noalias() = bounds.G * x_trial;
+  }
+  if (feasible(gtrial, 1e3 * kBoundSlack)) {
+    w = w_star;
+    x = x_trial;
+    gx = gtrial;
+  }
+  report.finished = true;
+  const double e = w.head(r).norm();
+  report.limited = e > settings_.feasibility_tol * (1.0 + beta_norm);
+  for (const Held& h : held_) report.active.push_back(h.row);
+  std::sort(report.active.begin(), report.active.end());
+  previous_level_ = held_;
+  if (settings_.warm_start) memory = held_;
+  z_cur_ = next;
+  return true;
+}
+
+// ---------------------------------------------------------------------------------------------
+
+void HierarchicalSolver::finish(const std::vector<Level>& levels) {
+  const int n = n_, m = m_;
+  auto x = x_.head(n);
+  solution_.x = x;
+  for (std::size_t k = 0; k < levels.size(); ++k) {
+    const Level& level = levels[k];
+    if (level.identity) {
+      solution_.levels[k + 1].residual = (x - level.b).norm();
+    } else {
+      auto residual = rhs_.head(level.b.size());
+      residual = level.b;
+      residual.noalias() -= level.A * x;
+      solution_.levels[k + 1].residual = residual.norm();
+    }
+    QPWBC_REQUIRE(std::isfinite(solution_.levels[k + 1].residual),
+                  "levels[" + std::to_string(k) + "]: NaN or inf in A or b");
+  }
+  solution_.levels[0].residual = m > 0 ? solution_.relaxation.norm() : 0.0;
+  int total = 0;
+  for (std::size_t k = 0; k <= levels.size(); ++k) total += solution_.levels[k].iterations;
+  solution_.iterations = total;
+}
+
+}  // namespace qpwbc

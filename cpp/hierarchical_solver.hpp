@@ -1,0 +1,250 @@
+// Hierarchical (lexicographic) least squares with inequalities, solved by a primal active-set
+// method level after level in the null space of the levels above (HCOD / LexLS in spirit).
+//
+// Variables x in R^n. Hard rows  lo <= G x <= hi  (G: m x n; rows may repeat; lo = hi allowed;
+// +-inf allowed); some are `relaxable`.
+//
+//   level 0, least violation:  min 1/2 ||s||^2,  s_i = G_i x - clamp(G_i x, lo_i, hi_i) on the
+//            relaxable rows, subject to the other rows holding exactly (x_start satisfies them).
+//            Afterwards lo' = min(lo, G x0), hi' = max(hi, G x0): every lower level keeps
+//            lo' <= G x <= hi' (a relaxed row keeps exactly its least violation).
+//   level k = 1..p:  min ||A_k x - b_k||^2  subject to the bounds and to every higher level at
+//            its optimum. ||A_k x - b_k||^2 is strictly convex in A_k x, so holding level k is
+//            the equality A_k x = A_k x_k*; the bounds stay inequalities.
+//
+// Each level is solved in x = x_{k-1} + Z_{k-1} y (Z orthonormal; Z_0 spans the null space of the
+// lo = hi rows and of the rows level 0 relaxed, which are held exactly from then on). The
+// decomposition  A_k Z_{k-1} V = U [T 0; 0 0]  (LevelDecomposition; rank r by the relative pivot
+// threshold rank_eps) gives Z_k = Z_{k-1} V_2 and turns the level into a least-distance problem in
+// w = (e, f):  x = x_LS + Z_{k-1} V_1 T^-1 e + Z_k f,  objective ||e||^2,  x_LS the level's
+// unconstrained minimum-norm solution (an identity level has T = I, V = I: no factorisation).
+//
+// The inequalities are handled by a primal active-set method started from the feasible x_{k-1}:
+// the working rows in w coordinates are kept as an updated QR (WorkingSetQr: a Householder append,
+// Givens removal); the equality-constrained step is minimum-norm, so a full-rank level needs no
+// other factorisation. Blocking rows enter by the ratio test (ties to the lowest row), rows whose
+// multiplier has the wrong sign leave (Bland's rule after repeated zero steps), rows dependent on
+// the working set never enter, and a held row with a zero multiplier leaves when the point without
+// it stays feasible (the level's optimum does not need it).
+//
+// Warm start: a level first tries the previous call's working set at that level together with the
+// rows the level above held; if that point is not feasible it starts exactly as a cold call would.
+// Determinism: the level's final point is recomputed from its final working set in ascending row
+// order with a fresh factorisation (one step of iterative refinement; a row that this fresh point
+// pushes past a bound it touches is held too), minimum-norm in the directions the level leaves
+// free, so equal inputs give bit-identical x whatever the solver solved before, as long as each
+// level's optimal working set is unique (with many weakly active rows, two paths can stop at two
+// equally optimal working sets, and x then agrees to rounding only).
+//
+// Level 0 is a primal method on the piecewise-quadratic ||s(x)||^2: its objective rows are the
+// relaxable rows outside their bounds (rows enter and leave at the breakpoints of the ratio test),
+// its working rows the non-relaxable rows at a bound.
+#pragma once
+
+#include <Eigen/Core>
+#include <cstdint>
+#include <utility>
+#include <vector>
+
+#include "complete_orthogonal.hpp"
+#include "level_decomposition.hpp"
+#include "working_set.hpp"
+
+namespace qpwbc {
+
+using RowMatrixXd = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+using ConstRowMatrixRef = Eigen::Ref<const RowMatrixXd>;
+using ConstBoolArrayRef = Eigen::Ref<const Eigen::Array<bool, Eigen::Dynamic, 1>>;
+using ConstVectorXdRef = Eigen::Ref<const Eigen::VectorXd>;
+
+/// Every tolerance and limit of the solver.
+struct SolverSettings {
+  /// a level's rank: QR pivots |R_ii| <= rank_eps |R_00| count as zero
+  double rank_eps = 1e-7;
+  /// ... and so do pivots <= rank_floor * (largest row norm of A_k): a level lying in the row span
+  /// of the levels above (A_k Z_{k-1} is then rounding noise) has rank 0
+  double rank_floor = 1e-12;
+  /// a row of x_start is violated when it leaves [lo, hi] by more than feasibility_tol (1 + |bound|)
+  double feasibility_tol = 1e-9;
+  /// a working row leaves when its multiplier has the wrong sign by more than dual_tol, relative
+  /// (lambda_j ||E_j|| over the level's gradient scale, the larger of ||gradient|| and its start value)
+  double dual_tol = 1e-12;
+  /// a row is dependent on the working set when its part orthogonal to the working rows (in the
+  /// current null-space coordinates) is at most dependence_eps times its norm
+  double dependence_eps = 1e-12;
+  /// active-set iterations (solves of an equality-constrained least squares) over all levels of one call
+  int max_iterations = 400;
+  /// start each level from its working set of the previous call
+  bool warm_start = true;
+};
+
+/// lo <= G x <= hi, a view of the caller's arrays (m rows). Relaxable rows may be violated (level 0).
+struct Bounds {
+  ConstRowMatrixRef G;
+  ConstVectorXdRef lo;
+  ConstVectorXdRef hi;
+  ConstBoolArrayRef relaxable;
+};
+
+/// min ||A x - b||^2, a view of the caller's arrays; `identity` means A = I_n (A is not read).
+struct Level {
+  ConstRowMatrixRef A;
+  ConstVectorXdRef b;
+  bool identity = false;
+};
+
+enum class SolveStatus { ok, capped };
+
+/// What one level of one call did.
+struct LevelReport {
+  /// rank of A_k Z_{k-1} (level 0: n minus the rank of the held equalities)
+  int rank = 0;
+  /// smallest kept QR pivot |R_ii| (a singular-value estimate) and its ratio to the largest
+  double sigma_min = 0.0;
+  double sigma_ratio = 0.0;
+  /// ||A_k x - b_k|| at the returned x (level 0: ||s||, the least violation)
+  double residual = 0.0;
+  /// rows of G held at a bound by the level's final working set, ascending
+  std::vector<int> active;
+  /// active-set iterations spent in this level
+  int iterations = 0;
+  /// an inequality made the level worse than its least squares in the null space of the levels
+  /// above and of the lo = hi rows (level 0: a row was relaxed)
+  bool limited = false;
+  /// the iteration cap stopped the solver in this level
+  bool capped = false;
+  /// the level reached its optimum
+  bool finished = false;
+};
+
+/// The result of one call; it lives in the solver and is overwritten by the next call.
+struct Solution {
+  Eigen::VectorXd x;
+  SolveStatus status = SolveStatus::ok;
+  /// the level the cap stopped (0 = least violation, k = the k-th given level), -1 if none
+  int capped_level = -1;
+  /// levels[0]: least violation; levels[k]: the k-th given level
+  std::vector<LevelReport> levels;
+  /// the least violation G_i x0 - clamp(G_i x0, lo_i, hi_i) on relaxable rows (x0: the point after
+  /// level 0, whose violation every lower level keeps), 0 elsewhere and when nothing was relaxed
+  Eigen::VectorXd relaxation;
+  /// active-set iterations over all levels
+  int iterations = 0;
+};
+
+class HierarchicalSolver {
+ public:
+  /// A solver for n variables; workspaces sized for `max_rows` hard rows and level rows up front
+  /// (they grow if a call needs more, and never shrink).
+  explicit HierarchicalSolver(int n, int max_rows = 0, const SolverSettings& settings = SolverSettings());
+
+  /// Solve the hierarchy for `levels` under `bounds`, starting from x_start (which must satisfy the
+  /// non-relaxable rows). The reference stays valid until the next call.
+  /// Throws std::invalid_argument on inconsistent shapes, NaN/inf data, lo > hi, or an x_start
+  /// that violates a non-relaxable row by more than feasibility_tol.
+  const Solution& solve(const std::vector<Level>& levels, const Bounds& bounds, const ConstVectorXdRef& x_start);
+
+  /// Forget the working sets of the previous call (the next call starts cold).
+  void reset();
+
+  int n() const { return n_; }
+  SolverSettings& settings() { return settings_; }
+  const SolverSettings& settings() const { return settings_; }
+  const Solution& solution() const { return solution_; }
+
+ private:
+  enum RowKind : std::uint8_t { kFree = 0, kInequality = 1, kEquality = 2 };
+  struct Held {  // a working row: its index and the bound it sits on (+1 hi, -1 lo)
+    int row;
+    int side;
+  };
+  struct NullSpace {  // Z: identity, or columns [offset, offset + cols) of buffer z_[buffer]
+    bool identity = true;
+    int buffer = 0, offset = 0, cols = 0;
+  };
+
+  void reserve(int rows, int level_rows, int levels);
+  void prepare(const Bounds& bounds, const ConstVectorXdRef& x_start);
+  void find_duplicates(const Bounds& bounds);
+  void equality_null_space(const Bounds& bounds, bool relaxable_too);
+  bool least_violation(const Bounds& bounds);
+  bool solve_level(int k, const Level& level, const Bounds& bounds);
+  void finish(const std::vector<Level>& levels);
+
+  // level helpers (valid during solve_level)
+  void level_row(const Bounds& bounds, int j, Eigen::Ref<Eigen::VectorXd> out);
+  void level_point(const Eigen::Ref<const Eigen::VectorXd>& w, Eigen::Ref<Eigen::VectorXd> x);
+  void level_direction(const Eigen::Ref<const Eigen::VectorXd>& dw, Eigen::Ref<Eigen::VectorXd> dx);
+  void level_eqp(const Bounds& bounds, Eigen::Ref<Eigen::VectorXd> w);
+  void refine(const Bounds& bounds, Eigen::Ref<Eigen::VectorXd> w, Eigen::Ref<Eigen::VectorXd> x);
+  bool build_working_set(const Bounds& bounds, const std::vector<Held>& rows, bool only_active);
+
+  // least-violation helpers
+  void lv_row(const Bounds& bounds, int j, Eigen::Ref<Eigen::VectorXd> out);
+  void lv_eqp(const Bounds& bounds, Eigen::Ref<Eigen::VectorXd> y);
+  bool lv_build_working_set(const Bounds& bounds, const std::vector<Held>& rows, bool only_active);
+  void lv_initial_objective(const Bounds& bounds);
+  bool lv_consistent(const Bounds& bounds, const Eigen::Ref<const Eigen::VectorXd>& gx, double slack) const;
+  void remove_held(int position);
+  int canonical_row(const Bounds& bounds, int j) const;
+
+  // shared
+  double bound_of(int j, int side) const { return side > 0 ? hi_[j] : lo_[j]; }
+  bool feasible(const Eigen::Ref<const Eigen::VectorXd>& gx, double slack) const;
+  Held most_violated(const Eigen::Ref<const Eigen::VectorXd>& gx) const;  // {-1, 0} if none beyond the slack
+  int ratio_test(const Eigen::Ref<const Eigen::VectorXd>& gx, const Eigen::Ref<const Eigen::VectorXd>& gd, double dx_norm,
+                 double& alpha, int& side) const;
+  Eigen::Ref<const Eigen::MatrixXd> z_block(const NullSpace& z) const;
+
+  int n_;
+  SolverSettings settings_;
+  Solution solution_;
+
+  // per call
+  int m_ = 0;               // hard rows
+  int iterations_left_ = 0;
+  int degenerate_steps_ = 0;           // consecutive zero steps (Bland's rule from kDegenerateSteps on)
+  bool violated_ = false;              // x_start violates a relaxable row
+  Eigen::VectorXd lo_, hi_;            // working bounds (widened to the start point, then relaxed)
+  Eigen::VectorXd row_norm_;           // ||G_j||
+  Eigen::VectorXd gx_, gd_, gtmp_;     // G x, G dx, scratch (m)
+  std::vector<std::uint8_t> kind_;     // RowKind per row
+  std::vector<int> duplicate_of_;      // lowest row with bit-identical G row and bounds
+  std::vector<int> position_;          // position in the working set, -1 if not held
+  std::vector<std::uint8_t> skip_;     // rows excluded from one ratio test (numerically dependent)
+  std::vector<std::uint8_t> weak_tried_;  // rows with a zero multiplier already tried out of this level
+  std::vector<int> equality_rows_;
+
+  // null spaces: z_[0], z_[1] double buffer (n x n); base_ = Z_0 of levels >= 1
+  Eigen::MatrixXd z_[2];
+  NullSpace z_cur_;
+  LevelDecomposition cod_;             // the current level's C = A_k Z_{k-1} (and the equalities' rows)
+  LevelDecomposition cod_small_;       // the small least squares inside an equality-constrained step
+  RowMatrixXd rows_buffer_;            // gathered rows (m x n)
+  Eigen::MatrixXd tmp_matrix_;         // scratch (max(m, level rows) x n)
+
+  // the current level: T (from cod_, or identity), x_LS, Zt = [Z V_1 | Z_k]
+  bool lvl_identity_ = false;
+  int lvl_dim_ = 0, lvl_rank_ = 0;
+  NullSpace lvl_zt_;
+  Eigen::VectorXd x_, x_ls_, beta_, w_, w_star_, dw_, dx_, x_trial_, row_w_, rhs_, u_, lambda_, grad_, c_, tmp_n_;
+  Eigen::VectorXd held_norm_;          // ||E_j|| per working position
+  WorkingSetQr ws_;
+  std::vector<Held> held_;             // working rows, in order of entry
+  bool held_sorted_fresh_ = false;     // held_ was built by appends in ascending order from an empty set
+  std::vector<Held> seed_, sorted_, previous_level_;
+
+  // least violation: objective rows V and their targets
+  std::vector<Held> lv_objective_;     // ascending rows; side 0 for an equality (target lo = hi)
+  std::vector<std::int8_t> in_objective_;  // per row: +1 above hi, -1 below lo, 2 equality, 0 not relaxed
+  int lv_rank_ = 0;
+  double lv_gradient_scale_ = 0.0;
+  double lv_sigma_min_ = 0.0, lv_sigma_max_ = 0.0;
+  Eigen::VectorXd x_start_;
+
+  // warm start: per level, last call's final working set (index 0: least violation)
+  std::vector<std::vector<Held>> memory_;
+  std::vector<Held> memory_objective_;
+};
+
+}  // namespace qpwbc
