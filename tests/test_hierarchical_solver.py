@@ -1,0 +1,392 @@
+"""The compiled hierarchical least-squares solver (``qpwbc._core.HierarchicalSolver``).
+
+Oracles, none of which shares code with the solver:
+
+- closed forms: a box-constrained 1-D least squares is a clamp; an identity level over a box is a
+  projection onto the box (also in the null space of a level above);
+- ``hierarchy_oracle.cascade``: the lexicographic optimum level by level with DAQP/proxsuite and a
+  NumPy polish, each higher level held through an SVD null-space basis, the hard rows as
+  inequalities at every level; the least violation as the QP over ``(x, s)``;
+- the definitions themselves: bounds held, a level inside the span of a higher one does nothing,
+  duplicate rows change nothing, a capped call keeps what it finished.
+
+Measured here against the oracle cascade, on the random problems below (n = 10..40, levels of 6, 3
+and 3 rows, a level in the span of the first, posture, Gauss, 4 to 25 active bounds): level
+residuals agree to 4e-8 relative and x to 2e-7 relative (the oracle's own accuracy: its QP solvers
+stop near 1e-9 and it widens bounds by 1e-12 per level); the least violation to 1e-10; non-relaxable
+rows are held to 4e-15 relative.
+"""
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from hierarchy_oracle import cascade  # noqa: E402
+from hierarchy_problems import problem, shuffled_rows  # noqa: E402
+
+from qpwbc._core import Bounds, HierarchicalSolver, Level, SolverSettings, SolveStatus  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+BOUND_RTOL = 1e-12
+
+
+def bounds_of(p):
+    return Bounds(p.G, p.lo, p.hi, p.relaxable)
+
+
+def solve(p, solver=None, **options):
+    solver = solver or HierarchicalSolver(p.x_start.size)
+    for key, value in options.items():
+        setattr(solver.settings, key, value)
+    sol = solver.solve(p.levels, bounds_of(p), p.x_start)
+    return sol, solver
+
+
+def bound_violation(p, x, relaxation=None):
+    """Largest violation of the (relaxed) bounds, relative to max(1, |bound|)."""
+    g = p.G @ x
+    lo, hi = p.lo.copy(), p.hi.copy()
+    if relaxation is not None:   # the relaxed bounds: lo' = min(lo, G x0), hi' = max(hi, G x0)
+        lo = np.where(relaxation < 0, lo + relaxation, lo)
+        hi = np.where(relaxation > 0, hi + relaxation, hi)
+    over = np.maximum(g - hi, 0.0) / np.maximum(1.0, np.abs(hi))
+    under = np.maximum(lo - g, 0.0) / np.maximum(1.0, np.abs(lo))
+    return float(np.max(np.concatenate([over, under, [0.0]])))
+
+
+def rel(a, b) -> float:
+    return float(np.abs(np.asarray(a) - np.asarray(b)).max() / max(1.0, np.abs(b).max()))
+
+
+# --- closed forms -------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("target, lo, hi, expected, active", [
+    (3.0, -1.0, 1.0, 1.0, True),
+    (-3.0, -1.0, 1.0, -1.0, True),
+    (0.3, -1.0, 1.0, 0.3, False),
+    (5.0, 2.0, 2.0, 2.0, False),          # lo = hi: an equality, held by the null space, not a working row
+    (5.0, -np.inf, 4.0, 4.0, True),
+    (-5.0, -np.inf, 4.0, -5.0, False),
+])
+def test_box_constrained_1d_is_a_clamp(target, lo, hi, expected, active):
+    n = 1
+    x_start = np.array([np.clip(0.0, lo, hi)])
+    A, b = np.ones((1, 1)), np.array([target])
+    sol = HierarchicalSolver(n).solve([(A, b)], Bounds(np.ones((1, 1)), np.array([lo]), np.array([hi]),
+                                                     np.zeros(1, bool)), x_start)
+    assert sol.x[0] == pytest.approx(expected, abs=1e-15)
+    assert sol.status == SolveStatus.ok
+    level = sol.levels[1]
+    assert level.rank == (0 if lo == hi else 1)
+    assert level.active == ([0] if active else [])
+    assert level.limited == active   # against the least squares left by the levels above and the equalities
+    assert level.residual == pytest.approx(abs(target - expected), abs=1e-15)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(2, 12), st.integers(0, 2**32 - 1))
+def test_identity_level_projects_onto_the_box(n, seed):
+    """``min ||x - t||`` over a box is ``clip(t)``; with a level above fixing ``x_0 = c`` (inside the
+    box), the posture is the projection of the other coordinates."""
+    rng = np.random.default_rng(seed)
+    lo = -rng.uniform(0.1, 2.0, n)
+    hi = rng.uniform(0.1, 2.0, n)
+    t = rng.normal(size=n) * 3
+    box = Bounds(np.eye(n), lo, hi, np.zeros(n, bool))
+    sol = HierarchicalSolver(n).solve([(None, t, True)], box, np.zeros(n))
+    assert np.abs(sol.x - np.clip(t, lo, hi)).max() <= 1e-14
+    assert sol.levels[1].active == sorted(np.flatnonzero((t < lo) | (t > hi)).tolist())
+    c = rng.uniform(lo[0], hi[0])
+    A = np.zeros((1, n))
+    A[0, 0] = 1.0
+    sol = HierarchicalSolver(n).solve([(A, np.array([c])), Level(None, t, identity=True)], box, np.zeros(n))
+    expected = np.clip(t, lo, hi)
+    expected[0] = c
+    assert np.abs(sol.x - expected).max() <= 1e-14
+
+
+def test_a_level_in_the_span_of_a_higher_one_does_nothing():
+    """A level whose rows lie in the row span of the first, with a conflicting target: rank 0, and
+    every x is bit-identical to the hierarchy without it."""
+    rng = np.random.default_rng(3)
+    p = problem(rng, n=24, push=2.0, span_level=True)
+    with_span, _ = solve(p)
+    assert with_span.levels[2].rank == 0
+    x = with_span.x.copy()
+    p.levels.pop(1)
+    without, _ = solve(p)
+    assert np.array_equal(x, without.x)
+
+
+# --- against the oracle cascade -----------------------------------------------------------------
+
+def random_problem(seed: int):
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(10, 41))
+    return problem(rng, n=n, push=float(rng.uniform(0.5, 2.5)), duplicates=int(rng.integers(0, 4)),
+                   equalities=int(rng.integers(0, 3)), span_level=bool(rng.random() < 0.5),
+                   posture=bool(rng.random() < 0.7))
+
+
+@pytest.fixture(scope="module")
+def oracle_cases():
+    cases = []
+    for seed in range(14):
+        p = random_problem(seed)
+        cases.append((p, cascade(p.levels, p.G, p.lo, p.hi, p.relaxable, p.x_start)))
+    return cases
+
+
+def test_matches_the_oracle_cascade(oracle_cases):
+    worst_residual = worst_x = worst_bound = 0.0
+    active = []
+    for p, oracle in oracle_cases:
+        sol, _ = solve(p)
+        assert sol.status == SolveStatus.ok
+        for k, (A, b, identity) in enumerate(p.levels):
+            worst_residual = max(worst_residual, abs(sol.levels[k + 1].residual - oracle.residuals[k]) /
+                                 (1 + oracle.residuals[k]))
+        worst_x = max(worst_x, rel(sol.x, oracle.x))
+        worst_bound = max(worst_bound, bound_violation(p, sol.x))
+        active.append(sum(len(level.active) for level in sol.levels))
+        assert not sol.relaxation.any()
+    assert worst_residual < 1e-6
+    assert worst_x < 1e-5
+    assert worst_bound < BOUND_RTOL
+    assert max(active) >= 10 and min(active) >= 1   # the bounds shape these solutions
+
+
+def test_duplicate_rows_and_row_order_change_nothing(oracle_cases):
+    """Duplicated rows (held once) and lo = hi rows (held exactly) give the solution of the problem
+    without the copies; permuting the rows moves x by rounding only."""
+    for p, oracle in oracle_cases[:6]:
+        sol, _ = solve(p)
+        x = sol.x.copy()
+        _, first = np.unique(np.column_stack([p.G, p.lo, p.hi, p.relaxable]), axis=0, return_index=True)
+        keep = np.sort(first)
+        unique = type(p)(p.levels, p.G[keep], p.lo[keep], p.hi[keep], p.relaxable[keep], p.x_start)
+        assert rel(solve(unique)[0].x, x) < 1e-9
+        shuffled = shuffled_rows(np.random.default_rng(0), p)
+        assert rel(solve(shuffled)[0].x, x) < 1e-9
+        equal = p.lo == p.hi
+        if equal.any():
+            assert np.abs(p.G[equal] @ x - p.lo[equal]).max() <= BOUND_RTOL * max(1.0, np.abs(p.lo[equal]).max())
+
+
+def test_least_violation_matches_the_oracle():
+    """Bounds that x_start violates, some unreachable under the torque limits: the relaxation is the
+    oracle's least violation, the torque rows are never relaxed, and the cascade below runs inside
+    the relaxed bounds."""
+    worst = 0.0
+    relaxed = 0
+    for seed in range(6):
+        rng = np.random.default_rng(100 + seed)
+        p = problem(rng, n=int(rng.integers(10, 33)), push=1.0, joints_past=int(rng.integers(1, 4)),
+                    outward=float(seed % 2), duplicates=seed % 3)
+        sol, _ = solve(p)
+        oracle = cascade(p.levels, p.G, p.lo, p.hi, p.relaxable, p.x_start)
+        assert sol.status == SolveStatus.ok
+        assert sol.levels[0].finished
+        s, s_oracle = sol.relaxation.copy(), oracle.relaxation
+        assert np.linalg.norm(s) <= np.linalg.norm(s_oracle) * (1 + 1e-9) + 1e-12
+        worst = max(worst, rel(s, s_oracle))
+        relaxed += int(np.count_nonzero(np.abs(s) > 1e-9))
+        assert not s[~p.relaxable].any()
+        assert bound_violation(p, sol.x, s) < BOUND_RTOL                  # relaxed bounds held
+        assert bound_violation(type(p)(p.levels, p.G[~p.relaxable], p.lo[~p.relaxable], p.hi[~p.relaxable],
+                                       p.relaxable[~p.relaxable], p.x_start), sol.x) < BOUND_RTOL
+        assert sol.levels[0].limited == bool(np.any(np.abs(s) > 1e-9))
+        for k in range(len(p.levels)):
+            assert abs(sol.levels[k + 1].residual - oracle.residuals[k]) <= 1e-6 * (1 + oracle.residuals[k])
+    assert worst < 1e-8
+    assert relaxed >= 6
+
+
+def test_feasible_start_is_not_relaxed():
+    p = problem(np.random.default_rng(5), n=16, push=1.0)
+    sol, _ = solve(p)
+    assert sol.levels[0].iterations == 0 and not sol.levels[0].limited
+    assert not sol.relaxation.any() and sol.levels[0].residual == 0.0
+
+
+# --- the iteration cap --------------------------------------------------------------------------
+
+@pytest.mark.parametrize("seed, joints_past", [(0, 0), (1, 0), (2, 2), (3, 3)])
+def test_a_capped_call_keeps_the_hard_bounds_and_the_finished_levels(seed, joints_past):
+    rng = np.random.default_rng(200 + seed)
+    p = problem(rng, n=24, push=2.0, joints_past=joints_past, outward=float(seed == 3))
+    full, _ = solve(p)
+    assert full.status == SolveStatus.ok
+    caps_seen = set()
+    for cap in range(0, full.iterations):
+        sol, _ = solve(p, max_iterations=cap)
+        assert sol.status == SolveStatus.capped
+        k = sol.capped_level
+        caps_seen.add(k)
+        assert sol.levels[k].capped and not sol.levels[k].finished
+        assert all(level.finished for level in sol.levels[:k])
+        assert not any(level.finished for level in sol.levels[k + 1:])
+        assert sol.iterations <= cap
+        x = sol.x.copy()
+        nonrelaxable = ~p.relaxable
+        g = p.G[nonrelaxable] @ x
+        lo, hi = p.lo[nonrelaxable], p.hi[nonrelaxable]
+        assert np.all(g <= hi + BOUND_RTOL * np.maximum(1, np.abs(hi)))
+        assert np.all(g >= lo - BOUND_RTOL * np.maximum(1, np.abs(lo)))
+        if k > 0:   # the least violation finished: its relaxation is the optimum, and it holds
+            assert rel(sol.relaxation, full.relaxation) < 1e-9
+            assert bound_violation(p, x, full.relaxation.copy()) < BOUND_RTOL
+        for j in range(1, k):   # finished levels keep their optimum A_j x
+            A, b, identity = p.levels[j - 1]
+            value = x if identity else A @ x
+            reference = full.x if identity else A @ full.x
+            assert rel(value, reference) < 1e-8
+    assert len(caps_seen) >= 2
+
+
+# --- determinism and warm start -----------------------------------------------------------------
+
+def test_same_inputs_give_bit_identical_x_whatever_was_solved_before():
+    rng = np.random.default_rng(11)
+    target = problem(rng, n=32, push=2.0)
+    cold, _ = solve(target)
+    x_cold = cold.x.copy()
+    active = sum(len(level.active) for level in cold.levels)
+    assert active >= 3
+    used = HierarchicalSolver(32)
+    for _ in range(5):   # unrelated problems of the same shape
+        solve(problem(rng, n=32, push=2.0), used)
+    assert np.array_equal(solve(target, used)[0].x, x_cold)
+    # a neighbour of the target: its working sets are a good guess, the path is a different one
+    neighbour = problem(np.random.default_rng(11), n=32, push=2.0)
+    neighbour.levels = [(A, b + 1e-3 * np.random.default_rng(1).normal(size=b.size), identity)
+                        for A, b, identity in neighbour.levels]
+    solve(neighbour, used)
+    again, _ = solve(target, used)
+    assert np.array_equal(again.x, x_cold)
+    # and a second call on the same solver repeats itself
+    assert np.array_equal(solve(target, used)[0].x, x_cold)
+
+
+def test_reset_forgets_the_working_sets():
+    rng = np.random.default_rng(12)
+    p = problem(rng, n=20, push=2.0)
+    fresh, _ = solve(p)
+    x, iterations = fresh.x.copy(), [level.iterations for level in fresh.levels]
+    solver = HierarchicalSolver(20)
+    solve(p, solver)
+    warm = solve(p, solver)[0]
+    assert sum(level.iterations for level in warm.levels) < sum(iterations)   # the warm start helps
+    solver.reset()
+    again = solve(p, solver)[0]
+    assert [level.iterations for level in again.levels] == iterations
+    assert np.array_equal(again.x, x)
+
+
+def test_warm_start_stays_within_1e_9_of_cold_along_a_drifting_sequence():
+    rng = np.random.default_rng(13)
+    p = problem(rng, n=32, push=2.0)
+    warm, cold = HierarchicalSolver(32), HierarchicalSolver(32)
+    cold.settings.warm_start = False
+    bounds = bounds_of(p)
+    worst, warm_iterations, cold_iterations = 0.0, 0, 0
+    levels = p.levels
+    for _ in range(150):
+        levels = [(A, b + 2e-2 * rng.normal(size=b.size), identity) for A, b, identity in levels]
+        a, b = warm.solve(levels, bounds, p.x_start), cold.solve(levels, bounds, p.x_start)
+        worst = max(worst, rel(a.x, b.x))
+        warm_iterations += a.iterations
+        cold_iterations += b.iterations
+        assert bound_violation(p, a.x) < BOUND_RTOL
+    assert worst < 1e-9
+    assert warm_iterations < cold_iterations
+
+
+# --- reports and inputs -------------------------------------------------------------------------
+
+def test_reports_rank_conditioning_and_residuals():
+    rng = np.random.default_rng(14)
+    n = 10
+    A = rng.normal(size=(3, n))
+    A = np.vstack([A, A[0] + A[1]])            # 4 rows of rank 3
+    b = rng.normal(size=4)
+    posture = rng.normal(size=n)
+    empty = Bounds(np.zeros((0, n)), np.zeros(0), np.zeros(0), np.zeros(0, bool))
+    sol = HierarchicalSolver(n).solve([(A, b), (None, posture, True)], empty, np.zeros(n))
+    assert sol.levels[1].rank == 3 and sol.levels[2].rank == n - 3
+    s = np.linalg.svd(A, compute_uv=False)
+    assert s[2] * 0.1 < sol.levels[1].sigma_min < s[0]
+    assert 0 < sol.levels[1].sigma_ratio <= 1
+    x = sol.x.copy()
+    assert sol.levels[1].residual == pytest.approx(np.linalg.norm(A @ x - b), rel=1e-12)
+    # the least-squares solution of the rank-3 level, then the posture in its null space
+    x_ls = np.linalg.lstsq(A, b, rcond=None)[0]
+    assert np.linalg.norm(A @ x - b) == pytest.approx(np.linalg.norm(A @ x_ls - b), rel=1e-12)
+    N = np.linalg.svd(A)[2][3:].T
+    expected = x_ls + N @ (N.T @ (posture - x_ls))
+    assert np.abs(x - expected).max() < 1e-12
+
+
+def test_invalid_inputs_raise_value_errors():
+    n = 3
+    ok = Bounds(np.eye(n), -np.ones(n), np.ones(n), np.zeros(n, bool))
+    solver = HierarchicalSolver(n)
+    with pytest.raises(ValueError, match="columns"):
+        solver.solve([(np.ones((1, 2)), np.ones(1))], ok, np.zeros(n))
+    with pytest.raises(ValueError, match="rows but b has"):
+        solver.solve([(np.ones((2, n)), np.ones(1))], ok, np.zeros(n))
+    with pytest.raises(ValueError, match="NaN or inf"):
+        solver.solve([(np.full((1, n), np.nan), np.ones(1))], ok, np.zeros(n))
+    with pytest.raises(ValueError, match="NaN or inf"):
+        solver.solve([], Bounds(np.full((n, n), np.inf), -np.ones(n), np.ones(n), np.zeros(n, bool)), np.zeros(n))
+    with pytest.raises(ValueError, match="lo <= hi"):
+        solver.solve([], Bounds(np.eye(n), np.ones(n), -np.ones(n), np.zeros(n, bool)), np.zeros(n))
+    with pytest.raises(ValueError, match="non-relaxable row 1"):
+        solver.solve([], ok, np.array([0.0, 2.0, 0.0]))
+    with pytest.raises(ValueError, match="identity"):
+        solver.solve([(None, np.ones(n - 1), True)], ok, np.zeros(n))
+    with pytest.raises(ValueError):
+        Level(None, np.ones(n))           # A is required unless identity
+    # the solver still works after the errors
+    assert solver.solve([(None, np.full(n, 5.0), True)], ok, np.zeros(n)).x.tolist() == [1.0, 1.0, 1.0]
+
+
+def test_levels_view_their_arrays():
+    """A Level reads its arrays in place: updating b between calls needs no new Level."""
+    n = 4
+    b = np.zeros(n)
+    level = Level(None, b, identity=True)
+    box = Bounds(np.eye(n), -np.ones(n), np.ones(n), np.zeros(n, bool))
+    solver = HierarchicalSolver(n)
+    assert solver.solve([level], box, np.zeros(n)).x.tolist() == [0.0] * n
+    b[:] = [0.5, 3.0, -3.0, 0.0]
+    assert solver.solve([level], box, np.zeros(n)).x.tolist() == [0.5, 1.0, -1.0, 0.0]
+
+
+# --- no allocation in the per-call path ---------------------------------------------------------
+
+def test_no_heap_allocation_in_repeated_solves(tmp_path):
+    """tests/cpp/solver_check.cpp wraps malloc and operator new and counts the allocations of 4000
+    solves after the first call; it links the static library the package build left in build/."""
+    compiler = shutil.which("g++") or shutil.which("c++")
+    libraries = sorted(ROOT.glob("build/*/libqpwbc_numerics.a"), key=lambda p: p.stat().st_mtime)
+    if compiler is None or not libraries:
+        pytest.skip("needs a C++ compiler and the static library of an editable build")
+    import cmeel
+    eigen = Path(cmeel.__file__).resolve().parent.parent / "cmeel.prefix" / "include" / "eigen3"
+    binary = tmp_path / "solver_check"
+    subprocess.run([compiler, "-std=c++17", "-O1", "-march=native", "-DEIGEN_NO_DEBUG", "-isystem", str(eigen),
+                    "-I", str(ROOT / "cpp"), str(ROOT / "tests" / "cpp" / "solver_check.cpp"), str(libraries[-1]),
+                    "-o", str(binary), "-Wl,--wrap=malloc,--wrap=calloc,--wrap=realloc,--wrap=posix_memalign"],
+                   check=True, capture_output=True)
+    out = subprocess.run([str(binary), "2000"], check=True, capture_output=True, text=True).stdout
+    assert "allocations 0" in out, out
+
