@@ -390,3 +390,10 @@ def test_no_heap_allocation_in_repeated_solves(tmp_path):
     out = subprocess.run([str(binary), "2000"], check=True, capture_output=True, text=True).stdout
     assert "allocations 0" in out, out
 
+
+def test_timing_example_runs():
+    """examples/hierarchical_solver_timing.py runs (a smoke test: no timing assertion)."""
+    from conftest import load_example
+    rows = load_example("hierarchical_solver_timing").timing(steps=20, repeats=1)
+    assert [(row["active"], row["start"]) for row in rows[:-1]] == [(c, s) for c in (0, 1, 3) for s in ("cold", "warm")]
+    assert all(row["median"] > 0 and row["iterations"] >= 0 for row in rows)
