@@ -9,5 +9,6 @@ void expose_floating_base(nanobind::module_& m);
 void expose_tasks(nanobind::module_& m);
 void expose_limits(nanobind::module_& m);
 void expose_controllers(nanobind::module_& m);
+void expose_hierarchical_solver(nanobind::module_& m);
 
 }  // namespace qpwbc::bindings

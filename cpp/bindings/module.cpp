@@ -8,4 +8,5 @@ NB_MODULE(_core, m) {
   qpwbc::bindings::expose_tasks(m);
   qpwbc::bindings::expose_limits(m);
   qpwbc::bindings::expose_controllers(m);
+  qpwbc::bindings::expose_hierarchical_solver(m);
 }
