@@ -30,9 +30,13 @@ struct LevelReport {
   bool bounded = false;
 };
 
-/// Where a step's time went [us]: assembling the task rows, each level, and the output.
+/// Where a step's time went [us]: assembling the task and limit rows, the solver (the cascade's:
+/// its least-violation level, each task level, the final level is the rest), each level, and the
+/// output with the reports.
 struct StageTimes {
   double tasks = 0.0;
+  double solver = 0.0;
+  double least_violation = 0.0;
   std::vector<double> levels;
   double output = 0.0;
 };

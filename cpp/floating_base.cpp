@@ -32,7 +32,7 @@ bool FloatingBaseDynamics::update(const ConstMatrixRef& inertia, const ConstVect
 }
 
 void FloatingBaseDynamics::reduce(const ConstMatrixRef& jacobian, const ConstVectorRef& drift,
-                                  MatrixRef generalized_jacobian, VectorRef reduced_drift) const {
+                                  Eigen::Ref<RowMatrixXd> generalized_jacobian, VectorRef reduced_drift) const {
   const auto J_b = jacobian.leftCols<6>();
   generalized_jacobian = jacobian.rightCols(n_);
   generalized_jacobian.noalias() -= J_b * base_coupling_;

@@ -17,6 +17,7 @@ namespace qpwbc {
 
 using Eigen::MatrixXd;
 using Eigen::VectorXd;
+using RowMatrixXd = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
 using MatrixRef = Eigen::Ref<MatrixXd>;
 using VectorRef = Eigen::Ref<VectorXd>;
 using ConstMatrixRef = Eigen::Ref<const MatrixXd>;
@@ -33,8 +34,8 @@ class FloatingBaseDynamics {
 
   /// J* = J_r - J_b A_bb^-1 A_br (m x n) and  c_r = c - J_b A_bb^-1 h_b  (the drift of the task
   /// at qdd_r = 0), for task rows J (m x nv) with drift c = Jdot v.
-  void reduce(const ConstMatrixRef& jacobian, const ConstVectorRef& drift, MatrixRef generalized_jacobian,
-              VectorRef reduced_drift) const;
+  void reduce(const ConstMatrixRef& jacobian, const ConstVectorRef& drift,
+              Eigen::Ref<RowMatrixXd> generalized_jacobian, VectorRef reduced_drift) const;
 
   /// Gamma = A* qdd_r + h*.
   void torque(const ConstVectorRef& joint_acceleration, VectorRef torque) const;

@@ -1,5 +1,7 @@
 #include "hierarchical_solver.hpp"
 
+#include "stopwatch.hpp"
+
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -140,6 +142,7 @@ const Solution& HierarchicalSolver::solve(const std::vector<Level>& levels, cons
     report.active.clear();
     report.iterations = 0;
     report.limited = report.capped = report.finished = false;
+    report.time_us = 0.0;
   }
   solution_.status = SolveStatus::ok;
   solution_.capped_level = -1;
@@ -147,13 +150,18 @@ const Solution& HierarchicalSolver::solve(const std::vector<Level>& levels, cons
   degenerate_steps_ = 0;
 
   try {
+    Stopwatch watch;
     prepare(bounds, x_start);
     x_ = x_start;
     bool running = least_violation(bounds);
     if (running) {
       equality_null_space(bounds, true);
       previous_level_.clear();
-      for (int k = 1; k <= p && running; ++k) running = solve_level(k, levels[k - 1], bounds);
+    }
+    solution_.levels[0].time_us = watch.lap();
+    for (int k = 1; k <= p && running; ++k) {
+      running = solve_level(k, levels[k - 1], bounds);
+      solution_.levels[k].time_us = watch.lap();
     }
     finish(levels);
   } catch (...) {
@@ -817,7 +825,8 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
     residual = level.b;
     residual.noalias() -= level.A * x;
     const double scale = rows > 0 ? level.A.rowwise().norm().maxCoeff() : 0.0;
-    const int r = rows > 0 ? cod_.compute(settings_.rank_eps, settings_.rank_floor * scale) : 0;
+    const double floor = std::max(settings_.rank_floor * scale, settings_.rank_absolute);
+    const int r = rows > 0 ? cod_.compute(settings_.rank_eps, floor) : 0;
     report.rank = r;
     if (r == 0) {  // nothing this level can move: x and Z stay
       report.finished = true;

@@ -64,6 +64,9 @@ struct SolverSettings {
   /// ... and so do pivots <= rank_floor * (largest row norm of A_k): a level lying in the row span
   /// of the levels above (A_k Z_{k-1} is then rounding noise) has rank 0
   double rank_floor = 1e-12;
+  /// ... and so do pivots <= rank_absolute, in the level's own units: a level whose matrix is
+  /// rounding noise throughout (a CoM task on a free-floating robot, J_com Sbar = 0) has rank 0
+  double rank_absolute = 1e-12;
   /// a row of x_start is violated when it leaves [lo, hi] by more than feasibility_tol (1 + |bound|)
   double feasibility_tol = 1e-9;
   /// a working row leaves when its multiplier has the wrong sign by more than dual_tol, relative
@@ -115,6 +118,8 @@ struct LevelSolution {
   bool capped = false;
   /// the level reached its optimum
   bool finished = false;
+  /// time spent in the level [us] (level 0 includes the preparation of the bounds)
+  double time_us = 0.0;
 };
 
 /// The result of one call; it lives in the solver and is overwritten by the next call.

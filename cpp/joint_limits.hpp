@@ -15,8 +15,6 @@
 
 namespace qpwbc {
 
-using RowMatrixXd = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
-
 /// How one limit fared at one step: active (a bound reached within 1e-6 relative), violated (the
 /// physical quantity past its limit by more than 1e-6) and by how much, the joints at or past a bound.
 struct LimitReport {

@@ -26,7 +26,7 @@ class TaskLevel {
 
   /// Compute every task's rows at `sample` and the level's A and b.
   void assemble(const RobotSample& sample);
-  const MatrixXd& matrix() const { return matrix_; }  ///< A (rows x n)
+  const RowMatrixXd& matrix() const { return matrix_; }  ///< A (rows x n)
   const VectorXd& target() const { return target_; }  ///< b (rows)
   /// || J qdd + drift - acc || over the level's rows, unweighted, for the full qdd (nv).
   double residual(const ConstVectorRef& acceleration) const;
@@ -37,7 +37,7 @@ class TaskLevel {
   std::vector<std::shared_ptr<Task>> tasks_;
   int rows_ = 0;
   std::vector<TaskRows> task_rows_;
-  MatrixXd matrix_;
+  RowMatrixXd matrix_;
   VectorXd target_;
   VectorXd reduced_drift_;
 };

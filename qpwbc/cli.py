@@ -18,7 +18,7 @@ from .robot import single_threaded_blas
 from .schema import MAX_DURATION
 
 #: the QP backend when --solver is not given
-DEFAULT_SOLVER = "proxsuite"
+DEFAULT_SOLVER = "hierarchical"
 #: the most random states ``profile --states`` takes (each is one solve per controller)
 MAX_STATES = 100_000
 
@@ -59,10 +59,10 @@ def state_count(text: str) -> int:
 
 
 def solver_name(text: str) -> str:
-    """``--solver``: an installed backend (:func:`qpwbc.backends.available_solvers`)."""
-    from .backends import available_solvers
+    """``--solver``: the core's solver or an installed backend (:func:`qpwbc.cascade.solver_names`)."""
+    from .cascade import solver_names
 
-    installed = available_solvers()
+    installed = solver_names()
     if text not in installed:
         raise argparse.ArgumentTypeError(f"unknown or uninstalled solver '{text}'; installed: {', '.join(installed)}")
     return text
@@ -238,7 +238,7 @@ def cmd_compare(args) -> int:
 
 
 def cmd_profile(args) -> int:
-    from .backends import available_solvers
+    from .cascade import solver_names
     from .plots import plot_profile
     from .profiling import format_profile, profile_scenario
 
@@ -247,8 +247,10 @@ def cmd_profile(args) -> int:
                          "qpwbc profile")
     if args.hard is not None:
         return _profile_hard(args)
+    if args.solver is not None:
+        raise QpwbcError("is for --hard; profile compares backends with --solvers", "--solver", "qpwbc profile")
     scenario = _scenario(args)
-    result = profile_scenario(scenario, args.solvers or available_solvers(), args.states, progress=not args.quiet)
+    result = profile_scenario(scenario, args.solvers or solver_names(), args.states, progress=not args.quiet)
     return _report(args, format_profile(result), result, lambda path: plot_profile(result, path))
 
 
@@ -342,7 +344,7 @@ def parser() -> argparse.ArgumentParser:
         sp.add_argument("--plot", metavar="PATH.png", type=plot_path, help="write a figure here")
         if solver:
             sp.add_argument("--solver", type=solver_name,
-                            help="QP backend: proxsuite (default), osqp, daqp or another qpsolvers name")
+                            help="hierarchical (the core's, default), or a QP backend solved level by level: proxsuite, osqp, daqp or another qpsolvers name")
         sp.add_argument("--duration", type=duration, help=f"override the scenario's duration, (0, {MAX_DURATION:g}] s")
         sp.add_argument("--quiet", action="store_true", help="no progress bar")
         return sp

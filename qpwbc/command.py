@@ -15,8 +15,10 @@ class LevelReport:
     ``rank``/``rows``: directions the level controls out of those it asks for;
     ``min_kept``/``condition``: the smallest value above the rank threshold and its ratio to the
     largest, of the spectrum ``spectrum`` names: the eigenvalues of ``L = J|p A*^-1 J|p^T``
-    (``"eigenvalue"``, analytic) or the singular values of the level's matrix ``J* Z`` in the
-    null space of the levels above (``"singular value"``, cascade); ``residual``:
+    (``"eigenvalue"``, analytic), the pivots ``|R_ii|`` of the column-pivoted QR of the level's
+    matrix ``J* Z`` in the null space of the levels above (``"QR pivot"``, the default cascade:
+    rank-revealing estimates of its singular values), or those singular values themselves
+    (``"singular value"``, the level-by-level backends); ``residual``:
     ``|| J qdd + drift - acc ||`` achieved [task units/s^2]; ``feasible``: every row
     controllable (``rank == rows``); ``limited``: a hard constraint cost this level accuracy;
     ``qp``: the level needed a QP solve.
@@ -35,7 +37,7 @@ class LevelReport:
 
     @property
     def min_eigenvalue(self) -> float:
-        """The old name of :attr:`min_kept` (a singular value for the cascade's levels)."""
+        """The old name of :attr:`min_kept` (a QR pivot or a singular value for the cascade's levels)."""
         return self.min_kept
 
     def as_dict(self) -> dict:
@@ -103,7 +105,8 @@ class Command:
     def dump_status(self) -> str:
         """A table of each level's rank, conditioning and residual (and the constraint report)."""
         kinds = {lv.spectrum for lv in self.levels}
-        column = "min eig" if kinds == {"eigenvalue"} else "min sv" if kinds == {"singular value"} else "min kept"
+        column = {frozenset({"eigenvalue"}): "min eig", frozenset({"singular value"}): "min sv",
+                  frozenset({"QR pivot"}): "min piv"}.get(frozenset(kinds), "min kept")
         lines = [f"{'level':<28}{'rows':>5}{'rank':>5}{column:>11}{'cond':>11}{'residual':>11}  status"]
         for i, lv in enumerate(self.levels):
             status = ("ok" if lv.feasible else f"partial ({lv.rank}/{lv.rows} directions)" if lv.rank

@@ -12,14 +12,13 @@ import time
 import numpy as np
 from tqdm import tqdm
 
-from .backends import describe_solver
 from .stats import timing_stats
 
 #: stages that partition a control step (``qp`` and ``fallback`` run inside the levels)
 STATE_STAGES = ("input", "crba", "nle", "kinematics", "factorisation")
 SOLVE_STAGES = ("tasks", "constraints", "least_violation", "regulariser", "output")
 #: entries of ``cmd.timings`` that are counts, not times
-COUNTS = ("qp_solves", "fallback_solves", "capped_solves", "warm_starts")
+COUNTS = ("qp_solves", "fallback_solves", "capped_solves", "warm_starts", "iterations", "capped")
 
 
 class Profiler:
@@ -143,6 +142,8 @@ def profile_scenario(scenario, solvers, states: int | None = None, seed: int = 0
 
 def format_profile(result: dict) -> str:
     """The per-stage table (medians, and p95 of the total) of :func:`profile_scenario`."""
+    from .cascade import describe
+
     controllers = result["controllers"]
     stages = []
     for stats in controllers.values():
@@ -163,5 +164,5 @@ def format_profile(result: dict) -> str:
     for key, label in (("qp_solves", "QP solves"), ("capped_solves", "capped out"), ("fallback_solves", "DAQP fallback"),
                        ("warm_starts", "warm-started"), ("active_set_changes", "active-set changes")):
         lines.append(f"  {label:<18}" + "".join(f"{controllers[c][key]:>{width}d}" for c in controllers))
-    lines += [f"  qp/{name[3:]:<15} {describe_solver(name[3:])}" for name in controllers if name.startswith("qp/")]
+    lines += [f"  qp/{name[3:]:<15} {describe(name[3:])}" for name in controllers if name.startswith("qp/")]
     return "\n".join(lines)

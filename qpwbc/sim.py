@@ -182,7 +182,13 @@ def simulate(robot, controller, q0, v0, dt: float, duration: float, substeps: in
     worst = ("", 0.0, 0)   # the worst-conditioned level so far: (name, condition, step)
     for k in tqdm(range(steps), desc=desc, disable=not progress, leave=False, unit="step"):
         state = robot.state(q, v, k * dt)
-        cmd = controller.solve(state)
+        try:
+            cmd = controller.solve(state)
+        except QpwbcError as err:   # e.g. rows no longer finite: say which gain drove them there
+            unstable = unstable_task(controller, dt, steps)
+            if unstable is None:
+                raise
+            raise QpwbcError(f"step {k} (t = {state.t:.4g} s): {err}; {unstable}", "simulate") from None
         record(log, robot, state, controller, cmd)
         for level in cmd.levels:
             if np.isfinite(level.condition) and level.condition > worst[1]:
@@ -194,16 +200,24 @@ def simulate(robot, controller, q0, v0, dt: float, duration: float, substeps: in
     return log
 
 
+def unstable_task(controller, dt: float, steps: int) -> str | None:
+    """``"task 'name': why"`` for the first task whose gains are unstable at ``dt`` (:func:`unstable_gain`), or ``None``."""
+    for task in controller.stack.tasks:
+        reason = unstable_gain(task, dt, steps)
+        if reason:
+            return f"task '{task.name}': {reason}"
+    return None
+
+
 def divergence(controller, dt: float, steps: int, step: int, t: float, tau, worst) -> str:
     """Why a closed loop diverged at ``step``: an unstable gain if a task has one, else the level that
     reached the worst condition (``worst = (name, condition, step)``)."""
     torques = np.abs(tau)
     start = (f"the closed loop diverged at step {step} (t = {t:.4g} s) under torques up to "
              f"{torques[np.isfinite(torques)].max(initial=0.0):.3g} N m" + ("" if np.isfinite(tau).all() else " and NaN/inf"))
-    for task in controller.stack.tasks:
-        reason = unstable_gain(task, dt, steps)
-        if reason:
-            return f"{start}; task '{task.name}': {reason}"
+    unstable = unstable_task(controller, dt, steps)
+    if unstable:
+        return f"{start}; {unstable}"
     return (f"{start}; level '{worst[0]}' reached condition {worst[1]:.3g} at step {worst[2]}: a near-singular task: "
             "start away from the singularity or raise the controller's eps (Python API)")
 

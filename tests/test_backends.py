@@ -14,6 +14,7 @@ import pinocchio as pin
 import pytest
 
 from conftest import random_state
+from qpwbc.level_cascade import LevelByLevelCascade
 from qpwbc import (JointPositionLimits, JointVelocityLimits, PositionTask, PostureTask, QPController, Stack,
                    TorqueLimits, load_scenario)
 from qpwbc.backends import (DIRECT, DaqpBackend, OsqpBackend, ProxsuiteBackend, available_solvers,
@@ -117,7 +118,7 @@ def test_a_capped_solve_is_reported(solver):
 def test_a_capped_out_backend_is_replaced_by_the_fallback(talos):
     """The cascade counts the capped solve, and DAQP's answer stands: torques within the box."""
     q, v, scale = hard_states(talos)["saturated_inside"]
-    controller = QPController(talos, reach(talos, q), [TorqueLimits(talos, scale=scale)])
+    controller = LevelByLevelCascade(talos, reach(talos, q), [TorqueLimits(talos, scale=scale)], solver="osqp")
     controller.backend = OsqpBackend(max_iter=1)      # a backend that always caps out
     controller.warm_start = False
     cmd = controller.solve(talos.state(q, v))

@@ -127,7 +127,7 @@ def test_run_writes_the_summary_json(cli, controller):
     assert RUN_FIELDS <= set(summary)
     assert summary["steps"] == 100                      # 0.2 s at dt = 2 ms
     assert summary["controller"] == controller
-    assert summary["solver"] == ("proxsuite" if controller == "qp" else None)
+    assert summary["solver"] == ("hierarchical" if controller == "qp" else None)
     assert set(summary["tasks"]) == {"right_hand", "posture"}
     for name, task in summary["tasks"].items():
         assert set(task) >= {"final_error", "max_error"}

@@ -71,7 +71,7 @@ ROWS = [
     ("compare --duration -1", "qpwbc compare: --duration:", ["(0, 600] s"], False),
     ("compare --duration nan", "qpwbc compare: --duration:", ["nan"], False),
     # --solver, --controller
-    ("run --solver foo", "qpwbc run: --solver:", ["unknown or uninstalled solver 'foo'", "installed: proxsuite"], False),
+    ("run --solver foo", "qpwbc run: --solver:", ["unknown or uninstalled solver 'foo'", "installed: hierarchical, proxsuite"], False),
     ("run --solver=", "qpwbc run: --solver:", ["solver ''"], False),
     ("compare --solver quadprogg", "qpwbc compare: --solver:", ["'quadprogg'"], False),
     ("run --controller foo", "qpwbc run: --controller:", ["invalid choice", "'qp', 'analytic'"], False),
@@ -89,7 +89,7 @@ ROWS = [
     ("profile --solvers daqp,daqp", "qpwbc profile: --solvers:", ["listed twice"], False),
     ("profile --solvers daqp,foo", "qpwbc profile: --solvers:", ["'foo'"], False),
     ("profile --states 3 --duration 1", "qpwbc profile: --duration:", ["no effect with --states"], False),
-    ("profile --solver daqp", "qpwbc:", ["unrecognized arguments: --solver"], False),
+    ("profile --solver daqp", "qpwbc profile: --solver:", ["is for --hard"], False),
     # output paths
     ("run --plot /nonexistent/dir/out.png", "qpwbc run: --plot:", ["cannot write", "No such file or directory"], False),
     ("run --plot {tmp}/figure.png", "qpwbc run: --plot:", ["is a directory"], False),

@@ -7,6 +7,7 @@ import dataclasses
 from pathlib import Path
 
 import numpy as np
+import scipy.linalg
 import pytest
 
 from qpwbc import AnalyticController, PositionTask, PostureTask, QPController, QpwbcError, Stack, load_scenario
@@ -77,17 +78,21 @@ def test_simulate_checks_its_arguments(talos, arguments, field):
 
 
 def test_the_level_column_is_named_for_what_it_holds(talos):
-    """The cascade's levels hold singular values of J* Z, the analytic controller's eigenvalues of L."""
+    """The cascade's levels hold the QR pivots of J* Z, the analytic controller's eigenvalues of L."""
     state = talos.state(talos.safe_neutral(), np.zeros(talos.nv))
     stack = Stack([PositionTask.from_state(state, HAND, offset=[0.1, 0, 0]), PostureTask(np.zeros(talos.n))])
     qp, analytic = QPController(talos, stack).solve(state), AnalyticController(talos, stack).solve(state)
-    assert {lv.spectrum for lv in qp.levels} == {"singular value"}
+    assert {lv.spectrum for lv in qp.levels} == {"QR pivot"}
     assert {lv.spectrum for lv in analytic.levels} == {"eigenvalue"}
-    assert qp.dump_status().splitlines()[0].split()[3:5] == ["min", "sv"]
+    assert qp.dump_status().splitlines()[0].split()[3:5] == ["min", "piv"]
     assert analytic.dump_status().splitlines()[0].split()[3:5] == ["min", "eig"]
-    # the hand level: singular values of J* (3 x n) are the square roots of the eigenvalues of J* J*^T
+    # the hand level (3 x n, Z = I): the smallest pivot of the column-pivoted QR of J*^T (LAPACK's
+    # dgeqp3), which brackets the smallest singular value of J* within a factor sqrt(3) (r = 3 rows)
     J_star, _ = state.reduce(state.frame_jacobian(talos.frame_id(HAND))[:3], np.zeros(3))
-    assert qp.levels[0].min_kept == pytest.approx(np.sqrt(np.linalg.eigvalsh(J_star @ J_star.T)[0]), rel=1e-9)
+    pivots = np.abs(np.diag(scipy.linalg.qr(J_star.T, mode="r", pivoting=True)[0]))
+    assert qp.levels[0].min_kept == pytest.approx(pivots[-1], rel=1e-9)
+    sigma = np.sqrt(np.linalg.eigvalsh(J_star @ J_star.T)[0])
+    assert sigma <= qp.levels[0].min_kept * (1 + 1e-12) <= np.sqrt(3) * sigma
 
 
 @pytest.fixture(scope="module")

@@ -37,7 +37,7 @@ def test_stage_times_add_up_to_the_total(bench):
 
 def test_profiler_counts_qp_solves_and_active_set_changes(bench):
     """Two commands whose active joints differ count one change; qp solves add up."""
-    controller = QPController(bench.robot, bench.stack, [TorqueLimits(bench.robot, scale=0.01)])
+    controller = QPController(bench.robot, bench.stack, [TorqueLimits(bench.robot, scale=0.01)], solver="proxsuite")
     profiler = Profiler()
     state = bench.robot.state(bench.q0, bench.v0)
     cmd = controller.solve(state)
@@ -60,7 +60,7 @@ def test_every_backend_matches_proxsuite(talos, solver):
     scenario = load_scenario(ROOT / "tasks" / "free_space_reach.yaml")
     state = talos.state(scenario.q0, scenario.v0)
     limits = [TorqueLimits(talos, scale=1e3)]
-    reference = QPController(talos, scenario.stack, limits, always_qp=True).solve(state).tau
+    reference = QPController(talos, scenario.stack, limits, solver="proxsuite", always_qp=True).solve(state).tau
     tau = QPController(talos, scenario.stack, limits, solver=solver, always_qp=True).solve(state).tau
     assert np.linalg.norm(tau - reference) <= TOLERANCE.get(solver, 1e-6) * np.linalg.norm(reference)
 

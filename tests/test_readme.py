@@ -20,7 +20,7 @@ def test_the_tour_starts_inside_the_limits_and_runs(capsys):
     assert all(model.lowerPositionLimit[i] + 0.05 < q[i] < model.upperPositionLimit[i] - 0.05 for i in index)
     assert "least_violation" not in cmd.timings
     assert not any(c.violated for c in cmd.constraints)
-    assert "min sv" in capsys.readouterr().out
+    assert "min piv" in capsys.readouterr().out
 
 
 def test_the_scenario_snippet_runs(monkeypatch):

@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from qpwbc import QPController
-from qpwbc.cascade import svd
+from qpwbc.level_cascade import LevelByLevelCascade
+from qpwbc.level_cascade import svd
 from qpwbc.sim import integrate
 from qpwbc.spec import load_scenario
 
@@ -37,7 +37,7 @@ def rel(a, b) -> float:
 @pytest.fixture(scope="module")
 def bounded_states(bench):
     """States of the closed loop (warm cascade) from the first step the torso bound is active, plus 150 more."""
-    robot, ctrl = bench.robot, QPController(bench.robot, bench.stack, bench.constraints)
+    robot, ctrl = bench.robot, LevelByLevelCascade(bench.robot, bench.stack, bench.constraints)
     q, v, states = bench.q0.copy(), bench.v0.copy(), []
     for k in range(1400):
         cmd = ctrl.solve(robot.state(q, v, k * bench.dt))
@@ -51,8 +51,8 @@ def bounded_states(bench):
 
 def test_warm_start_matches_the_backend_on_bounded_steps(bench, bounded_states):
     robot = bench.robot
-    warm = QPController(robot, bench.stack, bench.constraints)
-    cold = QPController(robot, bench.stack, bench.constraints, warm_start=False)
+    warm = LevelByLevelCascade(robot, bench.stack, bench.constraints)
+    cold = LevelByLevelCascade(robot, bench.stack, bench.constraints, warm_start=False)
     warm_levels = backend_warm = backend_cold = at_bound = 0
     for q, v, t in bounded_states:
         state = robot.state(q, v, t)
@@ -75,8 +75,8 @@ def test_a_stale_active_set_is_rejected(bench, bounded_states):
     """After a step at the torso's upper bound, a state pushing it into its lower bound: the guess is
     wrong (primal or multiplier sign) and the backend decides; the torques equal the cold cascade's."""
     robot = bench.robot
-    warm = QPController(robot, bench.stack, bench.constraints)
-    cold = QPController(robot, bench.stack, bench.constraints, warm_start=False)
+    warm = LevelByLevelCascade(robot, bench.stack, bench.constraints)
+    cold = LevelByLevelCascade(robot, bench.stack, bench.constraints, warm_start=False)
     q_up, v_up, t = bounded_states[50]
     i = robot.joint_index(TORSO)
     q_low, v_low = q_up.copy(), v_up.copy()
@@ -102,7 +102,7 @@ def test_a_stale_active_set_is_rejected(bench, bounded_states):
 def test_active_set_check_on_a_closed_form_problem(bench, rows, side, expected):
     """``min |y - (1, 1)|^2`` s.t. ``y0 <= 0.5``, ``0.8 <= y1 <= 3``: the optimum is ``(0.5, 1)`` with only
     ``y0``'s upper bound active; a guess is accepted exactly when it is that set."""
-    ctrl = QPController(bench.robot, bench.stack, bench.constraints)
+    ctrl = LevelByLevelCascade(bench.robot, bench.stack, bench.constraints)
     C, r, G, Z, x = np.eye(2), np.ones(2), np.eye(2), np.eye(2), np.zeros(2)
     lo, hi = np.array([-np.inf, 0.8]), np.array([0.5, 3.0])
     factors = (*svd(C), 2)
@@ -121,7 +121,7 @@ def test_active_set_check_on_a_closed_form_problem(bench, rows, side, expected):
 def test_active_set_check_with_a_null_space(bench, rows, side, expected):
     """``min (y0 - 1)^2`` (rank 1 in two unknowns) s.t. ``y0 <= 0.5``, ``0.8 <= y1 <= 3``: the optimum is
     ``y0 = 0.5`` with any ``y1`` in the bounds; the check accepts the point with both rows held."""
-    ctrl = QPController(bench.robot, bench.stack, bench.constraints)
+    ctrl = LevelByLevelCascade(bench.robot, bench.stack, bench.constraints)
     C, r, G, Z, x = np.array([[1.0, 0.0]]), np.ones(1), np.eye(2), np.eye(2), np.zeros(2)
     lo, hi = np.array([-np.inf, 0.8]), np.array([0.5, 3.0])
     y = ctrl._on_active_set((*svd(C), 1), r, G, Z, lo, hi, ctrl._band(lo, hi), x, np.array(rows), np.array(side))
@@ -140,7 +140,7 @@ def test_equality_rows_and_dependent_guesses(bench, rows, side, expected):
     """``min (y0 - 1)^2`` s.t. ``0.1 y0 + sqrt(0.99) y1 = -0.4``: the optimum is ``y0 = 1``,
     ``y1 = -0.5 / sqrt(0.99)``. Listing the row twice (upper and lower) made ``P^T D_p`` rounding
     noise and gave ``y = (-4, 0)`` before the rank check on ``G_W Z``."""
-    ctrl = QPController(bench.robot, bench.stack, bench.constraints)
+    ctrl = LevelByLevelCascade(bench.robot, bench.stack, bench.constraints)
     C, r, Z, x = np.array([[1.0, 0.0]]), np.ones(1), np.eye(2), np.zeros(2)
     G, lo, hi = np.array([[0.1, np.sqrt(0.99)]]), np.array([-0.4]), np.array([-0.4])
     y = ctrl._on_active_set((*svd(C), 1), r, G, Z, lo, hi, ctrl._band(lo, hi), x, np.array(rows), np.array(side))
@@ -154,5 +154,5 @@ def test_active_rows_mark_equalities_once(bench):
     """A row with ``lo = hi`` at its bound is one equality (side 0), not an upper and a lower row."""
     G, x = np.eye(3), np.array([0.5, -1.0, 0.2])
     lo, hi = np.array([0.5, -1.0, -1.0]), np.array([0.5, 2.0, 1.0])
-    rows, side = QPController._active_rows(3, G, lo, hi, x)
+    rows, side = LevelByLevelCascade._active_rows(3, G, lo, hi, x)
     assert rows.tolist() == [0, 1] and side.tolist() == [0, -1]

@@ -4,6 +4,7 @@
 #include <nanobind/stl/vector.h>
 
 #include "analytic_controller.hpp"
+#include "cascade_controller.hpp"
 #include "expose.hpp"
 
 namespace nb = nanobind;
@@ -24,6 +25,8 @@ void expose_controllers(nb::module_& m) {
       .def_ro("bounded", &LevelReport::bounded);
   nb::class_<StageTimes>(m, "StageTimes")
       .def_ro("tasks", &StageTimes::tasks)
+      .def_ro("solver", &StageTimes::solver)
+      .def_ro("least_violation", &StageTimes::least_violation)
       .def_ro("levels", &StageTimes::levels)
       .def_ro("output", &StageTimes::output);
   nb::class_<Command>(m, "Command")
@@ -40,6 +43,20 @@ void expose_controllers(nb::module_& m) {
       .def(nb::init<int, std::vector<std::shared_ptr<TaskLevel>>, AnalyticSettings>(), "n"_a, "levels"_a,
            "settings"_a)
       .def("solve", &AnalyticController::solve, "sample"_a, nb::rv_policy::reference_internal);
+
+  nb::enum_<FinalLevel>(m, "FinalLevel").value("inertia", FinalLevel::inertia).value("euclidean", FinalLevel::euclidean);
+  nb::class_<CascadeSettings>(m, "CascadeSettings")
+      .def(nb::init<>())
+      .def_rw("solver", &CascadeSettings::solver)
+      .def_rw("final_level", &CascadeSettings::final_level);
+  nb::class_<CascadeController>(m, "CascadeController", "strict-priority cascade over qdd_r with the hierarchical solver")
+      .def(nb::init<int, std::vector<std::shared_ptr<TaskLevel>>, std::vector<std::shared_ptr<JointLimit>>,
+                    CascadeSettings>(),
+           "n"_a, "levels"_a, "limits"_a, "settings"_a)
+      .def("solve", &CascadeController::solve, "sample"_a, nb::rv_policy::reference_internal)
+      .def_prop_ro("limit_reports", &CascadeController::limit_reports)
+      .def_prop_ro("solution", &CascadeController::solution, nb::rv_policy::reference_internal)
+      .def("reset", &CascadeController::reset);
 }
 
 }  // namespace qpwbc::bindings

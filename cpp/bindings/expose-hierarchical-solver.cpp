@@ -64,6 +64,7 @@ void expose_hierarchical_solver(nb::module_& m) {
       .def_rw("rank_eps", &SolverSettings::rank_eps, "QR pivots <= rank_eps |R_00| count as zero (a level's rank)")
       .def_rw("rank_floor", &SolverSettings::rank_floor,
               "pivots <= rank_floor * max row norm of A_k count as zero (a level in the span of higher ones)")
+      .def_rw("rank_absolute", &SolverSettings::rank_absolute, "pivots <= rank_absolute count as zero (absolute)")
       .def_rw("feasibility_tol", &SolverSettings::feasibility_tol,
               "x_start violates a row when it leaves [lo, hi] by more than feasibility_tol (1 + |bound|)")
       .def_rw("dual_tol", &SolverSettings::dual_tol, "relative wrong-sign multiplier that drops a working row")

@@ -1,0 +1,108 @@
+#include "cascade_controller.hpp"
+
+#include <limits>
+#include <utility>
+
+#include "stopwatch.hpp"
+
+namespace qpwbc {
+
+namespace {
+int total_rows(const std::vector<std::shared_ptr<JointLimit>>& limits) {
+  int rows = 0;
+  for (const auto& limit : limits) rows += limit->rows();
+  return rows;
+}
+}  // namespace
+
+CascadeController::CascadeController(int n, std::vector<std::shared_ptr<TaskLevel>> levels,
+                                     std::vector<std::shared_ptr<JointLimit>> limits, CascadeSettings settings)
+    : n_(n),
+      levels_(std::move(levels)),
+      limits_(std::move(limits)),
+      settings_(settings),
+      solver_(n, total_rows(limits_), settings.solver),
+      limit_reports_(limits_.size()) {
+  const int rows = total_rows(limits_);
+  G_.setZero(rows, n);
+  lo_.resize(rows);
+  hi_.resize(rows);
+  relaxable_.resize(rows);
+  int at = 0;
+  for (const auto& limit : limits_) {
+    relaxable_.segment(at, limit->rows()).setConstant(limit->relaxable());
+    at += limit->rows();
+  }
+  final_matrix_.setZero(n, n);
+  final_target_.resize(n);
+  joint_acceleration_.resize(n);
+  command_.torque.resize(n);
+  command_.acceleration.resize(n + 6);
+  command_.levels.resize(levels_.size());
+  command_.times.levels.resize(levels_.size());
+  for (std::size_t k = 0; k < levels_.size(); ++k) {
+    command_.levels[k].name = levels_[k]->name();
+    command_.levels[k].rows = levels_[k]->rows();
+  }
+  views_.reserve(levels_.size() + 1);
+}
+
+void CascadeController::assemble(const RobotSample& sample) {
+  for (const auto& level : levels_) level->assemble(sample);
+  int at = 0;
+  for (const auto& limit : limits_) {
+    const int m = limit->rows();
+    limit->bounds(sample, G_.middleRows(at, m), lo_.segment(at, m), hi_.segment(at, m));
+    at += m;
+  }
+  // A joint past a limit can make a row empty (lo > hi: its two viability sides disagree). Its least
+  // violation, min s with lo - s <= G x <= hi + s, is at the midpoint: the row becomes that equality,
+  // which level 0 then relaxes by as little as possible.
+  for (Eigen::Index i = 0; i < lo_.size(); ++i) {
+    if (lo_(i) > hi_(i)) lo_(i) = hi_(i) = 0.5 * (lo_(i) + hi_(i));
+  }
+  const auto& dynamics = sample.dynamics();
+  if (settings_.final_level == FinalLevel::inertia) {
+    // Gamma^T A*^-1 Gamma = (x - x_0)^T A* (x - x_0) = ||L^T (x - x_0)||^2
+    final_matrix_ = dynamics.joint_inertia_llt().matrixU();
+    final_target_.noalias() = final_matrix_ * dynamics.zero_torque_acceleration();
+  } else {  // ||Gamma||^2 = ||A* x + h*||^2
+    final_matrix_ = dynamics.joint_inertia();
+    final_target_ = -dynamics.joint_bias();
+  }
+  views_.clear();
+  for (const auto& level : levels_) views_.push_back(Level{level->matrix(), level->target(), level->identity(n_)});
+  views_.push_back(Level{final_matrix_, final_target_, false});
+}
+
+const Command& CascadeController::solve(const RobotSample& sample) {
+  Stopwatch watch;
+  StageTimes& times = command_.times;
+  assemble(sample);
+  times.tasks = watch.lap();
+  const auto& dynamics = sample.dynamics();
+  const Solution& solution =
+      solver_.solve(views_, Bounds{G_, lo_, hi_, relaxable_}, dynamics.zero_torque_acceleration());
+  times.solver = watch.lap();
+  dynamics.torque(solution.x, command_.torque);
+  dynamics.full_acceleration(solution.x, command_.acceleration);
+  // levels[0] of the solution is the least violation; levels[k + 1] the k-th task level
+  for (std::size_t k = 0; k < levels_.size(); ++k) {
+    const LevelSolution& outcome = solution.levels[k + 1];
+    LevelReport& report = command_.levels[k];
+    report.rank = outcome.rank;
+    report.smallest = outcome.sigma_min;
+    report.condition = outcome.sigma_ratio > 0 ? 1.0 / outcome.sigma_ratio : std::numeric_limits<double>::infinity();
+    report.residual = levels_[k]->residual(command_.acceleration);
+    report.limited = outcome.limited;
+    report.bounded = !outcome.active.empty();
+    times.levels[k] = outcome.time_us;
+  }
+  times.least_violation = solution.levels[0].time_us;
+  for (std::size_t i = 0; i < limits_.size(); ++i)
+    limits_[i]->report(sample, command_.torque, command_.acceleration, limit_reports_[i]);
+  times.output = watch.lap();
+  return command_;
+}
+
+}  // namespace qpwbc

@@ -1,0 +1,69 @@
+// The strict-priority cascade over the joint torques (docs/theory.md, sections 4-5).
+//
+// In the joint accelerations x = qdd_r (Gamma = A* x + h*, a bijection) every level is a least
+// squares  A_k x ~ b_k  (task_level.hpp) and every joint limit a row  lo <= G x <= hi
+// (joint_limits.hpp). The hierarchical solver (hierarchical_solver.hpp) solves
+//
+//   level 0:  the least violation of the relaxable limits (torque limits are never relaxed)
+//   level k:  min ||A_k x - b_k||^2 with every higher level at its optimum, within the limits
+//   final:    min Gamma^T A*^-1 Gamma = ||L^T (x - x_0)||^2  (Gauss's principle; A* = L L^T and
+//             x_0 = -A*^-1 h* the joint accelerations at zero torque), or ||Gamma||^2
+//
+// starting from x_0 (Gamma = 0 is inside every torque box). With no limit active the result is
+// the analytic controller's (analytic_controller.hpp). A relaxable row left empty by a state past a
+// limit (lo > hi) is held at its midpoint, where its least violation lies.
+#pragma once
+
+#include <memory>
+#include <vector>
+
+#include "command.hpp"
+#include "hierarchical_solver.hpp"
+#include "joint_limits.hpp"
+#include "task_level.hpp"
+
+namespace qpwbc {
+
+enum class FinalLevel { inertia, euclidean };
+
+struct CascadeSettings {
+  SolverSettings solver;
+  FinalLevel final_level = FinalLevel::inertia;
+};
+
+class CascadeController {
+ public:
+  CascadeController(int n, std::vector<std::shared_ptr<TaskLevel>> levels,
+                    std::vector<std::shared_ptr<JointLimit>> limits, CascadeSettings settings);
+
+  /// Torques for `sample`: levels and limits are assembled at `sample`, then solved.
+  const Command& solve(const RobotSample& sample);
+  /// One report per limit, for the last command.
+  const std::vector<LimitReport>& limit_reports() const { return limit_reports_; }
+  /// The solver's account of the last call (relaxation, active rows, the cap).
+  const Solution& solution() const { return solver_.solution(); }
+  /// Forget the warm-start memory.
+  void reset() { solver_.reset(); }
+  CascadeSettings& settings() { return settings_; }
+
+ private:
+  void assemble(const RobotSample& sample);
+
+  int n_;
+  std::vector<std::shared_ptr<TaskLevel>> levels_;
+  std::vector<std::shared_ptr<JointLimit>> limits_;
+  CascadeSettings settings_;
+  HierarchicalSolver solver_;
+  Command command_;
+  std::vector<LimitReport> limit_reports_;
+  // per-step workspaces
+  RowMatrixXd G_;
+  VectorXd lo_, hi_;
+  Eigen::Array<bool, Eigen::Dynamic, 1> relaxable_;
+  RowMatrixXd final_matrix_;
+  VectorXd final_target_;
+  VectorXd joint_acceleration_;
+  std::vector<Level> views_;
+};
+
+}  // namespace qpwbc
