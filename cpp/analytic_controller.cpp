@@ -11,14 +11,7 @@ namespace qpwbc {
 AnalyticController::AnalyticController(int n, std::vector<std::shared_ptr<TaskLevel>> levels,
                                        AnalyticSettings settings)
     : n_(n), levels_(std::move(levels)), settings_(settings) {
-  command_.torque.resize(n);
-  command_.acceleration.resize(n + 6);
-  command_.levels.resize(levels_.size());
-  command_.times.levels.resize(levels_.size());
-  for (std::size_t k = 0; k < levels_.size(); ++k) {
-    command_.levels[k].name = levels_[k]->name();
-    command_.levels[k].rows = levels_[k]->rows();
-  }
+  command_ = command_for(n, levels_);
   nullspace_.resize(n, n);
   controlled_.resize(n, n);
   joint_acceleration_.resize(n);

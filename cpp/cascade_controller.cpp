@@ -36,14 +36,7 @@ CascadeController::CascadeController(int n, std::vector<std::shared_ptr<TaskLeve
   final_matrix_.setZero(n, n);
   final_target_.resize(n);
   joint_acceleration_.resize(n);
-  command_.torque.resize(n);
-  command_.acceleration.resize(n + 6);
-  command_.levels.resize(levels_.size());
-  command_.times.levels.resize(levels_.size());
-  for (std::size_t k = 0; k < levels_.size(); ++k) {
-    command_.levels[k].name = levels_[k]->name();
-    command_.levels[k].rows = levels_[k]->rows();
-  }
+  command_ = command_for(n, levels_);
   views_.reserve(levels_.size() + 1);
 }
 

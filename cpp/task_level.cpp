@@ -52,4 +52,17 @@ double TaskLevel::residual(const ConstVectorRef& acceleration) const {
   return std::sqrt(sum);
 }
 
+Command command_for(int n, const std::vector<std::shared_ptr<TaskLevel>>& levels) {
+  Command command;
+  command.torque.setZero(n);
+  command.acceleration.setZero(n + 6);
+  command.levels.resize(levels.size());
+  command.times.levels.resize(levels.size());
+  for (std::size_t k = 0; k < levels.size(); ++k) {
+    command.levels[k].name = levels[k]->name();
+    command.levels[k].rows = levels[k]->rows();
+  }
+  return command;
+}
+
 }  // namespace qpwbc

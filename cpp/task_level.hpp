@@ -10,6 +10,7 @@
 #include <string>
 #include <vector>
 
+#include "command.hpp"
 #include "tasks.hpp"
 
 namespace qpwbc {
@@ -41,5 +42,8 @@ class TaskLevel {
   VectorXd target_;
   VectorXd reduced_drift_;
 };
+
+/// A command sized for n joints and `levels`, each level's report named: what a controller fills per step.
+Command command_for(int n, const std::vector<std::shared_ptr<TaskLevel>>& levels);
 
 }  // namespace qpwbc
