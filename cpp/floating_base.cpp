@@ -27,7 +27,8 @@ bool FloatingBaseDynamics::update(const ConstMatrixRef& inertia, const ConstVect
   joint_bias_.noalias() -= A_br.transpose() * base_bias_;
   joint_inertia_llt_.compute(joint_inertia_);
   if (joint_inertia_llt_.info() != Eigen::Success) return false;
-  zero_torque_acceleration_ = -joint_inertia_llt_.solve(joint_bias_);
+  zero_torque_acceleration_ = -joint_bias_;  // in place: `-llt.solve(b)` would allocate a temporary
+  joint_inertia_llt_.solveInPlace(zero_torque_acceleration_);
   return true;
 }
 
