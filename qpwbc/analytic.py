@@ -42,12 +42,15 @@ class AnalyticController:
         self.stack.prepare(state)
         prepared = time.perf_counter_ns()
         core = self._core.solve(state.sample)
+        solved = time.perf_counter_ns()
         tau, qdd, reports, times = core.torque, core.acceleration, core.levels, core.times
         timings = dict(state.timings)
         timings["tasks"] = (prepared - start) / 1e3 + times.tasks
         for k, level_time in enumerate(times.levels):
             timings[f"level[{k}]"] = level_time
-        timings["output"] = times.output
-        timings["total"] = (time.perf_counter_ns() - start) / 1e3 + state.timings["dynamics"]
+        end = time.perf_counter_ns()
+        # the core's output stage, plus copying its results out to Python
+        timings["output"] = times.output + (end - solved) / 1e3
+        timings["total"] = (end - start) / 1e3 + state.timings["dynamics"]
         return Command(tau, qdd, lambda: level_reports(reports), timings,
                        lambda: [c.report(state, tau, qdd) for c in self.constraints])
