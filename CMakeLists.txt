@@ -24,19 +24,47 @@ execute_process(
   OUTPUT_VARIABLE nanobind_ROOT OUTPUT_STRIP_TRAILING_WHITESPACE COMMAND_ERROR_IS_FATAL ANY)
 find_package(nanobind CONFIG REQUIRED)
 
-# the numerics: one concept per .hpp/.cpp pair in cpp/
+# pinocchio's C++ library from the libpinocchio wheel (a build requirement pinned to the runtime
+# pin version); its CMake package also looks for urdfdom(_headers), Boost and hpp-fcl/coal, all
+# cmeel wheels in the same prefix.
+set(COAL_DISABLE_HPP_FCL_WARNINGS ON)
+set(Boost_NO_WARN_NEW_VERSIONS ON)  # cmake < 3.30 does not know cmeel-boost 1.89 yet
+find_package(pinocchio 3.8 CONFIG REQUIRED)
+
+# qpwbc_rigid_body: the one translation unit that includes pinocchio (cpp/rigid_body.cpp). The
+# wheel's libpinocchio_default is an SSE2 build whose Eigen uses 16-byte alignment and plain
+# malloc, so this unit is compiled WITHOUT -march=native, into its own shared library whose
+# symbols are hidden except the plain-types interface of rigid_body.hpp: its Eigen code (own
+# allocator convention) then never merges with the native Eigen code of qpwbc_numerics.
+add_library(qpwbc_rigid_body SHARED "${CMAKE_CURRENT_SOURCE_DIR}/cpp/rigid_body.cpp")
+target_include_directories(qpwbc_rigid_body PUBLIC "${CMAKE_CURRENT_SOURCE_DIR}/cpp")
+target_link_libraries(qpwbc_rigid_body PRIVATE pinocchio::pinocchio_default)
+target_compile_definitions(qpwbc_rigid_body PRIVATE EIGEN_NO_DEBUG COAL_DISABLE_HPP_FCL_WARNINGS)
+set_target_properties(qpwbc_rigid_body PROPERTIES
+  CXX_VISIBILITY_PRESET hidden VISIBILITY_INLINES_HIDDEN ON
+  # installed next to _core, in site-packages/qpwbc/: libpinocchio_default is in site-packages/cmeel.prefix/lib
+  INSTALL_RPATH "$ORIGIN/../cmeel.prefix/lib")
+target_link_options(qpwbc_rigid_body PRIVATE -Wl,--no-undefined)
+
+# the numerics: one concept per .hpp/.cpp pair in cpp/ (all but rigid_body.cpp, above)
 file(GLOB QPWBC_SOURCES CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/cpp/*.cpp")
+list(REMOVE_ITEM QPWBC_SOURCES "${CMAKE_CURRENT_SOURCE_DIR}/cpp/rigid_body.cpp")
 add_library(qpwbc_numerics STATIC ${QPWBC_SOURCES})
 target_include_directories(qpwbc_numerics PUBLIC "${CMAKE_CURRENT_SOURCE_DIR}/cpp")
-target_link_libraries(qpwbc_numerics PUBLIC Eigen3::Eigen)
+target_link_libraries(qpwbc_numerics PUBLIC Eigen3::Eigen qpwbc_rigid_body)
+# no symbol of _core but its entry point is exported: its (native) Eigen code must not be seen by
+# the libraries loaded after it (libpinocchio_default resolves its own Eigen symbols dynamically)
+set_target_properties(qpwbc_numerics PROPERTIES CXX_VISIBILITY_PRESET hidden VISIBILITY_INLINES_HIDDEN ON)
 # Eigen is a system header: its own code is not ours to warn about
 get_target_property(EIGEN_INCLUDES Eigen3::Eigen INTERFACE_INCLUDE_DIRECTORIES)
 target_include_directories(qpwbc_numerics SYSTEM PUBLIC ${EIGEN_INCLUDES})
+set(QPWBC_WARNINGS -Wall -Wextra -Wpedantic -Werror=return-type)
+target_compile_options(qpwbc_rigid_body PRIVATE ${QPWBC_WARNINGS} -O3)
 # g++ 12 misreads its own AVX-512 intrinsics once Eigen inlines them into our code: the
 # `__Y = __Y` idiom of avx512fintrin.h (-Wmaybe-uninitialized, GCC bug 105593) and the masked
 # partial-packet loads Eigen uses on 3- and 6-vectors (-Warray-bounds, GCC bug 106199). Those two
-# are silenced; every other warning stays on.
-set(QPWBC_WARNINGS -Wall -Wextra -Wpedantic -Werror=return-type -Wno-maybe-uninitialized -Wno-array-bounds)
+# are silenced in the native code; every other warning stays on.
+list(APPEND QPWBC_WARNINGS -Wno-maybe-uninitialized -Wno-array-bounds)
 target_compile_options(qpwbc_numerics PRIVATE ${QPWBC_WARNINGS})
 target_compile_options(qpwbc_numerics PUBLIC -O3)
 target_compile_definitions(qpwbc_numerics PUBLIC EIGEN_NO_DEBUG)
@@ -51,6 +79,8 @@ target_link_libraries(_core PRIVATE qpwbc_numerics)
 target_compile_options(_core PRIVATE ${QPWBC_WARNINGS})
 target_compile_definitions(_core PRIVATE QPWBC_NATIVE_BUILD=$<BOOL:${QPWBC_NATIVE}>)
 
-install(TARGETS _core LIBRARY DESTINATION qpwbc)
+# _core finds libqpwbc_rigid_body next to it
+set_target_properties(_core PROPERTIES INSTALL_RPATH "$ORIGIN")
+install(TARGETS _core qpwbc_rigid_body LIBRARY DESTINATION qpwbc)
 # the built-in scenarios travel inside the package, so a non-editable install finds them
 install(DIRECTORY tasks constraints DESTINATION qpwbc/data FILES_MATCHING PATTERN "*.yaml")

@@ -1,10 +1,15 @@
-// One state of the robot as the core sees it: q, v, the free-floating reduction, and the frame
-// quantities pinocchio computed for the frames the tasks use (all LOCAL_WORLD_ALIGNED).
+// One state of the robot as the core sees it: q, v, pinocchio's rigid-body quantities at (q, v)
+// with the free-floating reduction, and the frame and centre-of-mass quantities the tasks read
+// (all LOCAL_WORLD_ALIGNED). The rigid-body quantities come from the sample's own Kinematics
+// (rigid_body.hpp: pinocchio's C++ library), so a control step never calls pinocchio from Python.
 #pragma once
 
+#include <deque>
+#include <memory>
 #include <vector>
 
 #include "floating_base.hpp"
+#include "rigid_body.hpp"
 
 namespace qpwbc {
 
@@ -21,46 +26,70 @@ struct FrameSample {
   Eigen::Vector3d translation;
 };
 
-/// The centre of mass at one state: position c (world), its Jacobian (3 x nv) and drift.
+/// The centre of mass at one state: position c (world), its Jacobian (3 x nv), drift Jdot v, and
+/// the centroidal momentum (linear, then angular about c; world axes).
 struct ComSample {
   Eigen::Matrix<double, 3, Eigen::Dynamic> jacobian;
   Eigen::Vector3d drift;
   Eigen::Vector3d position;
+  Vector6d momentum;
+};
+
+/// Wall-clock microseconds of the stages of RobotSample::update.
+struct SampleTimes {
+  double crba = 0.0, nle = 0.0, kinematics = 0.0, factorisation = 0.0;
 };
 
 class RobotSample {
  public:
-  RobotSample(int nq, int nv, int nframes);
+  /// A sample of `model`'s states, with its own pinocchio Data; allocates everything a state needs
+  /// (frames: once per frame slot, the first time that many frames are sampled in one state).
+  explicit RobotSample(std::shared_ptr<const RigidBodyModel> model);
 
-  /// A new state: q, v, and A, h from pinocchio; forgets the frames of the previous state.
-  /// Returns false if A_bb or A* is not positive definite.
-  bool update(const ConstVectorRef& q, const ConstVectorRef& v, const ConstMatrixRef& inertia,
-              const ConstVectorRef& nonlinear);
-  void set_frame(int frame_id, const ConstMatrixRef& jacobian, const ConstVectorRef& drift,
-                 const ConstVectorRef& velocity, const ConstMatrixRef& rotation, const ConstVectorRef& translation);
-  void set_com(const ConstMatrixRef& jacobian, const ConstVectorRef& drift, const ConstVectorRef& position);
+  /// A new state (q, v): Kinematics::compute (M by CRBA, h by nonLinearEffects, forward
+  /// kinematics with a = 0, joint Jacobians, frame placements), then the free-floating reduction
+  /// (Cholesky factors of A_bb and A*). Forgets the frames and CoM of the previous state. Returns
+  /// false if A_bb or A* is not positive definite; throws std::invalid_argument on wrong sizes.
+  bool update(const ConstVectorRef& q, const ConstVectorRef& v);
+  /// Samples frame `frame_id` at this state (once; later calls return the same sample).
+  /// Throws std::out_of_range if the model has no such frame, std::logic_error before update().
+  const FrameSample& sample_frame(int frame_id);
+  /// Samples the centre of mass at this state (once). Throws std::logic_error before update().
+  const ComSample& sample_com();
 
   bool has_frame(int frame_id) const;
-  /// The frame's sample; throws std::out_of_range if it was not set for this state.
+  /// The frame's sample; throws std::out_of_range if it was not sampled for this state.
   const FrameSample& frame(int frame_id) const;
   bool has_com() const { return has_com_; }
+  /// Throws std::out_of_range if the CoM was not sampled for this state.
   const ComSample& com() const;
 
   const VectorXd& q() const { return q_; }
   const VectorXd& v() const { return v_; }
+  /// h = C(q, v) v + g(q), the nonlinear effects.
+  const VectorXd& nonlinear() const { return nonlinear_; }
   const FloatingBaseDynamics& dynamics() const { return dynamics_; }
+  const SampleTimes& times() const { return times_; }
+  int nq() const { return int(q_.size()); }
   int nv() const { return dynamics_.nv(); }
   int n() const { return dynamics_.n(); }
+  int nframes() const { return int(slot_of_frame_.size()); }
 
  private:
-  VectorXd q_, v_;
+  void require_state(const char* what) const;
+
+  Kinematics kinematics_;
+  VectorXd q_, v_, nonlinear_;
   FloatingBaseDynamics dynamics_;
-  std::vector<int> slot_of_frame_;      // frame id -> index into frames_, -1 when not set
+  std::vector<int> slot_of_frame_;      // frame id -> index into frames_, -1 when not sampled
   std::vector<int> frame_of_slot_;
-  std::vector<FrameSample> frames_;     // grown once per frame ever used, reused across states
+  std::deque<FrameSample> frames_;      // grown once per frame slot ever used, reused across states;
+                                        // a deque, so that a returned FrameSample& stays valid
   int used_slots_ = 0;
   ComSample com_;
   bool has_com_ = false;
+  bool has_state_ = false;
+  SampleTimes times_;
 };
 
 }  // namespace qpwbc

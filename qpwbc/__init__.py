@@ -4,6 +4,15 @@ Two controllers over the joint torques of a free-floating robot: Sentis and Khat
 dynamically consistent null-space controller (:class:`AnalyticController`) and a hierarchical QP
 cascade that also enforces hard limits (:class:`QPController`).
 """
+# pinocchio first: its Python module loads libpinocchio_default, the library qpwbc._core is linked
+# against, so the core finds that very copy (and its version is checked against the build's).
+import pinocchio as _pinocchio
+
+from . import _core
+
+if _core.pinocchio_version != _pinocchio.__version__:
+    raise ImportError(f"qpwbc's core was built against pinocchio {_core.pinocchio_version} but pinocchio "
+                      f"{_pinocchio.__version__} is installed: reinstall qpwbc (pip install -e .)")
 from .analytic import AnalyticController
 from .cascade import QPController
 from .command import Command, ConstraintReport, LevelReport

@@ -1,7 +1,9 @@
 """Per-step free-floating dynamics, computed once per control step (docs/theory.md, sections 1-2).
 
-pinocchio computes every rigid-body quantity; the compiled core (``qpwbc._core.RobotSample``)
-holds them with the free-floating reduction for the controllers, which read them without a copy.
+Every rigid-body quantity of a step is computed inside the compiled core, by pinocchio's C++
+library (``qpwbc._core.RobotSample`` over ``qpwbc._core.RigidBodyModel``, a copy of
+``robot.model``): no pinocchio call from Python and no array handed over per step. The core holds
+them with the free-floating reduction for the controllers, which read them without a copy.
 """
 from __future__ import annotations
 
@@ -13,16 +15,16 @@ import numpy as np
 import pinocchio as pin
 
 from . import _core
-
-LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+from .errors import QpwbcError
 
 
 @dataclass
 class Workspace:
-    """What a live :class:`State` holds for its lifetime: a pinocchio ``Data`` and the core's sample."""
+    """What a live :class:`State` holds for its lifetime: the core's sample (with its own C++
+    pinocchio ``Data``) and, once :attr:`State.data` was read, a Python pinocchio ``Data``."""
 
-    data: pin.Data
     sample: _core.RobotSample
+    data: pin.Data | None = None
 
 
 class State:
@@ -35,23 +37,25 @@ class State:
     - ``A* = A_rr - A_br^T A_bb^-1 A_br`` (Schur complement), ``h* = h_r - A_br^T A_bb^-1 h_b``
     - ``A* qdd_r + h* = Gamma`` and ``qdd_b = -A_bb^-1 (A_br qdd_r + h_b)``
 
-    The core factors ``A_bb`` and ``A*`` once (Cholesky); no inverse of ``A`` is formed.
-    Kinematics are kept in a pinocchio ``Data`` the state holds for its lifetime (borrowed from
-    the robot's pool), with zero joint acceleration, so frame accelerations read from it are the
-    drifts ``Jdot v``. The frames the controllers use are copied into the core's sample on first
-    use (:meth:`sample_frames`). ``timings`` has the stages ``input``, ``crba``, ``nle``,
-    ``kinematics``, ``factorisation`` and their sum ``dynamics`` [us].
+    One call into the core computes, with pinocchio's C++ library on the state's own ``Data``:
+    ``crba`` (``A``), ``nonLinearEffects`` (``h``), ``forwardKinematics(q, v, 0)``,
+    ``computeJointJacobians`` and ``updateFramePlacements``, then factors ``A_bb`` and ``A*``
+    once (Cholesky; no inverse of ``A`` is formed). Because the joint acceleration is zero, frame
+    accelerations are the drifts ``Jdot v``. A frame's LOCAL_WORLD_ALIGNED Jacobian, drift, twist
+    and placement (:meth:`sample_frames`) and the centre-of-mass quantities (:meth:`sample_com`)
+    are read from that state in the core on first use. The workspace (core sample) is borrowed
+    from the robot's pool for the state's lifetime, so a later state does not change this one.
+    ``timings`` has the stages ``input``, ``crba``, ``nle``, ``kinematics``, ``factorisation``
+    and their sum ``dynamics`` [us].
     """
 
     def __init__(self, robot, q, v, t: float = 0.0):
-        tick = start = time.perf_counter_ns()
+        start = time.perf_counter_ns()
         self.robot = robot
         self.q, self.v = q, v = robot.check_configuration(q, v)
         self.t = float(t)
-        model = robot.model
         self._workspace = robot.acquire_workspace()
-        self.data = data = self._workspace.data
-        self.sample = self._workspace.sample
+        self.sample = sample = self._workspace.sample
         self.n = robot.n
         self.timings = timings = {}
         #: per-step values other modules compute once from this state (constraint bounds)
@@ -59,23 +63,14 @@ class State:
 
         tick = time.perf_counter_ns()
         timings["input"] = (tick - start) / 1e3       # the checks of q and v, a workspace from the pool
-        self._M = M = pin.crba(model, data, q)        # upper triangle filled
+        positive_definite = sample.update(q, v)
         now = time.perf_counter_ns()
-        timings["crba"], tick = (now - tick) / 1e3, now
-        self.h = h = pin.nonLinearEffects(model, data, q, v).copy()
-        now = time.perf_counter_ns()
-        timings["nle"], tick = (now - tick) / 1e3, now
-        # forward kinematics with a = 0, so that frame accelerations are Jdot v
-        pin.forwardKinematics(model, data, q, v, robot.zero_velocity)
-        pin.computeJointJacobians(model, data)
-        pin.updateFramePlacements(model, data)
-        now = time.perf_counter_ns()
-        timings["kinematics"], tick = (now - tick) / 1e3, now
-        if not self.sample.update(q, v, M, h):
-            raise np.linalg.LinAlgError("the inertia A_bb or A* is not positive definite")
-        now = time.perf_counter_ns()
-        timings["factorisation"] = (now - tick) / 1e3
+        stages = sample.times
+        timings["crba"], timings["nle"] = stages.crba, stages.nle
+        timings["kinematics"], timings["factorisation"] = stages.kinematics, stages.factorisation
         timings["dynamics"] = (now - start) / 1e3
+        if not positive_definite:
+            raise np.linalg.LinAlgError("the inertia A_bb or A* is not positive definite")
 
     def __del__(self):
         workspace = getattr(self, "_workspace", None)
@@ -84,27 +79,58 @@ class State:
 
     # --- what the core holds -------------------------------------------------------------------
     def sample_frames(self, frame_ids) -> None:
-        """Copy the LOCAL_WORLD_ALIGNED Jacobian, drift, twist and placement of each frame into the
-        core's sample (each frame once per state)."""
-        model, data, sample = self.robot.model, self.data, self.sample
-        for frame_id in frame_ids:
-            if not sample.has_frame(frame_id):
-                placement = data.oMf[frame_id]
-                sample.set_frame(frame_id, pin.getFrameJacobian(model, data, frame_id, LWA),
-                                 pin.getFrameClassicalAcceleration(model, data, frame_id, LWA).vector,
-                                 pin.getFrameVelocity(model, data, frame_id, LWA).vector,
-                                 placement.rotation, placement.translation)
+        """Compute, in the core, the LOCAL_WORLD_ALIGNED Jacobian, drift, twist and placement of each
+        frame at this state (each frame once per state). :class:`QpwbcError` for an unknown id."""
+        try:
+            self.sample.sample_frames(frame_ids)
+        except (IndexError, TypeError):
+            for frame_id in frame_ids:   # locate the bad id
+                self._frame(frame_id)
+            raise
 
     def sample_com(self) -> None:
-        """Copy the CoM Jacobian, drift and position into the core's sample (once per state)."""
-        if not self.sample.has_com:
-            self.sample.set_com(self.com_jacobian(), self.com_drift, self.com)
+        """Compute, in the core, the CoM, its Jacobian and drift and the centroidal momentum at this
+        state (once per state)."""
+        self.sample.sample_com()
+
+    def _frame(self, frame_id: int):
+        """The core's sample of a frame (``jacobian``, ``drift``, ``velocity``, ``rotation``,
+        ``translation``), computed on first use."""
+        try:
+            return self.sample.sample_frame(frame_id)
+        except (IndexError, TypeError):
+            raise QpwbcError(f"{frame_id!r} is not a frame id of this model (0 to {self.sample.nframes - 1})",
+                             "frame", self.robot.name) from None
+
+    @cached_property
+    def data(self) -> pin.Data:
+        """A Python pinocchio ``Data`` at this state, as the core's: ``crba``, ``nonLinearEffects``,
+        ``forwardKinematics(q, v, 0)``, ``computeJointJacobians``, ``updateFramePlacements``.
+
+        Computed by Python's pinocchio when first read (a control step never reads it), on a
+        ``Data`` the state's workspace keeps.
+        """
+        workspace, model, q, v = self._workspace, self.robot.model, self.q, self.v
+        if workspace.data is None:
+            workspace.data = model.createData()
+        data = workspace.data
+        pin.crba(model, data, q)
+        pin.nonLinearEffects(model, data, q, v)
+        pin.forwardKinematics(model, data, q, v, self.robot.zero_velocity)
+        pin.computeJointJacobians(model, data)
+        pin.updateFramePlacements(model, data)
+        return data
 
     # --- the reduction, as arrays --------------------------------------------------------------
     @cached_property
     def A(self) -> np.ndarray:
         """The joint-space inertia ``A`` ((6+n) x (6+n), symmetric)."""
-        return np.triu(self._M) + np.triu(self._M, 1).T
+        return self.sample.dynamics.inertia
+
+    @cached_property
+    def h(self) -> np.ndarray:
+        """The nonlinear effects ``h = C(q, v) v + g(q)`` (6+n)."""
+        return self.sample.nonlinear
 
     @cached_property
     def A_star(self) -> np.ndarray:
@@ -143,12 +169,9 @@ class State:
 
     @cached_property
     def _centre_of_mass(self):
-        """``(com, Jdot v of the CoM, centroidal momentum)``, computed on first use; the last pass
-        (``a = 0``) leaves the kinematics the frame accessors read as they were."""
-        model, data, q, v = self.robot.model, self.data, self.q, self.v
-        momentum = pin.computeCentroidalMomentum(model, data, q, v).copy()
-        com = pin.centerOfMass(model, data, q, v, self.robot.zero_velocity).copy()
-        return com, data.acom[0].copy(), momentum
+        """``(com, Jdot v of the CoM, centroidal momentum)``, computed in the core on first use."""
+        com = self.sample.sample_com()
+        return com.position, com.drift, pin.Force(com.momentum)
 
     @property
     def com(self) -> np.ndarray:
@@ -196,23 +219,24 @@ class State:
     # --- kinematics --------------------------------------------------------------------------
     def frame_placement(self, frame_id: int) -> pin.SE3:
         """World placement of a frame."""
-        return self.data.oMf[frame_id]
+        frame = self._frame(frame_id)
+        return pin.SE3(frame.rotation, frame.translation)
 
     def frame_jacobian(self, frame_id: int) -> np.ndarray:
         """6 x nv frame Jacobian, LOCAL_WORLD_ALIGNED: rows (linear, angular) in world axes."""
-        return pin.getFrameJacobian(self.robot.model, self.data, frame_id, LWA)
+        return self._frame(frame_id).jacobian
 
     def frame_velocity(self, frame_id: int) -> np.ndarray:
         """Frame twist (linear, angular) in world axes, at the frame origin [m/s, rad/s]."""
-        return pin.getFrameVelocity(self.robot.model, self.data, frame_id, LWA).vector
+        return self._frame(frame_id).velocity
 
     def frame_drift(self, frame_id: int) -> np.ndarray:
         """``Jdot v`` of :meth:`frame_jacobian`: the classical acceleration at zero ``qdd``."""
-        return pin.getFrameClassicalAcceleration(self.robot.model, self.data, frame_id, LWA).vector
+        return self._frame(frame_id).drift
 
     def com_jacobian(self) -> np.ndarray:
         """3 x nv CoM Jacobian (world axes); its drift is ``self.com_drift``."""
-        return pin.jacobianCenterOfMass(self.robot.model, self.data, self.q, False)
+        return self.sample.sample_com().jacobian
 
     def world_momentum(self) -> np.ndarray:
         """Total spatial momentum about the world origin, world axes: ``(p, L_com + c x p)``."""

@@ -61,6 +61,7 @@ class Robot:
         self.model, self.name = model, name
         self.model.gravity.linear = STANDARD_GRAVITY if gravity else np.zeros(3)
         self.gravity = gravity
+        self.rigid_body = self._core_model(model, name)
         self.data = model.createData()   # scratch for callers (the simulator); states use the pool
         self._workspaces: list = []
         self.nq, self.nv, self.n = model.nq, model.nv, model.nv - 6
@@ -82,6 +83,18 @@ class Robot:
                 lo, hi = model.lowerPositionLimit[iq], model.upperPositionLimit[iq]
                 if np.isfinite(lo) and np.isfinite(hi) and lo < hi and abs(lo) < 1e10 and abs(hi) < 1e10:
                     self.q_min[i], self.q_max[i] = lo, hi
+
+    @staticmethod
+    def _core_model(model: pin.Model, name: str):
+        """``model`` (gravity included) copied once into the core, where every state's rigid-body
+        quantities are computed: pinocchio's text archive, loaded by pinocchio's C++ library.
+        Later changes to ``robot.model`` are not seen by the core."""
+        from . import _core
+
+        try:
+            return _core.RigidBodyModel(model.saveToString())
+        except (RuntimeError, ValueError) as err:
+            raise QpwbcError(f"cannot copy the model into the core: {err}", "robot", name) from None
 
     @staticmethod
     def _finite_or_inf(limits) -> np.ndarray:
@@ -130,14 +143,14 @@ class Robot:
         return self.joint_names.index(name)
 
     def acquire_workspace(self):
-        """A pinocchio ``Data`` and a core sample no live :class:`State` uses (creating a ``Data``
-        costs ~0.2 ms on Talos): a :class:`~qpwbc.dynamics.Workspace`."""
+        """A core sample (with its own C++ pinocchio ``Data``) no live :class:`State` uses (creating
+        one costs ~0.2 ms on Talos): a :class:`~qpwbc.dynamics.Workspace`."""
         if self._workspaces:
             return self._workspaces.pop()
         from . import _core
         from .dynamics import Workspace
 
-        return Workspace(self.model.createData(), _core.RobotSample(self.nq, self.nv, self.model.nframes))
+        return Workspace(_core.RobotSample(self.rigid_body))
 
     def release_workspace(self, workspace) -> None:
         """Give back a workspace from :meth:`acquire_workspace` (a state does it when it is freed)."""

@@ -12,15 +12,51 @@ using namespace nb::literals;
 namespace qpwbc::bindings {
 
 void expose_tasks(nb::module_& m) {
-  nb::class_<RobotSample>(m, "RobotSample", "q, v, the free-floating reduction and the sampled frames of one state")
-      .def(nb::init<int, int, int>(), "nq"_a, "nv"_a, "nframes"_a)
-      .def("update", &RobotSample::update, "q"_a, "v"_a, "inertia"_a, "nonlinear"_a)
-      .def("set_frame", &RobotSample::set_frame, "frame_id"_a, "jacobian"_a, "drift"_a, "velocity"_a,
-           "rotation"_a, "translation"_a)
-      .def("set_com", &RobotSample::set_com, "jacobian"_a, "drift"_a, "position"_a)
+  nb::class_<RobotSample>(m, "RobotSample",
+                          "q, v, pinocchio's rigid-body quantities (own pinocchio Data), the free-floating "
+                          "reduction and the sampled frames of one state")
+      .def(nb::init<std::shared_ptr<const RigidBodyModel>>(), "model"_a)
+      .def("update", &RobotSample::update, "q"_a, "v"_a,
+           "crba, nonLinearEffects, forwardKinematics(q, v, 0), computeJointJacobians, "
+           "updateFramePlacements, then the reduction; False if A_bb or A* is not positive definite")
+      .def("sample_frame", &RobotSample::sample_frame, "frame_id"_a, nb::rv_policy::reference_internal,
+           "the frame's LOCAL_WORLD_ALIGNED Jacobian, drift, twist and placement at this state (sampled once)")
+      .def("sample_com", &RobotSample::sample_com, nb::rv_policy::reference_internal,
+           "the CoM, its Jacobian, drift and the centroidal momentum at this state (sampled once)")
+      .def(
+          "sample_frames",
+          [](RobotSample& sample, nb::iterable frame_ids) {
+            for (nb::handle frame_id : frame_ids) {
+              int id;
+              if (!nb::try_cast(frame_id, id)) throw nb::type_error("frame ids must be integers");
+              sample.sample_frame(id);
+            }
+          },
+          "frame_ids"_a, "sample_frame for each id (one call, no list built)")
       .def("has_frame", &RobotSample::has_frame, "frame_id"_a)
+      .def("frame", &RobotSample::frame, "frame_id"_a, nb::rv_policy::reference_internal)
       .def_prop_ro("has_com", &RobotSample::has_com)
+      .def_prop_ro("nframes", &RobotSample::nframes)
+      .def_prop_ro("nonlinear", &RobotSample::nonlinear, nb::rv_policy::copy, "h")
+      .def_prop_ro("times", &RobotSample::times, nb::rv_policy::copy)
       .def_prop_ro("dynamics", &RobotSample::dynamics, nb::rv_policy::reference_internal);
+  // properties return copies: a State's arrays must not change when its pooled sample is reused
+  nb::class_<FrameSample>(m, "FrameSample")
+      .def_ro("jacobian", &FrameSample::jacobian, nb::rv_policy::copy)
+      .def_ro("drift", &FrameSample::drift, nb::rv_policy::copy)
+      .def_ro("velocity", &FrameSample::velocity, nb::rv_policy::copy)
+      .def_ro("rotation", &FrameSample::rotation, nb::rv_policy::copy)
+      .def_ro("translation", &FrameSample::translation, nb::rv_policy::copy);
+  nb::class_<ComSample>(m, "ComSample")
+      .def_ro("jacobian", &ComSample::jacobian, nb::rv_policy::copy)
+      .def_ro("drift", &ComSample::drift, nb::rv_policy::copy)
+      .def_ro("position", &ComSample::position, nb::rv_policy::copy)
+      .def_ro("momentum", &ComSample::momentum, nb::rv_policy::copy);
+  nb::class_<SampleTimes>(m, "SampleTimes")
+      .def_ro("crba", &SampleTimes::crba)
+      .def_ro("nle", &SampleTimes::nle)
+      .def_ro("kinematics", &SampleTimes::kinematics)
+      .def_ro("factorisation", &SampleTimes::factorisation);
 
   nb::class_<TaskRows>(m, "TaskRows", "J qdd + drift = acc rows of one task (the first `rows` rows)")
       .def(nb::init<>())

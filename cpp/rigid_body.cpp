@@ -1,0 +1,169 @@
+// The only translation unit that includes pinocchio. It is compiled without -march=native, with
+// the compile definitions of the wheel's pinocchio::pinocchio_default target, into the shared
+// library qpwbc_rigid_body, whose symbols are hidden except the interface of rigid_body.hpp (see
+// there why). The algorithms themselves are the wheel's explicit template instantiations, so the
+// numbers are the ones Python's pinocchio computes.
+#include "rigid_body.hpp"
+
+#include <pinocchio/algorithm/center-of-mass.hpp>
+#include <pinocchio/algorithm/centroidal.hpp>
+#include <pinocchio/algorithm/crba.hpp>
+#include <pinocchio/algorithm/frames.hpp>
+#include <pinocchio/algorithm/jacobian.hpp>
+#include <pinocchio/algorithm/kinematics.hpp>
+#include <pinocchio/algorithm/rnea.hpp>
+#include <pinocchio/multibody/data.hpp>
+#include <pinocchio/multibody/model.hpp>
+#include <pinocchio/serialization/model.hpp>
+
+#include <stdexcept>
+#include <utility>
+
+#include "stopwatch.hpp"
+
+namespace qpwbc {
+
+using pinocchio::Data;
+using pinocchio::Model;
+
+namespace {
+
+/// A caller's column-major rows x cols array of doubles.
+template <int Rows, int Cols = 1>
+Eigen::Map<Eigen::Matrix<double, Rows, Cols>> out(double* data, int cols = Cols) {
+  return Eigen::Map<Eigen::Matrix<double, Rows, Cols>>(data, Rows, cols);
+}
+
+}  // namespace
+
+std::string pinocchio_version() { return PINOCCHIO_VERSION; }
+
+struct RigidBodyModel::Impl {
+  Model model;
+};
+
+RigidBodyModel::RigidBodyModel(const std::string& archive) : impl_(new Impl) {
+  try {
+    impl_->model.loadFromString(archive);
+  } catch (const std::exception& err) {
+    throw std::invalid_argument(std::string("not a pinocchio model archive: ") + err.what());
+  }
+  const Model& model = impl_->model;
+  if (model.njoints < 2 || model.joints[1].shortname() != "JointModelFreeFlyer" || model.nv < 7)
+    throw std::invalid_argument("expected a model whose first joint is a free flyer");
+}
+
+RigidBodyModel::~RigidBodyModel() = default;
+
+int RigidBodyModel::nq() const { return impl_->model.nq; }
+int RigidBodyModel::nv() const { return impl_->model.nv; }
+int RigidBodyModel::njoints() const { return impl_->model.njoints; }
+int RigidBodyModel::nframes() const { return impl_->model.nframes; }
+
+std::vector<std::string> RigidBodyModel::joint_names() const {
+  return {impl_->model.names.begin(), impl_->model.names.end()};
+}
+
+std::vector<std::string> RigidBodyModel::frame_names() const {
+  std::vector<std::string> names;
+  for (const auto& frame : impl_->model.frames) names.push_back(frame.name);
+  return names;
+}
+
+std::vector<double> RigidBodyModel::inertia_parameters() const {
+  std::vector<double> out;
+  for (const auto& inertia : impl_->model.inertias) {
+    const Eigen::Matrix<double, 10, 1> p = inertia.toDynamicParameters();
+    out.insert(out.end(), p.data(), p.data() + 10);
+  }
+  return out;
+}
+
+std::vector<double> RigidBodyModel::gravity() const {
+  const Eigen::Matrix<double, 6, 1> g = impl_->model.gravity.toVector();
+  return {g.data(), g.data() + 6};
+}
+
+std::string RigidBodyModel::archive() const { return impl_->model.saveToString(); }
+
+struct Kinematics::Impl {
+  explicit Impl(std::shared_ptr<const RigidBodyModel> owner)
+      : owner(std::move(owner)),
+        model(this->owner->impl_->model),
+        data(model),
+        zero(Eigen::VectorXd::Zero(model.nv)),
+        frame_jacobian(Data::Matrix6x::Zero(6, model.nv)) {}
+
+  std::shared_ptr<const RigidBodyModel> owner;  // keeps `model` alive
+  const Model& model;
+  Data data;
+  Eigen::VectorXd zero;             // a = 0 of the forward kinematics
+  Data::Matrix6x frame_jacobian;    // the type the wheel's getFrameJacobian is instantiated for
+};
+
+Kinematics::Kinematics(std::shared_ptr<const RigidBodyModel> model) {
+  if (!model) throw std::invalid_argument("no model");
+  impl_.reset(new Impl(std::move(model)));
+}
+
+Kinematics::~Kinematics() = default;
+
+int Kinematics::nq() const { return impl_->model.nq; }
+int Kinematics::nv() const { return impl_->model.nv; }
+int Kinematics::nframes() const { return impl_->model.nframes; }
+
+void Kinematics::compute(const double* q_in, const double* v_in) {
+  const Model& model = impl_->model;
+  Data& data = impl_->data;
+  const Eigen::Map<const Eigen::VectorXd> q(q_in, model.nq), v(v_in, model.nv);
+  Stopwatch watch;
+  pinocchio::crba(model, data, q);
+  times_.crba = watch.lap();
+  pinocchio::nonLinearEffects(model, data, q, v);
+  times_.nle = watch.lap();
+  pinocchio::forwardKinematics(model, data, q, v, impl_->zero);
+  pinocchio::computeJointJacobians(model, data);
+  pinocchio::updateFramePlacements(model, data);
+  times_.kinematics = watch.lap();
+  computed_ = true;
+}
+
+const double* Kinematics::inertia() const { return impl_->data.M.data(); }
+const double* Kinematics::nonlinear() const { return impl_->data.nle.data(); }
+
+void Kinematics::frame(int frame_id, double* jacobian, double* drift, double* velocity, double* rotation,
+                       double* translation) {
+  const Model& model = impl_->model;
+  Data& data = impl_->data;
+  if (frame_id < 0 || frame_id >= model.nframes)
+    throw std::out_of_range("frame id " + std::to_string(frame_id) + " is not a frame of this model");
+  if (!computed_) throw std::logic_error("Kinematics::frame before the first compute()");
+  const auto id = pinocchio::FrameIndex(frame_id);
+  constexpr auto lwa = pinocchio::LOCAL_WORLD_ALIGNED;
+  Data::Matrix6x& J = impl_->frame_jacobian;
+  J.setZero();  // getFrameJacobian writes only the columns of the frame's supporting joints
+  pinocchio::getFrameJacobian(model, data, id, lwa, J);
+  out<6, Eigen::Dynamic>(jacobian, model.nv) = J;
+  out<6>(drift) = pinocchio::getFrameClassicalAcceleration(model, data, id, lwa).toVector();
+  out<6>(velocity) = pinocchio::getFrameVelocity(model, data, id, lwa).toVector();
+  const pinocchio::SE3& placement = data.oMf[id];
+  out<3, 3>(rotation) = placement.rotation();
+  out<3>(translation) = placement.translation();
+}
+
+void Kinematics::com(double* jacobian, double* drift, double* position, double* momentum) {
+  const Model& model = impl_->model;
+  Data& data = impl_->data;
+  if (!computed_) throw std::logic_error("Kinematics::com before the first compute()");
+  // all three read the forward kinematics of compute() (placements, twists, a = 0); none of them
+  // changes what the frame accessors read
+  pinocchio::centerOfMass(model, data, pinocchio::ACCELERATION, false);
+  out<3>(drift) = data.acom[0];
+  pinocchio::jacobianCenterOfMass(model, data, false);
+  out<3, Eigen::Dynamic>(jacobian, model.nv) = data.Jcom;
+  pinocchio::computeCentroidalMomentum(model, data);
+  out<3>(position) = data.com[0];
+  out<6>(momentum) = data.hg.toVector();
+}
+
+}  // namespace qpwbc
