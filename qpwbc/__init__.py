@@ -8,7 +8,12 @@ cascade that also enforces hard limits (:class:`QPController`).
 # against, so the core finds that very copy (and its version is checked against the build's).
 import pinocchio as _pinocchio
 
-from . import _core
+try:
+    from . import _core
+except ImportError as _err:
+    raise ImportError(f"qpwbc's compiled core cannot be loaded ({_err}); it links pinocchio's C++ library "
+                      f"and must be rebuilt after pin changes (installed: {_pinocchio.__version__}): "
+                      "pip install -e .") from _err
 
 if _core.pinocchio_version != _pinocchio.__version__:
     raise ImportError(f"qpwbc's core was built against pinocchio {_core.pinocchio_version} but pinocchio "
