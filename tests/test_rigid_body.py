@@ -124,5 +124,14 @@ def test_core_model_rejects_what_is_not_a_floating_model():
         _core.RigidBodyModel(pin.buildSampleModelManipulator().saveToString())
 
 
+def test_a_model_the_core_cannot_load_is_a_located_error():
+    class Unloadable:
+        def saveToString(self):
+            return "22 serialization::archive 20 0 0 truncated"
+
+    with pytest.raises(QpwbcError, match="robot: cannot copy the model into the core"):
+        Robot._core_model(Unloadable(), "broken")
+
+
 def test_core_is_linked_against_the_installed_pinocchio():
     assert _core.pinocchio_version == pin.__version__
