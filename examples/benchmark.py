@@ -80,7 +80,7 @@ def ratio_stats(num, den, rng) -> dict:
 class Bench:
     """The three controllers on one scenario, with one placo solver kept across steps."""
 
-    def __init__(self, scn, solver: str = "proxsuite"):
+    def __init__(self, scn, solver: str = "hierarchical"):
         self.scn, self.robot = scn, scn.robot
         self.qp = QPController(scn.robot, scn.stack, scn.constraints, solver=solver)
         self.analytic = AnalyticController(scn.robot, scn.stack, scn.constraints)
@@ -280,7 +280,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=int, default=None, help="control steps (default: the scenario's, 2000)")
     p.add_argument("--repeats", type=int, default=3, help="times the whole trajectory is measured (default 3)")
     p.add_argument("--warmup", type=int, default=20, help="untimed solves per controller first (default 20)")
-    p.add_argument("--solver", default="proxsuite", help="QP backend of the QP controller (default proxsuite)")
+    p.add_argument("--solver", default="hierarchical", help="QP controller solver (default: the core's hierarchical one)")
     p.add_argument("--step-limit", type=float, default=5.0, metavar="S",
                    help="stop a repeat after a step on which a controller took more than S seconds (default 5; 0: never)")
     p.add_argument("--json", metavar="PATH", help="write every number (and the raw per-step times) here")
