@@ -1,5 +1,6 @@
 #include "cascade_controller.hpp"
 
+#include <cmath>
 #include <limits>
 #include <utility>
 
@@ -68,21 +69,53 @@ void CascadeController::assemble(const RobotSample& sample) {
   views_.push_back(Level{final_matrix_, final_target_, false});
 }
 
+bool CascadeController::holds_hard_rows(const VectorXd& x) const {
+  const double tolerance = solver_.settings().feasibility_tol;
+  for (Eigen::Index i = 0; i < G_.rows(); ++i) {
+    if (relaxable_(i)) continue;
+    const double value = G_.row(i).dot(x);
+    if (value < lo_(i) - tolerance * (1 + std::abs(lo_(i))) || value > hi_(i) + tolerance * (1 + std::abs(hi_(i))))
+      return false;
+  }
+  return true;
+}
+
 const Command& CascadeController::solve(const RobotSample& sample) {
   Stopwatch watch;
   StageTimes& times = command_.times;
   assemble(sample);
   times.tasks = watch.lap();
   const auto& dynamics = sample.dynamics();
-  const Solution& solution =
-      solver_.solve(views_, Bounds{G_, lo_, hi_, relaxable_}, dynamics.zero_torque_acceleration());
+  const Bounds bounds{G_, lo_, hi_, relaxable_};
+  const Solution& solution = solver_.solve(views_, bounds, dynamics.zero_torque_acceleration());
+  // the hard rows are checked, not trusted: if the solver's point breaks one, the least-violation
+  // point alone is taken, and failing that Gamma = 0 (inside every torque box)
+  command_.fallback = Fallback::none;
+  const VectorXd* x = &solution.x;
+  if (!holds_hard_rows(solution.x)) {
+    views_.clear();
+    const Solution& least = solver_.solve(views_, bounds, dynamics.zero_torque_acceleration());
+    command_.fallback = holds_hard_rows(least.x) ? Fallback::least_violation : Fallback::zero_torque;
+    x = command_.fallback == Fallback::least_violation ? &least.x : &dynamics.zero_torque_acceleration();
+    solver_.reset();  // a failed working set is no guess for the next step
+  }
   times.solver = watch.lap();
-  dynamics.torque(solution.x, command_.torque);
-  dynamics.full_acceleration(solution.x, command_.acceleration);
+  dynamics.torque(*x, command_.torque);
+  dynamics.full_acceleration(*x, command_.acceleration);
   // levels[0] of the solution is the least violation; levels[k + 1] the k-th task level
+  const bool solved = command_.fallback == Fallback::none;
   for (std::size_t k = 0; k < levels_.size(); ++k) {
-    const LevelSolution& outcome = solution.levels[k + 1];
     LevelReport& report = command_.levels[k];
+    if (!solved) {  // the fallback controls no level on purpose
+      report.rank = 0;
+      report.smallest = 0.0;
+      report.condition = std::numeric_limits<double>::infinity();
+      report.residual = levels_[k]->residual(command_.acceleration);
+      report.limited = report.bounded = true;
+      times.levels[k] = 0.0;
+      continue;
+    }
+    const LevelSolution& outcome = solution.levels[k + 1];
     report.rank = outcome.rank;
     report.smallest = outcome.sigma_min;
     report.condition = outcome.sigma_ratio > 0 ? 1.0 / outcome.sigma_ratio : std::numeric_limits<double>::infinity();
@@ -91,7 +124,7 @@ const Command& CascadeController::solve(const RobotSample& sample) {
     report.bounded = !outcome.active.empty();
     times.levels[k] = outcome.time_us;
   }
-  times.least_violation = solution.levels[0].time_us;
+  times.least_violation = solver_.solution().levels[0].time_us;
   for (std::size_t i = 0; i < limits_.size(); ++i)
     limits_[i]->report(sample, command_.torque, command_.acceleration, limit_reports_[i]);
   times.output = watch.lap();

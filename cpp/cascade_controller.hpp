@@ -48,6 +48,8 @@ class CascadeController {
 
  private:
   void assemble(const RobotSample& sample);
+  /// Whether x satisfies every non-relaxable row (the torque limits) to the solver's feasibility tolerance.
+  bool holds_hard_rows(const VectorXd& x) const;
 
   int n_;
   std::vector<std::shared_ptr<TaskLevel>> levels_;

@@ -41,11 +41,16 @@ struct StageTimes {
   double output = 0.0;
 };
 
+/// What a cascade step fell back on when its solver's point broke a hard row: nothing, the
+/// least-violation point alone, or zero torque.
+enum class Fallback { none, least_violation, zero_torque };
+
 struct Command {
   Eigen::VectorXd torque;        ///< Gamma (n) [N m]
   Eigen::VectorXd acceleration;  ///< qdd (nv)
   std::vector<LevelReport> levels;
   StageTimes times;
+  Fallback fallback = Fallback::none;
 };
 
 }  // namespace qpwbc

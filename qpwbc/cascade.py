@@ -121,6 +121,7 @@ class QPController:
         timings["regulariser"] = times.solver - times.least_violation - sum(times.levels)
         timings["output"] = times.output
         timings["iterations"], timings["capped"] = solution.iterations, int(solution.capped_level >= 0)
+        timings["fallback_solves"] = int(core.fallback != 0)   # the solver's point broke a torque limit
         timings["total"] = (time.perf_counter_ns() - start) / 1e3 + state.timings["dynamics"]
         return Command(tau, qdd, lambda: level_reports(reports, "QR pivot"), timings,
                        lambda: [ConstraintReport(r.name, r.active, r.violated, r.violation, [names[i] for i in r.joints])
