@@ -1,0 +1,49 @@
+"""The worst case: states with joints past a limit and moving out (``qpwbc profile --hard``).
+
+The cascade's command must stay finite and inside the model's torque box, checked against the
+URDF effort limits and against pinocchio's RNEA (the base wrench stays zero), whatever the
+solver did (a point that broke a torque row is replaced: see ``CascadeController``).
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from qpwbc import QPController
+from qpwbc.hard_states import LIMITED_JOINTS, PAST, hard_states
+from qpwbc.spec import load_constraints, load_scenario
+
+
+@pytest.mark.parametrize("name", ["sample_humanoid_reach", "bench_talos", "g1_reach"])
+def test_hard_states_keep_the_torque_box(name):
+    scenario = load_scenario(name)
+    robot = scenario.robot
+    limits = load_constraints("model_limits", robot, scenario.dt)
+    controller = QPController(robot, scenario.stack, limits)
+    bounded = np.isfinite(robot.tau_max)
+    for q, v in hard_states(scenario, 8, seed=3):
+        joints = q[np.array(robot.joint_q_index)]
+        past = np.maximum(robot.q_min - joints, joints - robot.q_max)
+        assert np.sum(past > PAST - 1e-9) == LIMITED_JOINTS            # the state is as advertised
+        cmd = controller.solve(robot.state(q, v))
+        assert np.isfinite(cmd.tau).all() and np.isfinite(cmd.qdd).all()
+        assert np.all(np.abs(cmd.tau[bounded]) <= robot.tau_max[bounded] * (1 + 1e-8))
+        wrench = pin.rnea(robot.model, robot.model.createData(), q, v, cmd.qdd)
+        np.testing.assert_allclose(wrench[6:], cmd.tau, rtol=0, atol=1e-8 * (1 + np.abs(cmd.tau).max()))
+        assert np.abs(wrench[:6]).max() <= 1e-8 * (1 + np.abs(cmd.tau).max())
+
+
+def test_profile_hard_reports_both_controllers(tmp_path):
+    out = tmp_path / "hard.json"
+    run = subprocess.run([sys.executable, "-m", "qpwbc.cli", "profile", "joint_limit_reach", "--hard", "3",
+                          "--json", str(out), "--quiet"], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    entry = json.loads(out.read_text())["scenarios"]["joint_limit_reach"]
+    for label in ("qp", "analytic"):
+        assert entry[label]["finite"] and entry[label]["max_us"] >= entry[label]["median_us"] > 0
+    assert entry["qp"]["torque_excess"] <= 1e-8
