@@ -9,7 +9,7 @@ sample humanoid (nv 34). For each, a closed loop of ``--steps`` control steps at
 the 4-level QP cascade gives the states, and ``qpwbc.profiling`` times ``robot.state`` +
 ``solve`` of both controllers on them (one BLAS thread).
 
-Reported: the median per step [us] of the QP cascade (proxsuite) and of the analytic
+Reported: the median per step [us] of the QP cascade (the core's hierarchical solver) and of the analytic
 controller, per robot and number of levels, and the median of each level's own stage.
 
     .venv/bin/python examples/scaling.py [--steps N] [--json PATH]
@@ -83,8 +83,8 @@ def measure(name: str, steps: int, progress: bool) -> list[dict]:
     for count in range(1, len(tasks) + 1):
         scenario = SimpleNamespace(robot=robot, stack=Stack(tasks[:count]), constraints=[], q0=q0, v0=v0, dt=0.001,
                                    steps=steps, substeps=1, path=f"{name}, {count} levels")
-        result = profile_scenario(scenario, ["proxsuite"], progress=progress)
-        qp, analytic = result["controllers"]["qp/proxsuite"], result["controllers"]["analytic"]
+        result = profile_scenario(scenario, ["hierarchical"], progress=progress)
+        qp, analytic = result["controllers"]["qp/hierarchical"], result["controllers"]["analytic"]
         rows.append({"robot": name, "nv": robot.nv, "levels": count,
                      "qp_median_us": qp["total"]["median"], "analytic_median_us": analytic["total"]["median"],
                      "qp_levels_us": [qp[f"level[{k}]"]["median"] for k in range(count)],
