@@ -397,3 +397,22 @@ def test_timing_example_runs():
     rows = load_example("hierarchical_solver_timing").timing(steps=20, repeats=1)
     assert [(row["active"], row["start"]) for row in rows[:-1]] == [(c, s) for c in (0, 1, 3) for s in ("cold", "warm")]
     assert all(row["median"] > 0 and row["iterations"] >= 0 for row in rows)
+
+
+# --- a known defect, kept as a regression case ----------------------------------------------------
+
+@pytest.mark.xfail(strict=True, reason="open defect: on this hard state (base_reorientation, three joints past "
+                   "a limit, model limits) the solver's point breaks a torque row by 2.7e-5 relative; "
+                   "CascadeController catches it and falls back on the least-violation point")
+def test_hard_state_keeps_the_torque_rows():
+    """The cascade of ``qpwbc profile base_reorientation --hard`` state 5, as the controller hands it to the
+    solver (the torso/arm levels, the posture, the Gauss level; torque rows not relaxable): every
+    non-relaxable row must hold to the solver's feasibility tolerance."""
+    data = np.load(ROOT / "tests" / "data" / "hard_state_torque_row.npz")
+    count = data["identity"].size
+    levels = [(data[f"A{k}"], data[f"b{k}"], bool(data["identity"][k])) for k in range(count)]
+    G, lo, hi, relaxable = data["G"], data["lo"], data["hi"], data["relaxable"]
+    solution = HierarchicalSolver(G.shape[1]).solve(levels, Bounds(G, lo, hi, relaxable), data["x0"])
+    value, hard = G @ solution.x, ~relaxable
+    excess = np.maximum(lo[hard] - value[hard], value[hard] - hi[hard]) / (1 + np.abs(hi[hard]))
+    assert excess.max() <= 1e-9
