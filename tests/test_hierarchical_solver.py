@@ -10,11 +10,12 @@ Oracles, none of which shares code with the solver:
 - the definitions themselves: bounds held, a level inside the span of a higher one does nothing,
   duplicate rows change nothing, a capped call keeps what it finished.
 
-Measured here against the oracle cascade, on the random problems below (n = 10..40, levels of 6, 3
-and 3 rows, a level in the span of the first, posture, Gauss, 4 to 25 active bounds): level
-residuals agree to 4e-8 relative and x to 2e-7 relative (the oracle's own accuracy: its QP solvers
-stop near 1e-9 and it widens bounds by 1e-12 per level); the least violation to 1e-10; non-relaxable
-rows are held to 4e-15 relative.
+Measured against the oracle cascade on the random problems below (n = 10..40; levels of 6, 3 and 3
+rows, often one in the span of the first, a posture, Gauss's level; duplicate and lo = hi rows;
+10 to 121 held rows summed over the levels): level residuals agree to 5e-10 relative and x to 6e-10
+relative, bounds hold to 5e-14. The least violation agrees to 12 digits where rows are relaxed;
+where the solver finds a feasible point (relaxation exactly 0) the oracle's regularised QP leaves
+at most 1.4e-10.
 """
 from __future__ import annotations
 
@@ -158,8 +159,8 @@ def test_matches_the_oracle_cascade(oracle_cases):
         worst_bound = max(worst_bound, bound_violation(p, sol.x))
         active.append(sum(len(level.active) for level in sol.levels))
         assert not sol.relaxation.any()
-    assert worst_residual < 1e-6
-    assert worst_x < 1e-5
+    assert worst_residual < 1e-7
+    assert worst_x < 1e-6
     assert worst_bound < BOUND_RTOL
     assert max(active) >= 10 and min(active) >= 1   # the bounds shape these solutions
 
