@@ -307,25 +307,7 @@ void HierarchicalSolver::lv_row(const Bounds& bounds, int j, Eigen::Ref<Eigen::V
 }
 
 bool HierarchicalSolver::lv_build_working_set(const Bounds& bounds, const std::vector<Held>& rows, bool only_active) {
-  const int nz = z_cur_.cols;
-  for (const Held& h : held_) position_[h.row] = -1;
-  held_.clear();
-  ws_.reset(nz);
-  held_sorted_fresh_ = true;
-  auto v = row_w_.head(nz);
-  for (const Held& h : rows) {
-    const int j = h.row;
-    if (j >= m_ || kind_[j] != kInequality || bounds.relaxable[j] || position_[j] >= 0) continue;
-    const double bound = bound_of(j, h.side);
-    if (!std::isfinite(bound)) continue;
-    if (only_active && std::abs(gx_[j] - bound) > kActiveTol * scale_of(bound)) continue;
-    lv_row(bounds, j, v);
-    if (!ws_.append(v, settings_.dependence_eps)) continue;
-    held_norm_[static_cast<int>(held_.size())] = v.norm();
-    position_[j] = static_cast<int>(held_.size());
-    held_.push_back(h);
-  }
-  return !held_.empty();
+  return fill_working_set(bounds, rows, only_active, true);
 }
 
 void HierarchicalSolver::lv_eqp(const Bounds& bounds, Eigen::Ref<Eigen::VectorXd> y) {
@@ -763,18 +745,31 @@ void HierarchicalSolver::refine(const Bounds& bounds, Eigen::Ref<Eigen::VectorXd
 }
 
 bool HierarchicalSolver::build_working_set(const Bounds& bounds, const std::vector<Held>& rows, bool only_active) {
+  return fill_working_set(bounds, rows, only_active, false);
+}
+
+bool HierarchicalSolver::fill_working_set(const Bounds& bounds, const std::vector<Held>& rows, bool only_active,
+                                          bool least_violation) {
+  // level 0 holds only the rows it may not relax, in the coordinates of its null space; level k
+  // holds any inequality row, in the level's w coordinates
+  const int dim = least_violation ? z_cur_.cols : lvl_dim_;
   for (const Held& h : held_) position_[h.row] = -1;
   held_.clear();
-  ws_.reset(lvl_dim_);
+  ws_.reset(dim);
   held_sorted_fresh_ = true;
-  auto v = row_w_.head(lvl_dim_);
+  auto v = row_w_.head(dim);
   for (const Held& h : rows) {
     const int j = h.row;
     if (j >= m_ || kind_[j] != kInequality || position_[j] >= 0) continue;
+    if (least_violation && bounds.relaxable[j]) continue;
     const double bound = bound_of(j, h.side);
     if (!std::isfinite(bound)) continue;
     if (only_active && std::abs(gx_[j] - bound) > kActiveTol * scale_of(bound)) continue;
-    level_row(bounds, j, v);
+    if (least_violation) {
+      lv_row(bounds, j, v);
+    } else {
+      level_row(bounds, j, v);
+    }
     if (!ws_.append(v, settings_.dependence_eps)) continue;
     held_norm_[static_cast<int>(held_.size())] = v.norm();
     position_[j] = static_cast<int>(held_.size());

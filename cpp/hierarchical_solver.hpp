@@ -183,6 +183,9 @@ class HierarchicalSolver {
   void level_eqp(const Bounds& bounds, Eigen::Ref<Eigen::VectorXd> w);
   void refine(const Bounds& bounds, Eigen::Ref<Eigen::VectorXd> w, Eigen::Ref<Eigen::VectorXd> x);
   bool build_working_set(const Bounds& bounds, const std::vector<Held>& rows, bool only_active);
+  /// The working set of level 0 (least_violation) or of the current level from `rows`, each held row
+  /// independent of those before it; false if none is held.
+  bool fill_working_set(const Bounds& bounds, const std::vector<Held>& rows, bool only_active, bool least_violation);
 
   // least-violation helpers
   void lv_row(const Bounds& bounds, int j, Eigen::Ref<Eigen::VectorXd> out);
