@@ -46,6 +46,7 @@ int LevelDecomposition::compute(double rel, double floor) {
 }
 
 void LevelDecomposition::apply_ut(Eigen::Ref<Eigen::VectorXd> v) const {
+  if (rank_ == 0) return;  // no reflection (and the wide way's small QR was not computed: stale)
   if (wide_)
     small_.apply_qt(v);
   else
@@ -66,11 +67,11 @@ namespace qpwbc {
 void LevelDecomposition::solve_min_norm(const Eigen::Ref<const Eigen::VectorXd>& rhs, Eigen::Ref<Eigen::VectorXd> out) {
   const int r = rank_;
   if (work_.size() < rows_) work_.resize(rows_);
+  out.setZero();
+  if (r == 0) return;
   auto t = work_.head(rows_);
   t = rhs;
   apply_ut(t);
-  out.setZero();
-  if (r == 0) return;
   out.head(r) = t.head(r);
   triangular().solveInPlace(out.head(r));
   if (wide_)
