@@ -1,10 +1,11 @@
 #include "analytic_controller.hpp"
 
 #include <algorithm>
-
-#include "stopwatch.hpp"
+#include <cmath>
 #include <limits>
 #include <utility>
+
+#include "stopwatch.hpp"
 
 namespace qpwbc {
 
@@ -12,47 +13,81 @@ AnalyticController::AnalyticController(int n, std::vector<std::shared_ptr<TaskLe
                                        AnalyticSettings settings)
     : n_(n), levels_(std::move(levels)), settings_(settings) {
   command_ = command_for(n, levels_);
+  monitors_.resize(levels_.size());
   nullspace_.resize(n, n);
   controlled_.resize(n, n);
   joint_acceleration_.resize(n);
 }
 
-void AnalyticController::invert(bool restricted, LevelReport& report) {
+void AnalyticController::reset() {
+  for (LevelMonitor& monitor : monitors_) monitor.reset();
+}
+
+LevelSpectrum AnalyticController::invert(bool restricted, LevelReport& report) {
   const MatrixXd& S = report.decomposed;
   const int size = int(S.rows());
   const double nan = std::numeric_limits<double>::quiet_NaN();
+  const double band = settings_.robustness.band;
+  LevelSpectrum spectrum;
+  double lambda2 = 0.0;
   decomposed_llt_.compute(S);
+  bool every_kept = false;
   if (size && decomposed_llt_.info() == Eigen::Success) {
     inverse_factor_.setIdentity(size, size);
     decomposed_llt_.matrixU().solveInPlace(inverse_factor_);  // R^-1, with S^-1 = R^-1 R^-T
-    const double lower = 1.0 / inverse_factor_.squaredNorm(), upper = S.trace();
-    if (lower > std::max(settings_.eps * upper, settings_.floor)) {  // every eigenvalue is kept
-      report.rank = size;
-      report.smallest = report.condition = nan;
-      if (restricted) {
-        kept_.noalias() = basis_ * inverse_factor_;
-      } else {
-        kept_ = inverse_factor_;
-      }
-      return;
+    spectrum = LevelSpectrum{size, S.trace(), inverse_factor_.squaredNorm()};
+    // s_min >= 1 / tr S^-1 and s_max <= tr S
+    every_kept = 1.0 / spectrum.inverse_trace >
+                 std::max(settings_.eps * settings_.eps * spectrum.trace, settings_.floor * settings_.floor);
+  }
+  if (every_kept) {
+    report.rank = size;
+    report.smallest = report.condition = nan;
+    if (restricted) {
+      kept_.noalias() = basis_ * inverse_factor_;
+    } else {
+      kept_ = inverse_factor_;
     }
-  }
-  eigen_.compute(S);
-  const auto& s = eigen_.eigenvalues();  // ascending
-  const double s_max = size ? std::max(s(size - 1), 0.0) : 0.0;
-  const double threshold = std::max(settings_.eps * s_max, settings_.floor);
-  int first = size;
-  while (first > 0 && s(first - 1) > threshold) --first;
-  const int rank = size - first;
-  report.rank = rank;
-  report.smallest = rank ? s(first) : 0.0;
-  report.condition = rank ? s_max / s(first) : std::numeric_limits<double>::infinity();
-  const auto scale = s.tail(rank).cwiseSqrt().cwiseInverse().asDiagonal();
-  if (restricted) {
-    kept_.noalias() = basis_ * (eigen_.eigenvectors().rightCols(rank) * scale);
+    lambda2 = spectrum.damping(band);
+    if (lambda2 > 0.0) {  // Ldamp = Q (S + lambda^2 I)^-1 Q^T from its Cholesky factor
+      damped_matrix_ = S;
+      damped_matrix_.diagonal().array() += lambda2;
+      decomposed_llt_.compute(damped_matrix_);
+      inverse_factor_.setIdentity(size, size);
+      decomposed_llt_.matrixU().solveInPlace(inverse_factor_);
+      if (restricted) {
+        damped_factor_.noalias() = basis_ * inverse_factor_;
+      } else {
+        damped_factor_ = inverse_factor_;
+      }
+    }
   } else {
-    kept_.noalias() = eigen_.eigenvectors().rightCols(rank) * scale;
+    eigen_.compute(S);
+    const auto& s = eigen_.eigenvalues();  // ascending
+    const double s_max = size ? std::max(s(size - 1), 0.0) : 0.0;
+    const double threshold = std::max(settings_.eps * settings_.eps * s_max, settings_.floor * settings_.floor);
+    int first = size;
+    while (first > 0 && s(first - 1) > threshold) --first;
+    const int rank = size - first;
+    report.rank = rank;
+    report.smallest = rank ? s(first) : 0.0;
+    report.condition = rank ? s_max / s(first) : std::numeric_limits<double>::infinity();
+    const auto kept = s.tail(rank);
+    spectrum = LevelSpectrum{rank, kept.sum(), kept.cwiseInverse().sum()};
+    const auto scale = kept.cwiseSqrt().cwiseInverse().asDiagonal();
+    if (restricted) {
+      kept_.noalias() = basis_ * (eigen_.eigenvectors().rightCols(rank) * scale);
+    } else {
+      kept_.noalias() = eigen_.eigenvectors().rightCols(rank) * scale;
+    }
+    lambda2 = spectrum.damping(band);
+    // Q U_r diag((s + lambda^2)^-1/2) = kept_ diag((s / (s + lambda^2))^1/2)
+    if (lambda2 > 0.0) damped_factor_.noalias() = kept_ * (kept.array() / (kept.array() + lambda2)).sqrt().matrix().asDiagonal();
   }
+  damped_ = lambda2 > 0.0;
+  report.ratio = spectrum.ratio();
+  report.damping = spectrum.rank ? std::sqrt(lambda2 / spectrum.mean()) : 0.0;
+  return spectrum;
 }
 
 const Command& AnalyticController::solve(const RobotSample& sample) {
@@ -100,12 +135,14 @@ const Command& AnalyticController::solve(const RobotSample& sample) {
         report.decomposed.noalias() = basis_.transpose() * (projected_ * inertia_inv_jt_) * basis_;
       }
     }
-    invert(restricted, report);
-    // F_k = Lhat (b - A qdd_r(Gamma_{k-1})); Gamma_k = Gamma_{k-1} + J|p^T F_k, and qdd_r follows
+    const LevelSpectrum spectrum = invert(restricted, report);
+    report.status = monitors_[k].update(spectrum, report.rank < std::min(m, d), settings_.robustness);
+    // F_k = Ldamp (b - A qdd_r(Gamma_{k-1})); Gamma_k = Gamma_{k-1} + J|p^T F_k, and qdd_r follows
     residual_ = level.target();
     residual_.noalias() -= A * joint_acceleration_;
-    weights_.noalias() = kept_.transpose() * residual_;
-    force_.noalias() = kept_ * weights_;
+    const MatrixXd& factor = damped_factor();
+    weights_.noalias() = factor.transpose() * residual_;
+    force_.noalias() = factor * weights_;
     tau.noalias() += projected_.transpose() * force_;
     if (needs_inverse) {
       joint_acceleration_.noalias() += inertia_inv_jt_ * force_;

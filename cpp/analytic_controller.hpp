@@ -3,10 +3,14 @@
 // A_k qdd_r ~ b_k (task_level.hpp; A_k = W^1/2 J*_k):
 //
 //   J_k|p   = A_k N_{k-1}
-//   L_k     = J_k|p A*^-1 J_k|p^T,            Lhat_k = U_r diag(1/s_i) U_r^T over s_i > max(eps s_max, floor)
-//   F_k     = Lhat_k (b_k - A_k qdd_r(Gamma_{k-1})),   qdd_r(Gamma) = A*^-1 (Gamma - h*)
+//   L_k     = J_k|p A*^-1 J_k|p^T,            Lhat_k = U_r diag(1/s_i) U_r^T over s_i > max(eps^2 s_max, floor^2)
+//   F_k     = Ldamp_k (b_k - A_k qdd_r(Gamma_{k-1})),   qdd_r(Gamma) = A*^-1 (Gamma - h*)
 //   Gamma_k = Gamma_{k-1} + J_k|p^T F_k
 //   N_k     = N_{k-1} - A*^-1 J_k|p^T Lhat_k J_k|p
+//
+// Ldamp_k = U_r diag(1/(s_i + lambda_k^2)) U_r^T is the singularity-robust inverse of
+// singularity_robust.hpp (lambda_k = 0 outside its band: Ldamp_k = Lhat_k). The projector keeps the
+// exact Lhat_k: the level's directions stay locked for the levels below however much it is damped.
 //
 // Two exact economies:
 // - L_k has rank at most d = dim range(N_{k-1}) = n - (sum of the ranks above). When it has more
@@ -16,8 +20,9 @@
 //   (each level removes exactly those directions), from one QR. For a posture (A_k = I) Q = Y and
 //   Q^T L_k Q = G^T A*^-1 G with G = N_{k-1}^T Y.
 // - With S = R^T R the matrix to decompose (s x s), s_max <= tr S and s_min >= 1 / tr S^-1. When
-//   1 / tr S^-1 > max(eps tr S, floor), every eigenvalue is kept and Lhat = Q S^-1 Q^T exactly:
-//   the eigendecomposition is skipped.
+//   1 / tr S^-1 > max(eps^2 tr S, floor^2), every eigenvalue is kept and Lhat = Q S^-1 Q^T exactly:
+//   the eigendecomposition is skipped, and so it is in the band, where Ldamp = Q (S + lambda^2 I)^-1 Q^T
+//   takes one more Cholesky factorisation.
 #pragma once
 
 #include <memory>
@@ -27,13 +32,15 @@
 #include <Eigen/QR>
 
 #include "command.hpp"
+#include "singularity_robust.hpp"
 #include "task_level.hpp"
 
 namespace qpwbc {
 
 struct AnalyticSettings {
-  double eps = 1e-8;     ///< relative eigenvalue threshold of the singularity-robust inverse
-  double floor = 1e-12;  ///< absolute eigenvalue threshold
+  double eps = 1e-7;     ///< relative singular-value threshold: eigenvalues s_i <= eps^2 s_max are dropped
+  double floor = 1e-12;  ///< absolute singular-value threshold (eigenvalues s_i <= floor^2 are dropped)
+  SingularityRobustness robustness;
 };
 
 class AnalyticController {
@@ -43,11 +50,16 @@ class AnalyticController {
   /// Torques for `sample`; the levels are assembled at `sample` first.
   const Command& solve(const RobotSample& sample);
   const AnalyticSettings& settings() const { return settings_; }
+  /// Forget the level monitors' history (their hysteresis).
+  void reset();
 
  private:
-  /// The singularity-robust inverse of S = Q^T L_k Q (Q = I, Y or a basis of range(A_k Y)) as
-  /// kept_ = Q U_r diag(s^-1/2), so that Lhat_k = kept_ kept_^T; fills the level's report.
-  void invert(bool restricted, LevelReport& report);
+  /// The inverses of S = Q^T L_k Q (Q = I, Y or a basis of range(A_k Y)) as factors: kept_ with
+  /// Lhat_k = kept_ kept_^T, and the damped one, Ldamp_k = factor() factor()^T; fills the level's
+  /// rank, spectrum and damping. Returns the spectrum of the kept directions.
+  LevelSpectrum invert(bool restricted, LevelReport& report);
+  /// Ldamp_k's factor: kept_ outside the band.
+  const MatrixXd& damped_factor() const { return damped_ ? damped_factor_ : kept_; }
 
   int n_;
   std::vector<std::shared_ptr<TaskLevel>> levels_;
@@ -57,7 +69,11 @@ class AnalyticController {
   MatrixXd nullspace_;          // N_{k-1} (n x n)
   MatrixXd projected_;          // J_k|p (m x n)
   MatrixXd inertia_inv_jt_;     // A*^-1 J_k|p^T (n x m)
+  std::vector<LevelMonitor> monitors_;
   MatrixXd kept_;               // Q U_r diag(s^-1/2) (m x r)
+  bool damped_ = false;         // lambda_k > 0 at this level
+  MatrixXd damped_factor_;      // Q U_r diag((s + lambda^2)^-1/2), or Q R_lambda^-1 (m x r)
+  MatrixXd damped_matrix_;      // S + lambda^2 I
   MatrixXd controlled_;         // rows U_r^T A_j of the levels above, transposed (n x sum r)
   MatrixXd basis_;              // Q (m x d)
   MatrixXd gram_factor_;        // L^-1 G for the posture's restricted matrix (n x d)

@@ -25,7 +25,13 @@ CascadeController::CascadeController(int n, std::vector<std::shared_ptr<TaskLeve
       solver_(n, total_rows(limits_), settings.solver),
       limit_reports_(limits_.size()) {
   const int rows = total_rows(limits_);
+  joint_rows_.setZero(rows, n);
   G_.setZero(rows, n);
+  factor_inverse_.setZero(n, n);
+  start_.resize(n);
+  monitors_.resize(levels_.size());
+  metric_levels_.resize(levels_.size());
+  for (std::size_t k = 0; k < levels_.size(); ++k) metric_levels_[k].resize(levels_[k]->rows(), n);
   lo_.resize(rows);
   hi_.resize(rows);
   relaxable_.resize(rows);
@@ -41,39 +47,58 @@ CascadeController::CascadeController(int n, std::vector<std::shared_ptr<TaskLeve
   views_.reserve(levels_.size() + 1);
 }
 
+void CascadeController::reset() {
+  solver_.reset();
+  for (LevelMonitor& monitor : monitors_) monitor.reset();
+}
+
 void CascadeController::assemble(const RobotSample& sample) {
-  for (const auto& level : levels_) level->assemble(sample);
+  const auto& dynamics = sample.dynamics();
+  const auto U = dynamics.joint_inertia_llt().matrixU();
+  factor_inverse_.setIdentity();
+  U.solveInPlace(factor_inverse_);
+  const auto U_inverse = factor_inverse_.triangularView<Eigen::Upper>();
+  for (std::size_t k = 0; k < levels_.size(); ++k) {
+    TaskLevel& level = *levels_[k];
+    level.assemble(sample);
+    if (level.identity(n_)) {
+      metric_levels_[k] = factor_inverse_;
+    } else {
+      metric_levels_[k].noalias() = level.matrix() * U_inverse;
+    }
+  }
   int at = 0;
   for (const auto& limit : limits_) {
     const int m = limit->rows();
-    limit->bounds(sample, G_.middleRows(at, m), lo_.segment(at, m), hi_.segment(at, m));
+    limit->bounds(sample, joint_rows_.middleRows(at, m), lo_.segment(at, m), hi_.segment(at, m));
     at += m;
   }
+  G_.noalias() = joint_rows_ * U_inverse;
   // A joint past a limit can make a row empty (lo > hi: its two viability sides disagree). Its least
   // violation, min s with lo - s <= G x <= hi + s, is at the midpoint: the row becomes that equality,
   // which level 0 then relaxes by as little as possible.
   for (Eigen::Index i = 0; i < lo_.size(); ++i) {
     if (lo_(i) > hi_(i)) lo_(i) = hi_(i) = 0.5 * (lo_(i) + hi_(i));
   }
-  const auto& dynamics = sample.dynamics();
-  if (settings_.final_level == FinalLevel::inertia) {
-    // Gamma^T A*^-1 Gamma = (x - x_0)^T A* (x - x_0) = ||L^T (x - x_0)||^2
-    final_matrix_ = dynamics.joint_inertia_llt().matrixU();
-    final_target_.noalias() = final_matrix_ * dynamics.zero_torque_acceleration();
-  } else {  // ||Gamma||^2 = ||A* x + h*||^2
-    final_matrix_ = dynamics.joint_inertia();
-    final_target_ = -dynamics.joint_bias();
-  }
+  start_.noalias() = U * dynamics.zero_torque_acceleration();
   views_.clear();
-  for (const auto& level : levels_) views_.push_back(Level{level->matrix(), level->target(), level->identity(n_)});
-  views_.push_back(Level{final_matrix_, final_target_, false});
+  const double band = settings_.robustness.band;
+  for (std::size_t k = 0; k < levels_.size(); ++k)
+    views_.push_back(Level{metric_levels_[k], levels_[k]->target(), false, band});
+  if (settings_.final_level == FinalLevel::inertia) {  // Gamma^T A*^-1 Gamma = ||z - z_0||^2
+    views_.push_back(Level{final_matrix_, start_, true});
+  } else {  // ||Gamma||^2 = ||U^T z + h*||^2
+    final_matrix_ = U.transpose();
+    final_target_ = -dynamics.joint_bias();
+    views_.push_back(Level{final_matrix_, final_target_, false});
+  }
 }
 
-bool CascadeController::holds_hard_rows(const VectorXd& x) const {
+bool CascadeController::holds_hard_rows(const VectorXd& z) const {
   const double tolerance = solver_.settings().feasibility_tol;
   for (Eigen::Index i = 0; i < G_.rows(); ++i) {
     if (relaxable_(i)) continue;
-    const double value = G_.row(i).dot(x);
+    const double value = G_.row(i).dot(z);
     if (value < lo_(i) - tolerance * (1 + std::abs(lo_(i))) || value > hi_(i) + tolerance * (1 + std::abs(hi_(i))))
       return false;
   }
@@ -87,21 +112,22 @@ const Command& CascadeController::solve(const RobotSample& sample) {
   times.tasks = watch.lap();
   const auto& dynamics = sample.dynamics();
   const Bounds bounds{G_, lo_, hi_, relaxable_};
-  const Solution& solution = solver_.solve(views_, bounds, dynamics.zero_torque_acceleration());
+  const Solution& solution = solver_.solve(views_, bounds, start_);
   // the hard rows are checked, not trusted: if the solver's point breaks one, the least-violation
   // point alone is taken, and failing that Gamma = 0 (inside every torque box)
   command_.fallback = Fallback::none;
-  const VectorXd* x = &solution.x;
+  const VectorXd* z = &solution.x;
   if (!holds_hard_rows(solution.x)) {
     views_.clear();
-    const Solution& least = solver_.solve(views_, bounds, dynamics.zero_torque_acceleration());
+    const Solution& least = solver_.solve(views_, bounds, start_);
     command_.fallback = holds_hard_rows(least.x) ? Fallback::least_violation : Fallback::zero_torque;
-    x = command_.fallback == Fallback::least_violation ? &least.x : &dynamics.zero_torque_acceleration();
+    z = command_.fallback == Fallback::least_violation ? &least.x : &start_;
     solver_.reset();  // a failed working set is no guess for the next step
   }
   times.solver = watch.lap();
-  dynamics.torque(*x, command_.torque);
-  dynamics.full_acceleration(*x, command_.acceleration);
+  joint_acceleration_ = dynamics.joint_inertia_llt().matrixU().solve(*z);  // x = U^-1 z
+  dynamics.torque(joint_acceleration_, command_.torque);
+  dynamics.full_acceleration(joint_acceleration_, command_.acceleration);
   // levels[0] of the solution is the least violation; levels[k + 1] the k-th task level
   const bool solved = command_.fallback == Fallback::none;
   for (std::size_t k = 0; k < levels_.size(); ++k) {
@@ -110,6 +136,9 @@ const Command& CascadeController::solve(const RobotSample& sample) {
       report.rank = 0;
       report.smallest = 0.0;
       report.condition = std::numeric_limits<double>::infinity();
+      report.ratio = 1.0;
+      report.damping = 0.0;
+      report.status = monitors_[k].status();
       report.residual = levels_[k]->residual(command_.acceleration);
       report.limited = report.bounded = true;
       times.levels[k] = 0.0;
@@ -120,6 +149,11 @@ const Command& CascadeController::solve(const RobotSample& sample) {
     report.smallest = outcome.sigma_min;
     report.condition = outcome.sigma_ratio > 0 ? 1.0 / outcome.sigma_ratio : std::numeric_limits<double>::infinity();
     report.residual = levels_[k]->residual(command_.acceleration);
+    report.ratio = outcome.spectrum.ratio();
+    report.damping = outcome.spectrum.rank ? std::sqrt(outcome.damping / outcome.spectrum.mean()) : 0.0;
+    report.status = monitors_[k].update(outcome.spectrum,
+                                        outcome.rank < std::min(report.rows, outcome.available),
+                                        settings_.robustness);
     report.limited = outcome.limited;
     report.bounded = !outcome.active.empty();
     times.levels[k] = outcome.time_us;

@@ -7,11 +7,15 @@
 
 #include <Eigen/Core>
 
+#include "singularity_robust.hpp"
+
 namespace qpwbc {
 
 /// One level at one step. `rank` of `rows` directions controlled; `smallest` is the smallest kept
-/// eigenvalue of L = J|p A*^-1 J|p^T (analytic) or singular value of the level's matrix in the
-/// null space of the levels above (cascade); `condition` the largest over it; `residual` is
+/// eigenvalue of L = J|p A*^-1 J|p^T (analytic) or QR pivot of the level's matrix in the null space
+/// of the levels above, in the metric coordinates z = U qdd_r (cascade); `condition` the largest
+/// over it; `ratio` is rho and `damping` lambda / sqrt(a) of singularity_robust.hpp (0 outside the
+/// band), `status` the level's LevelMonitor verdict; `residual` is
 /// || J qdd + drift - acc || achieved [task units/s^2]; `limited`: a hard bound cost the level
 /// accuracy; `bounded`: the level's solve had to respect an active bound.
 ///
@@ -24,6 +28,9 @@ struct LevelReport {
   int rank = 0;
   double smallest = 0.0;
   double condition = 0.0;
+  double ratio = 1.0;
+  double damping = 0.0;
+  LevelStatus status = LevelStatus::ok;
   Eigen::MatrixXd decomposed;
   double residual = 0.0;
   bool limited = false;

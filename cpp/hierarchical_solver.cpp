@@ -48,6 +48,7 @@ HierarchicalSolver::HierarchicalSolver(int n, int max_rows, const SolverSettings
                   &held_norm_, &x_start_})
     v->resize(k);
   tmp_matrix_.resize(n, n);
+  for (auto* m : {&tri_factor_, &tri_inverse_, &tri_damped_}) m->resize(n, n);
   ws_.reserve(n);
   held_.reserve(n);
   reserve(std::max(max_rows, 0), n, 1);
@@ -136,8 +137,10 @@ const Solution& HierarchicalSolver::solve(const std::vector<Level>& levels, cons
   if (solution_.relaxation.size() != m) solution_.relaxation.resize(m);
   for (int k = 0; k <= p; ++k) {
     LevelSolution& report = solution_.levels[k];
-    report.rank = 0;
+    report.rank = report.available = 0;
     report.sigma_min = report.sigma_ratio = 0.0;
+    report.spectrum = LevelSpectrum{};
+    report.damping = 0.0;
     report.residual = 0.0;
     report.active.clear();
     report.iterations = 0;
@@ -678,20 +681,55 @@ void HierarchicalSolver::remove_held(int position) {
 // ---------------------------------------------------------------------------------------------
 // levels 1..p
 
+void HierarchicalSolver::damp(double band, LevelSolution& report) {
+  // the level's spectrum from T (T^T T has the eigenvalues of the level in its metric), then, in the
+  // band, ||T a - beta||^2 + lambda^2 ||a||^2 = ||T_lambda a - beta_lambda||^2 + const with
+  // T_lambda^T T_lambda = T^T T + lambda^2 I (= L L^T) and beta_lambda = L^-1 T^T beta
+  const int r = lvl_rank_;
+  auto T = tri_factor_.topLeftCorner(r, r);
+  T = cod_.triangular();
+  auto inverse = tri_inverse_.topLeftCorner(r, r);
+  inverse.setIdentity();
+  T.triangularView<Eigen::Upper>().solveInPlace(inverse);
+  report.spectrum = LevelSpectrum{r, T.squaredNorm(), inverse.squaredNorm()};
+  report.damping = band > 0.0 ? report.spectrum.damping(band) : 0.0;
+  lvl_damped_ = report.damping > 0.0;
+  if (!lvl_damped_) return;
+  auto gram = tri_damped_.topLeftCorner(r, r);
+  gram.noalias() = T.transpose() * T;
+  gram.diagonal().array() += report.damping;
+  Eigen::LLT<Eigen::Ref<Eigen::MatrixXd>> cholesky(gram);  // in place: L in the lower triangle
+  auto beta = beta_.head(r);
+  auto projected = rhs_.head(r);
+  projected.noalias() = T.transpose() * beta;
+  gram.triangularView<Eigen::Lower>().solveInPlace(projected);
+  beta = projected;
+}
+
 void HierarchicalSolver::level_row(const Bounds& bounds, int j, Eigen::Ref<Eigen::VectorXd> out) {
-  // E_j = [T^-T (Z V_1)^T G_j^T ; Z_k^T G_j^T]
+  // E_j = [T^-T (Z V_1)^T G_j^T ; Z_k^T G_j^T]  (T_lambda = L^T when damped: T_lambda^-T = L^-1)
   if (lvl_zt_.identity)
     out = bounds.G.row(j).transpose();
   else
     out.noalias() = z_block(lvl_zt_).transpose() * bounds.G.row(j).transpose();
-  if (!lvl_identity_ && lvl_rank_ > 0) cod_.triangular().adjoint().solveInPlace(out.head(lvl_rank_));
+  if (lvl_identity_ || lvl_rank_ == 0) return;
+  if (lvl_damped_)
+    tri_damped_.topLeftCorner(lvl_rank_, lvl_rank_).triangularView<Eigen::Lower>().solveInPlace(out.head(lvl_rank_));
+  else
+    cod_.triangular().adjoint().solveInPlace(out.head(lvl_rank_));
 }
 
 void HierarchicalSolver::level_direction(const Eigen::Ref<const Eigen::VectorXd>& dw, Eigen::Ref<Eigen::VectorXd> dx) {
   // dx = Zt [T^-1 de; df]
   auto t = tmp_n_.head(lvl_dim_);
   t = dw;
-  if (!lvl_identity_ && lvl_rank_ > 0) cod_.triangular().solveInPlace(t.head(lvl_rank_));
+  if (!lvl_identity_ && lvl_rank_ > 0) {
+    if (lvl_damped_)
+      tri_damped_.topLeftCorner(lvl_rank_, lvl_rank_).triangularView<Eigen::Lower>().adjoint().solveInPlace(
+          t.head(lvl_rank_));
+    else
+      cod_.triangular().solveInPlace(t.head(lvl_rank_));
+  }
   if (lvl_zt_.identity)
     dx = t;
   else
@@ -789,6 +827,7 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
     return true;
   }
   auto x = x_.head(n);
+  report.available = d;
   // --- the level's decomposition: Zt = Z V = [Z V_1 | Z_k], T, beta = (U^T (b - A x))_{1..r}
   NullSpace next = z_cur_;
   if (level.identity) {
@@ -806,6 +845,9 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
     }
     report.rank = d;
     report.sigma_min = report.sigma_ratio = 1.0;
+    report.spectrum = LevelSpectrum{d, double(d), double(d)};
+    report.damping = 0.0;
+    lvl_damped_ = false;
     next.identity = false;
     next.cols = 0;
   } else {
@@ -833,6 +875,7 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
     lvl_rank_ = r;
     cod_.apply_ut(residual);
     beta_.head(r) = residual.head(r);
+    damp(level.band, report);
     const int other = z_cur_.identity ? 0 : 1 - z_cur_.buffer;
     if (z_cur_.identity) {
       tmp_matrix_.setIdentity();

@@ -41,6 +41,7 @@
 // its working rows the non-relaxable rows at a bound.
 #pragma once
 
+#include <Eigen/Cholesky>
 #include <Eigen/Core>
 #include <cstdint>
 #include <utility>
@@ -48,6 +49,7 @@
 
 #include "complete_orthogonal.hpp"
 #include "level_decomposition.hpp"
+#include "singularity_robust.hpp"
 #include "working_set.hpp"
 
 namespace qpwbc {
@@ -90,10 +92,14 @@ struct Bounds {
 };
 
 /// min ||A x - b||^2, a view of the caller's arrays; `identity` means A = I_n (A is not read).
+/// `band` > 0 damps the level where its spectrum enters the band (singularity_robust.hpp): in the
+/// level's range it solves  min ||A x - b||^2 + lambda^2 ||x - x_{k-1}||^2  instead, and the levels
+/// below still hold A x at the level's (damped) optimum.
 struct Level {
   ConstRowMatrixRef A;
   ConstVectorXdRef b;
   bool identity = false;
+  double band = 0.0;
 };
 
 enum class SolveStatus { ok, capped };
@@ -102,6 +108,12 @@ enum class SolveStatus { ok, capped };
 struct LevelSolution {
   /// rank of A_k Z_{k-1} (level 0: n minus the rank of the held equalities)
   int rank = 0;
+  /// dimension of the null space the levels above left, d (the columns of A_k Z_{k-1})
+  int available = 0;
+  /// the traces of T^T T and its inverse over the rank kept (singularity_robust.hpp), and the
+  /// damping lambda^2 the level's band gave (0 outside it)
+  LevelSpectrum spectrum;
+  double damping = 0.0;
   /// smallest kept QR pivot |R_ii| (a singular-value estimate) and its ratio to the largest
   double sigma_min = 0.0;
   double sigma_ratio = 0.0;
@@ -177,6 +189,8 @@ class HierarchicalSolver {
   void finish(const std::vector<Level>& levels);
 
   // level helpers (valid during solve_level)
+  /// The current level's spectrum and, with band > 0, its damping: T_lambda and beta_lambda replace T and beta.
+  void damp(double band, LevelSolution& report);
   void level_row(const Bounds& bounds, int j, Eigen::Ref<Eigen::VectorXd> out);
   void level_point(const Eigen::Ref<const Eigen::VectorXd>& w, Eigen::Ref<Eigen::VectorXd> x);
   void level_direction(const Eigen::Ref<const Eigen::VectorXd>& dw, Eigen::Ref<Eigen::VectorXd> dx);
@@ -231,8 +245,12 @@ class HierarchicalSolver {
   RowMatrixXd rows_buffer_;            // gathered rows (m x n)
   Eigen::MatrixXd tmp_matrix_;         // scratch (max(m, level rows) x n)
 
-  // the current level: T (from cod_, or identity), x_LS, Zt = [Z V_1 | Z_k]
+  // the current level: T (from cod_, or identity; T_lambda in tri_damped_ when damped), x_LS, Zt = [Z V_1 | Z_k]
   bool lvl_identity_ = false;
+  bool lvl_damped_ = false;
+  Eigen::MatrixXd tri_factor_;         // T, dense upper (n x n buffer)
+  Eigen::MatrixXd tri_inverse_;        // T^-1 (n x n buffer)
+  Eigen::MatrixXd tri_damped_;         // T^T T + lambda^2 I and its Cholesky factor (n x n buffer)
   int lvl_dim_ = 0, lvl_rank_ = 0;
   NullSpace lvl_zt_;
   Eigen::VectorXd x_, x_ls_, beta_, w_, w_star_, dw_, dx_, x_trial_, row_w_, rhs_, u_, lambda_, grad_, c_, tmp_n_;

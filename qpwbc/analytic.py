@@ -7,6 +7,7 @@ import time
 from . import _core
 from .command import Command, level_reports
 from .errors import require_between
+from .singularity import DEFAULT_BAND, robustness
 from .stack import Stack, checked_stack
 
 
@@ -19,20 +20,29 @@ class AnalyticController:
         Gamma_k = Gamma_{k-1} + J_k|p^T F_k
         N_k     = N_{k-1} - A*^-1 J_k|p^T Lhat_k J_k|p
 
-    ``Lhat_k`` inverts the eigenvalues ``s_i > max(eps s_max, floor)`` of ``L_k``; ``eps`` is
-    relative, ``floor`` absolute. It imposes no hard constraint; ``constraints`` are only
-    evaluated and reported. The recursion runs in the compiled core
-    (``qpwbc._core.AnalyticController``).
+    ``Lhat_k`` inverts the eigenvalues ``s_i > max(eps^2 s_max, floor^2)`` of ``L_k`` (``eps`` a
+    relative and ``floor`` an absolute singular value, as the QP controller's rank thresholds).
+    Where the level is near singular (``rho < band``, docs/theory.md section 9) ``F_k`` uses the damped
+    ``(L_k + lambda^2 I)^-1`` instead, ``lambda^2 = max(0, band^2 a - h)``; the projector keeps
+    ``Lhat_k``. It imposes no hard constraint; ``constraints`` are only evaluated and reported.
+    The recursion runs in the compiled core (``qpwbc._core.AnalyticController``).
     """
 
     name = "analytic"
 
-    def __init__(self, robot, stack: Stack, constraints=(), eps: float = 1e-8, floor: float = 1e-12):
+    def __init__(self, robot, stack: Stack, constraints=(), eps: float = 1e-7, floor: float = 1e-12,
+                 band: float = DEFAULT_BAND):
         self.robot, self.stack, self.constraints = robot, checked_stack(stack), list(constraints)
         self.eps, self.floor = require_between(eps, "eps", 0.0, 1.0), require_between(floor, "floor", 0.0, math.inf)
         settings = _core.AnalyticSettings()
         settings.eps, settings.floor = self.eps, self.floor
+        self.band = band
+        settings.robustness = robustness(band)
         self._core = _core.AnalyticController(robot.n, stack.bind(robot), settings)
+
+    def reset(self) -> None:
+        """Forget the level monitors' history (the hysteresis of ``cmd.levels[k].status``)."""
+        self._core.reset()
 
     def solve(self, state) -> Command:
         """Torques ``Gamma_N`` for ``state``; ``cmd.levels`` has each level's rank and residual."""

@@ -21,6 +21,7 @@ from . import _core
 from .command import Command, ConstraintReport, level_reports
 from .errors import QpwbcError, require_between
 from .level_cascade import REGULARISERS, LevelByLevelCascade
+from .singularity import DEFAULT_BAND, robustness
 from .stack import Stack, checked_stack
 
 #: the core's own solver, the default
@@ -54,14 +55,16 @@ class QPController:
     inequality tolerance; ``warm_start``: start from the previous step's active sets;
     ``max_iterations``: the hierarchical solver's cap on active-set iterations per step (a capped
     step still satisfies the hard constraints and every level it finished; ``cmd.timings["capped"]``
-    says so); ``always_qp``: level-by-level backends only, call the backend at every level.
+    says so); ``always_qp``: level-by-level backends only, call the backend at every level;
+    ``band``: the hierarchical solver damps a level whose ``rho`` falls below it, exactly as the
+    analytic controller does (docs/theory.md, section 9; 0 turns the damping off).
     """
 
     name = "qp"
 
     def __init__(self, robot, stack: Stack, constraints=(), solver: str = HIERARCHICAL, eps: float = 1e-7,
                  regulariser: str = "inertia", always_qp: bool = False, tol: float = 1e-9, warm_start: bool = True,
-                 max_iterations: int = 400):
+                 max_iterations: int = 400, band: float = DEFAULT_BAND):
         self.robot, self.stack, self.constraints = robot, checked_stack(stack), list(constraints)
         self.solver = solver
         if solver != HIERARCHICAL:
@@ -83,6 +86,8 @@ class QPController:
         solver_settings.warm_start, solver_settings.max_iterations = bool(warm_start), max_iterations
         settings.solver = solver_settings
         settings.final_level = getattr(_core.FinalLevel, regulariser)
+        settings.robustness = robustness(band)
+        self.band = band
         self.eps, self.regulariser, self.tol, self.warm_start = eps, regulariser, tol, warm_start
         self._core = _core.CascadeController(robot.n, stack.bind(robot), [c.core for c in self.constraints], settings)
 

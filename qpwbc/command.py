@@ -22,6 +22,12 @@ class LevelReport:
     ``|| J qdd + drift - acc ||`` achieved [task units/s^2]; ``feasible``: every row
     controllable (``rank == rows``); ``limited``: a hard constraint cost this level accuracy;
     ``qp``: the level needed a QP solve.
+
+    ``status`` is ``"ok"``, ``"near-singular"`` (``ratio`` below the controller's ``band``: the
+    level is damped) or ``"singular"`` (it lost a direction it could control), with hysteresis;
+    ``ratio`` is ``rho = r / (||R||_F ||R^-1||_F)`` of the level's matrix in the dynamically
+    consistent metric (1: isotropic, 0: singular) and ``damping`` ``lambda / sqrt(a)``, the
+    relative damping it got (0 outside the band; docs/theory.md, section 9).
     """
 
     name: str
@@ -34,6 +40,9 @@ class LevelReport:
     limited: bool = False
     qp: bool = False
     spectrum: str = "eigenvalue"
+    status: str = "ok"
+    ratio: float = 1.0
+    damping: float = 0.0
 
     @property
     def min_eigenvalue(self) -> float:
@@ -58,6 +67,10 @@ class ConstraintReport:
         return dict(self.__dict__)
 
 
+#: the core's LevelStatus as LevelReport.status says it
+STATUS_NAMES = {"ok": "ok", "near_singular": "near-singular", "singular": "singular"}
+
+
 def level_reports(core_reports, spectrum: str = "eigenvalue") -> list[LevelReport]:
     """:class:`LevelReport` of each of the core's level reports. Where the core proved every
     eigenvalue kept without decomposing (``smallest`` is NaN), the extreme eigenvalues of the
@@ -69,7 +82,7 @@ def level_reports(core_reports, spectrum: str = "eigenvalue") -> list[LevelRepor
             s = np.linalg.eigvalsh(r.decomposed)
             smallest, condition = float(s[0]), float(s[-1] / s[0])
         reports.append(LevelReport(r.name, r.rows, r.rank, smallest, condition, r.residual, r.rank == r.rows,
-                                   r.limited, r.bounded, spectrum))
+                                   r.limited, r.bounded, spectrum, STATUS_NAMES[r.status.name], r.ratio, r.damping))
     return reports
 
 
@@ -107,12 +120,14 @@ class Command:
         kinds = {lv.spectrum for lv in self.levels}
         column = {frozenset({"eigenvalue"}): "min eig", frozenset({"singular value"}): "min sv",
                   frozenset({"QR pivot"}): "min piv"}.get(frozenset(kinds), "min kept")
-        lines = [f"{'level':<28}{'rows':>5}{'rank':>5}{column:>11}{'cond':>11}{'residual':>11}  status"]
+        lines = [f"{'level':<28}{'rows':>5}{'rank':>5}{column:>11}{'cond':>11}{'rho':>9}{'residual':>11}  status"]
         for i, lv in enumerate(self.levels):
             status = ("ok" if lv.feasible else f"partial ({lv.rank}/{lv.rows} directions)" if lv.rank
                       else "INFEASIBLE") + (" limited" if lv.limited else "")
+            if lv.status != "ok":
+                status += f" {lv.status} (damping {lv.damping:.2g})"
             lines.append(f"{i}:{lv.name[:26]:<26}{lv.rows:>5}{lv.rank:>5}{lv.min_kept:>11.3g}"
-                         f"{lv.condition:>11.3g}{lv.residual:>11.3g}  {status}")
+                         f"{lv.condition:>11.3g}{lv.ratio:>9.3g}{lv.residual:>11.3g}  {status}")
         for c in self.constraints:
             state = "VIOLATED" if c.violated else ("active" if c.active else "inactive")
             lines.append(f"  constraint {c.name}: {state} {c.violation:.3g} {' '.join(c.joints[:6])}")

@@ -219,7 +219,7 @@ def divergence(controller, dt: float, steps: int, step: int, t: float, tau, wors
     if unstable:
         return f"{start}; {unstable}"
     return (f"{start}; level '{worst[0]}' reached condition {worst[1]:.3g} at step {worst[2]}: a near-singular task: "
-            "start away from the singularity or raise the controller's eps (Python API)")
+            "start away from the singularity or widen the controller's band (Python API)")
 
 
 def record(log: Log, robot, state, controller, cmd) -> None:

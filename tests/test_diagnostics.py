@@ -86,12 +86,17 @@ def test_the_level_column_is_named_for_what_it_holds(talos):
     assert {lv.spectrum for lv in analytic.levels} == {"eigenvalue"}
     assert qp.dump_status().splitlines()[0].split()[3:5] == ["min", "piv"]
     assert analytic.dump_status().splitlines()[0].split()[3:5] == ["min", "eig"]
-    # the hand level (3 x n, Z = I): the smallest pivot of the column-pivoted QR of J*^T (LAPACK's
-    # dgeqp3), which brackets the smallest singular value of J* within a factor sqrt(3) (r = 3 rows)
+    # the hand level (3 x n, Z = I) in the cascade's metric coordinates z = U qdd_r (A* = U^T U): the
+    # smallest pivot of the column-pivoted QR of (J* U^-1)^T (LAPACK's dgeqp3), which brackets the
+    # smallest dynamically consistent singular value (sqrt of the smallest eigenvalue of
+    # J* A*^-1 J*^T, the analytic controller's) within a factor sqrt(3) (r = 3 rows)
     J_star, _ = state.reduce(state.frame_jacobian(talos.frame_id(HAND))[:3], np.zeros(3))
-    pivots = np.abs(np.diag(scipy.linalg.qr(J_star.T, mode="r", pivoting=True)[0]))
+    U = np.linalg.cholesky(state.A_star).T
+    metric = scipy.linalg.solve_triangular(U, J_star.T, trans="T")   # (J* U^-1)^T = U^-T J*^T
+    pivots = np.abs(np.diag(scipy.linalg.qr(metric, mode="r", pivoting=True)[0]))
     assert qp.levels[0].min_kept == pytest.approx(pivots[-1], rel=1e-9)
-    sigma = np.sqrt(np.linalg.eigvalsh(J_star @ J_star.T)[0])
+    sigma = np.sqrt(np.linalg.eigvalsh(J_star @ np.linalg.solve(state.A_star, J_star.T))[0])
+    assert sigma == pytest.approx(np.sqrt(analytic.levels[0].min_kept), rel=1e-9)
     assert sigma <= qp.levels[0].min_kept * (1 + 1e-12) <= np.sqrt(3) * sigma
 
 

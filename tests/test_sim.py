@@ -295,12 +295,13 @@ levels:
 
 def test_divergence_near_a_singular_level_is_reported(tmp_path):
     """At its neutral pose the sample humanoid's chest orientation has rank 2 of 3; one step later it
-    is rank 3 at condition ~5e5, and the undamped inverse (cascade eps 1e-7) drives the state to
-    inf within ~10 steps. ``simulate`` says so, naming the level, instead of failing on a NaN ``q``."""
+    is rank 3 at condition ~5e5. Without damping (``band=0``) the exact inverse drives the state to
+    inf within ~10 steps, and ``simulate`` says so, naming the level, instead of failing on a NaN
+    ``q``. (With the default band the same run stays bounded: tests/test_singularity.py.)"""
     path = tmp_path / "singular.yaml"
     path.write_text(SINGULAR_CHEST)
     scenario = load_scenario(path)
-    controller = QPController(scenario.robot, scenario.stack)
+    controller = QPController(scenario.robot, scenario.stack, band=0.0)
     assert controller.solve(scenario.robot.state(scenario.q0, scenario.v0)).levels[2].rank == 2
     with pytest.raises(QpwbcError, match=r"diverged at step \d+ .* level 'chest' reached condition"):
         simulate(scenario.robot, controller, scenario.q0, scenario.v0, scenario.dt, scenario.duration, progress=False)

@@ -19,6 +19,7 @@ import pinocchio as pin
 import pytest
 
 from conftest import FRAMES, ROBOT_NAMES, random_posture, random_rotation, random_state
+from qpwbc.singularity import DEFAULT_BAND
 from qpwbc import (AnalyticController, BaseOrientationTask, ComTask, FrameTask, JointTask, OrientationTask,
                    PositionTask, PostureTask, QPController, QpwbcError, Stack)
 
@@ -203,7 +204,17 @@ def test_feasible_levels_met_exactly(robots, name, case, seed, controller):
     q, v = random_state(robot, rng)
     task, quantity, companion = make_case(case, robot, q, rng)
     levels = [task] if companion is None else [task, companion, PostureTask(random_posture(robot, rng), kp=5.0)]
-    cmd = CONTROLLERS[controller](robot, Stack(levels)).solve(robot.state(q, v))
+    stack, state = Stack(levels), robot.state(q, v)
+    cmd = CONTROLLERS[controller](robot, stack).solve(state)
+    if any(lv.status != "ok" for lv in cmd.levels):
+        # a near-singular level is damped by design (docs/theory.md, section 6): its rho is below the
+        # band (checked against the analytic controller's decomposed matrix), and the undamped
+        # controller (band = 0) still meets it exactly
+        for lv, core in zip(cmd.levels, AnalyticController(robot, stack)._core.solve(state.sample).levels):
+            S = core.decomposed
+            rho = len(S) / np.sqrt(np.trace(S) * np.trace(np.linalg.inv(S)))
+            assert (lv.status == "near-singular") == (rho < DEFAULT_BAND) and lv.ratio == pytest.approx(rho, rel=1e-6)
+        cmd = CONTROLLERS[controller](robot, stack, band=0.0).solve(state)
     assert np.all(np.isfinite(cmd.tau))
     qdd = aba_qdd(robot, q, v, cmd.tau)
     assert rel(cmd.qdd, qdd) < 1e-9

@@ -13,12 +13,23 @@ using namespace nb::literals;
 namespace qpwbc::bindings {
 
 void expose_controllers(nb::module_& m) {
+  nb::class_<SingularityRobustness>(m, "SingularityRobustness", "the band of the singularity-robust inverse")
+      .def(nb::init<>())
+      .def_rw("band", &SingularityRobustness::band)
+      .def_rw("hysteresis", &SingularityRobustness::hysteresis);
+  nb::enum_<LevelStatus>(m, "LevelStatus")
+      .value("ok", LevelStatus::ok)
+      .value("near_singular", LevelStatus::near_singular)
+      .value("singular", LevelStatus::singular);
   nb::class_<LevelReport>(m, "LevelReport")
       .def_ro("name", &LevelReport::name)
       .def_ro("rows", &LevelReport::rows)
       .def_ro("rank", &LevelReport::rank)
       .def_ro("smallest", &LevelReport::smallest)
       .def_ro("condition", &LevelReport::condition)
+      .def_ro("ratio", &LevelReport::ratio)
+      .def_ro("damping", &LevelReport::damping)
+      .def_ro("status", &LevelReport::status)
       .def_ro("decomposed", &LevelReport::decomposed, nb::rv_policy::copy)
       .def_ro("residual", &LevelReport::residual)
       .def_ro("limited", &LevelReport::limited)
@@ -39,18 +50,21 @@ void expose_controllers(nb::module_& m) {
   nb::class_<AnalyticSettings>(m, "AnalyticSettings")
       .def(nb::init<>())
       .def_rw("eps", &AnalyticSettings::eps)
-      .def_rw("floor", &AnalyticSettings::floor);
+      .def_rw("floor", &AnalyticSettings::floor)
+      .def_rw("robustness", &AnalyticSettings::robustness);
   nb::class_<AnalyticController>(m, "AnalyticController", "nested dynamically consistent null-space torques")
       .def(nb::init<int, std::vector<std::shared_ptr<TaskLevel>>, AnalyticSettings>(), "n"_a, "levels"_a,
            "settings"_a)
-      .def("solve", &AnalyticController::solve, "sample"_a, nb::rv_policy::reference_internal);
+      .def("solve", &AnalyticController::solve, "sample"_a, nb::rv_policy::reference_internal)
+      .def("reset", &AnalyticController::reset);
 
   nb::enum_<FinalLevel>(m, "FinalLevel").value("inertia", FinalLevel::inertia).value("euclidean", FinalLevel::euclidean);
   nb::class_<CascadeSettings>(m, "CascadeSettings")
       .def(nb::init<>())
       .def_rw("solver", &CascadeSettings::solver)
-      .def_rw("final_level", &CascadeSettings::final_level);
-  nb::class_<CascadeController>(m, "CascadeController", "strict-priority cascade over qdd_r with the hierarchical solver")
+      .def_rw("final_level", &CascadeSettings::final_level)
+      .def_rw("robustness", &CascadeSettings::robustness);
+  nb::class_<CascadeController>(m, "CascadeController", "strict-priority cascade over z = U qdd_r with the hierarchical solver")
       .def(nb::init<int, std::vector<std::shared_ptr<TaskLevel>>, std::vector<std::shared_ptr<JointLimit>>,
                     CascadeSettings>(),
            "n"_a, "levels"_a, "limits"_a, "settings"_a)

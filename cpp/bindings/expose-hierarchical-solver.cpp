@@ -29,6 +29,7 @@ struct PyLevel {
   std::optional<Matrix2> A;
   Vector1 b;
   bool identity = false;
+  double band = 0.0;
 };
 
 struct PyBounds {
@@ -79,6 +80,10 @@ void expose_hierarchical_solver(nb::module_& m) {
       .def_ro("rank", &LevelSolution::rank)
       .def_ro("sigma_min", &LevelSolution::sigma_min, "smallest kept |R_ii| of the level's rank-revealing QR")
       .def_ro("sigma_ratio", &LevelSolution::sigma_ratio, "sigma_min over the largest |R_ii|")
+      .def_ro("available", &LevelSolution::available, "dimension left free by the levels above")
+      .def_prop_ro("ratio", [](const LevelSolution& r) { return r.spectrum.ratio(); },
+                   "rho = r / (||T||_F ||T^-1||_F), the level's distance from singularity (singularity_robust.hpp)")
+      .def_ro("damping", &LevelSolution::damping, "lambda^2 of the level's damping (0 outside the band)")
       .def_ro("residual", &LevelSolution::residual, "||A x - b|| at the returned x (level 0: ||relaxation||)")
       .def_ro("active", &LevelSolution::active, "rows of G held at a bound by the final working set, ascending")
       .def_ro("iterations", &LevelSolution::iterations)
@@ -101,16 +106,17 @@ void expose_hierarchical_solver(nb::module_& m) {
       .def_ro("iterations", &Solution::iterations);
 
   nb::class_<PyLevel>(m, "Level",
-                      "min ||A x - b||^2; identity=True means A = I (A may be None). The Level views its "
+                      "min ||A x - b||^2; identity=True means A = I (A may be None); band > 0 damps the level in the "
+                      "band of the singularity-robust inverse. The Level views its "
                       "(float64, C-contiguous) arrays: update them in place between solves; a plain "
                       "(A, b, identity) tuple is converted at every call instead")
       .def(
           "__init__",
-          [](PyLevel* self, std::optional<Matrix2> A, Vector1 b, bool identity) {
+          [](PyLevel* self, std::optional<Matrix2> A, Vector1 b, bool identity, double band) {
             if (!identity && !A) throw nb::value_error("Level: A is required unless identity=True");
-            new (self) PyLevel{std::move(A), std::move(b), identity};
+            new (self) PyLevel{std::move(A), std::move(b), identity, band};
           },
-          "A"_a.none(), "b"_a, "identity"_a = false)
+          "A"_a.none(), "b"_a, "identity"_a = false, "band"_a = 0.0)
       .def_prop_ro("identity", [](const PyLevel& l) { return l.identity; });
 
   nb::class_<PyBounds>(m, "Bounds", "lo <= G x <= hi; relaxable rows may be violated (least violation)")
@@ -134,7 +140,7 @@ void expose_hierarchical_solver(nb::module_& m) {
             views.clear();
             views.reserve(held.size());
             for (const PyLevel& l : held)
-              views.push_back(Level{l.A ? matrix_view(*l.A) : none, vector_view(l.b), l.identity});
+              views.push_back(Level{l.A ? matrix_view(*l.A) : none, vector_view(l.b), l.identity, l.band});
             const auto G = bounds.G.shape(0) == 0 ? Eigen::Map<const RowMatrixXd>(nullptr, 0, n) : matrix_view(bounds.G);
             if (bounds.relaxable.shape(0) != bounds.lo.shape(0))
               throw nb::value_error("Bounds: relaxable needs one entry per row");
