@@ -7,6 +7,7 @@ import time
 from . import _core
 from .command import Command, level_reports
 from .errors import require_between
+from .schedule import Switcher
 from .stack import Stack, checked_stack
 
 
@@ -22,7 +23,8 @@ class AnalyticController:
     ``Lhat_k`` inverts the eigenvalues ``s_i > max(eps s_max, floor)`` of ``L_k``; ``eps`` is
     relative, ``floor`` absolute. It imposes no hard constraint; ``constraints`` are only
     evaluated and reported. The recursion runs in the compiled core
-    (``qpwbc._core.AnalyticController``).
+    (``qpwbc._core.AnalyticController``), one per stack configuration met; while a task change
+    ramps, the torques are the blend of the old and the new configuration's (:mod:`qpwbc.schedule`).
     """
 
     name = "analytic"
@@ -32,24 +34,24 @@ class AnalyticController:
         self.eps, self.floor = require_between(eps, "eps", 0.0, 1.0), require_between(floor, "floor", 0.0, math.inf)
         settings = _core.AnalyticSettings()
         settings.eps, settings.floor = self.eps, self.floor
-        self._core = _core.AnalyticController(robot.n, stack.bind(robot), settings)
+        self._switch = Switcher(self.stack, self.constraints,
+                                lambda fixed: _core.AnalyticController(robot.n, fixed.bind(robot), settings), self._solve_on)
 
     def solve(self, state) -> Command:
         """Torques ``Gamma_N`` for ``state``; ``cmd.levels`` has each level's rank and residual."""
         self.robot.check_state(state)
-        start = time.perf_counter_ns()
-        self.stack.prepare(state)
-        prepared = time.perf_counter_ns()
-        core = self._core.solve(state.sample)
+        return self._switch.solve(state)
+
+    def _solve_on(self, core, state) -> Command:
+        """One core controller's command at ``state`` (tasks prepared)."""
+        result = core.solve(state.sample)
         solved = time.perf_counter_ns()
-        tau, qdd, reports, times = core.torque, core.acceleration, core.levels, core.times
+        tau, qdd, reports, times = result.torque, result.acceleration, result.levels, result.times
         timings = dict(state.timings)
-        timings["tasks"] = (prepared - start) / 1e3 + times.tasks
+        timings["tasks"] = times.tasks
         for k, level_time in enumerate(times.levels):
             timings[f"level[{k}]"] = level_time
-        end = time.perf_counter_ns()
         # the core's output stage, plus copying its results out to Python
-        timings["output"] = times.output + (end - solved) / 1e3
-        timings["total"] = (end - start) / 1e3 + state.timings["dynamics"]
+        timings["output"] = times.output + (time.perf_counter_ns() - solved) / 1e3
         return Command(tau, qdd, lambda: level_reports(reports), timings,
                        lambda: [c.report(state, tau, qdd) for c in self.constraints])

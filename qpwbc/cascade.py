@@ -11,16 +11,17 @@ By default the whole step runs in the compiled core (``qpwbc._core.CascadeContro
 hierarchical solver is a primal active-set method level after level in the null space of the
 levels above, warm-started from the previous step's active sets, with a global iteration cap.
 ``solver=`` any other backend name solves the same cascade level by level with that QP solver
-(:mod:`qpwbc.level_cascade`).
+(:mod:`qpwbc.level_cascade`). Either way there is one solver per stack configuration met, and
+while a task change ramps the command is the blend of the old and the new configuration's, which
+keeps every hard constraint (:mod:`qpwbc.schedule`).
 """
 from __future__ import annotations
-
-import time
 
 from . import _core
 from .command import Command, ConstraintReport, level_reports
 from .errors import QpwbcError, require_between
 from .level_cascade import REGULARISERS, LevelByLevelCascade
+from .schedule import Switcher
 from .stack import Stack, checked_stack
 
 #: the core's own solver, the default
@@ -65,10 +66,10 @@ class QPController:
         self.robot, self.stack, self.constraints = robot, checked_stack(stack), list(constraints)
         self.solver = solver
         if solver != HIERARCHICAL:
-            self._levelwise = LevelByLevelCascade(robot, stack, constraints, solver, eps, regulariser, always_qp, tol,
-                                                  warm_start)
+            def build(fixed):
+                return LevelByLevelCascade(robot, fixed, constraints, solver, eps, regulariser, always_qp, tol, warm_start)
+            self._switch = Switcher(self.stack, self.constraints, build, LevelByLevelCascade.solve)
             return
-        self._levelwise = None
         if regulariser not in REGULARISERS:
             raise QpwbcError(f"expected one of {REGULARISERS}, got '{regulariser}'", "regulariser")
         if always_qp:
@@ -84,36 +85,32 @@ class QPController:
         settings.solver = solver_settings
         settings.final_level = getattr(_core.FinalLevel, regulariser)
         self.eps, self.regulariser, self.tol, self.warm_start = eps, regulariser, tol, warm_start
-        self._core = _core.CascadeController(robot.n, stack.bind(robot), [c.core for c in self.constraints], settings)
+        limits = [c.core for c in self.constraints]
+        self._switch = Switcher(self.stack, self.constraints,
+                                lambda fixed: _core.CascadeController(robot.n, fixed.bind(robot), limits, settings),
+                                self._solve_on)
 
     def reset(self) -> None:
-        """Forget the warm-start memory: the next step starts cold."""
-        if self._levelwise is None:
-            self._core.reset()
-        else:
-            self._levelwise = LevelByLevelCascade(self.robot, self.stack, self.constraints, self.solver,
-                                                  self._levelwise.eps, self._levelwise.regulariser,
-                                                  self._levelwise.always_qp, self._levelwise.tol,
-                                                  self._levelwise.warm_start)
+        """Forget the warm-start memory of every configuration's solver: the next step starts cold."""
+        self._switch.reset()
 
     def solve(self, state) -> Command:
         """Torques for ``state``; ``cmd.levels`` reports rank, residual, whether a bound was active and
         whether one cost the level accuracy; ``cmd.constraints`` one report per constraint."""
-        if self._levelwise is not None:
-            return self._levelwise.solve(state)
         self.robot.check_state(state)
-        start = time.perf_counter_ns()
-        self.stack.prepare(state)
-        prepared = time.perf_counter_ns()
+        return self._switch.solve(state)
+
+    def _solve_on(self, core, state) -> Command:
+        """One core cascade's command at ``state`` (tasks prepared)."""
         try:
-            core = self._core.solve(state.sample)
+            result = core.solve(state.sample)
         except ValueError as err:   # the solver refuses non-finite rows (a gain or target overflowed)
             raise QpwbcError(str(err), "QPController.solve") from None
-        tau, qdd, reports, times = core.torque, core.acceleration, core.levels, core.times
-        solution = self._core.solution
-        limit_reports, names = self._core.limit_reports, self.robot.joint_names   # copies: the core reuses its own
+        tau, qdd, reports, times = result.torque, result.acceleration, result.levels, result.times
+        solution = core.solution
+        limit_reports, names = core.limit_reports, self.robot.joint_names   # copies: the core reuses its own
         timings = dict(state.timings)
-        timings["tasks"] = (prepared - start) / 1e3 + times.tasks
+        timings["tasks"] = times.tasks
         # level 0 prepares the bounds; it is a least-violation solve only when a bound had to give way
         timings["least_violation" if solution.levels[0].limited else "constraints"] = times.least_violation
         for k, level_time in enumerate(times.levels):
@@ -121,8 +118,7 @@ class QPController:
         timings["regulariser"] = times.solver - times.least_violation - sum(times.levels)
         timings["output"] = times.output
         timings["iterations"], timings["capped"] = solution.iterations, int(solution.capped_level >= 0)
-        timings["fallback_solves"] = int(core.fallback != 0)   # the solver's point broke a torque limit
-        timings["total"] = (time.perf_counter_ns() - start) / 1e3 + state.timings["dynamics"]
+        timings["fallback_solves"] = int(result.fallback != 0)   # the solver's point broke a torque limit
         return Command(tau, qdd, lambda: level_reports(reports, "QR pivot"), timings,
                        lambda: [ConstraintReport(r.name, r.active, r.violated, r.violation, [names[i] for i in r.joints])
                                 for r in limit_reports])

@@ -21,7 +21,9 @@ class LevelReport:
     (``"singular value"``, the level-by-level backends); ``residual``:
     ``|| J qdd + drift - acc ||`` achieved [task units/s^2]; ``feasible``: every row
     controllable (``rank == rows``); ``limited``: a hard constraint cost this level accuracy;
-    ``qp``: the level needed a QP solve.
+    ``qp``: the level needed a QP solve; ``active``: the level has an active task (a level whose
+    tasks are all deactivated or moved away reports rank 0, rows 0, NaN spectrum; see
+    :mod:`qpwbc.schedule`).
     """
 
     name: str
@@ -34,6 +36,7 @@ class LevelReport:
     limited: bool = False
     qp: bool = False
     spectrum: str = "eigenvalue"
+    active: bool = True
 
     @property
     def min_eigenvalue(self) -> float:
@@ -75,16 +78,18 @@ def level_reports(core_reports, spectrum: str = "eigenvalue") -> list[LevelRepor
 
 class Command:
     """``tau`` (n) joint torques [N m], ``qdd`` (6+n) the accelerations they produce [m/s^2, rad/s^2],
-    ``levels`` one :class:`LevelReport` per priority level, ``constraints`` one
-    :class:`ConstraintReport` per hard constraint, ``timings`` per stage [us].
+    ``levels`` one :class:`LevelReport` per declared priority level, ``constraints`` one
+    :class:`ConstraintReport` per hard constraint, ``timings`` per stage [us], ``blend`` the
+    fraction ``s`` of the new configuration during a task change's ramp (1 outside one;
+    :mod:`qpwbc.schedule`).
 
     The level and constraint reports are computed on first access (``levels`` and ``report``
     are functions called once), so a loop that never reads them does not pay for them.
     """
 
     def __init__(self, tau: np.ndarray, qdd: np.ndarray, levels: Callable[[], list[LevelReport]],
-                 timings: dict[str, float], report: Callable[[], list[ConstraintReport]] = list):
-        self.tau, self.qdd, self.timings = tau, qdd, timings
+                 timings: dict[str, float], report: Callable[[], list[ConstraintReport]] = list, blend: float = 1.0):
+        self.tau, self.qdd, self.timings, self.blend = tau, qdd, timings, blend
         self._level_reports, self._levels = levels, None
         self._report, self._constraints = report, None
 
@@ -109,7 +114,7 @@ class Command:
                   frozenset({"QR pivot"}): "min piv"}.get(frozenset(kinds), "min kept")
         lines = [f"{'level':<28}{'rows':>5}{'rank':>5}{column:>11}{'cond':>11}{'residual':>11}  status"]
         for i, lv in enumerate(self.levels):
-            status = ("ok" if lv.feasible else f"partial ({lv.rank}/{lv.rows} directions)" if lv.rank
+            status = ("inactive" if not lv.active else "ok" if lv.feasible else f"partial ({lv.rank}/{lv.rows} directions)" if lv.rank
                       else "INFEASIBLE") + (" limited" if lv.limited else "")
             lines.append(f"{i}:{lv.name[:26]:<26}{lv.rows:>5}{lv.rank:>5}{lv.min_kept:>11.3g}"
                          f"{lv.condition:>11.3g}{lv.residual:>11.3g}  {status}")

@@ -125,11 +125,11 @@ class LevelByLevelCascade:
 
     # --- solving -----------------------------------------------------------------------------
     def solve(self, state) -> Command:
-        """Torques for ``state``; ``cmd.levels`` reports rank, residual, QP use and limits per level."""
-        self.robot.check_state(state)
+        """Torques for ``state``, whose tasks are prepared (``stack.prepare(state)``: :class:`qpwbc.QPController`
+        does it once for every configuration it solves); ``cmd.levels`` reports rank, residual, QP use
+        and limits per level."""
         start = time.perf_counter_ns()
         timings = dict(state.timings)
-        self.stack.prepare(state)
         levels = [LevelRows(level, state, self.robot.n) for level in self._levels]
         tick = time.perf_counter_ns()
         timings["tasks"] = (tick - start) / 1e3
@@ -151,7 +151,6 @@ class LevelByLevelCascade:
         tau = state.A_star @ qdd_r + state.h_star
         qdd = state.full_acceleration(qdd_r)
         timings["output"] = (time.perf_counter_ns() - tick) / 1e3
-        timings["total"] = (time.perf_counter_ns() - start) / 1e3 + state.timings["dynamics"]
         return Command(tau, qdd,
                        lambda: [LevelReport(level.name, t.rows, rank, s_min, cond, t.residual(qdd),
                                             rank == t.rows, limited, qp, "singular value")

@@ -1,8 +1,10 @@
-"""A prioritized stack: strict levels, each one or more tasks whose rows are stacked."""
+"""A prioritized stack: strict levels, each one or more tasks whose rows are stacked; tasks can be
+switched on and off, or moved between levels, during a run (:mod:`qpwbc.schedule`)."""
 from __future__ import annotations
 
 from . import _core
 from .errors import QpwbcError
+from .schedule import Configuration, Phase, Request, Timeline
 from .tasks import Task
 
 
@@ -43,10 +45,12 @@ class Stack:
     """Priority levels, highest first: ``Stack([hand, [left, torso], posture])``.
 
     Each item is a :class:`Task` (a level of its own), a list of tasks (one level, rows stacked)
-    or a :class:`Level`.
+    or a :class:`Level`. ``inactive``: names of tasks that start switched off. The declared
+    levels stay the stack's levels (reports keep one per level); :meth:`activate`,
+    :meth:`deactivate` and :meth:`move` change which task is active where, with a ramp.
     """
 
-    def __init__(self, levels):
+    def __init__(self, levels, inactive=()):
         if isinstance(levels, (str, bytes, Task, Level)) or not hasattr(levels, "__iter__"):
             raise QpwbcError(f"expected a list of levels, got {type(levels).__name__}", "Stack(levels)")
         self.levels = []
@@ -59,6 +63,13 @@ class Stack:
                                                                       else "")) from None
         if not self.levels:
             raise QpwbcError("a stack needs at least one level", "Stack(levels)")
+        if isinstance(inactive, str):
+            raise QpwbcError(f"expected a list of task names, got '{inactive}'", "Stack(inactive)")
+        declared = [k for k, level in enumerate(self.levels) for _ in level.tasks]
+        self.timeline = Timeline(Configuration.start([task.name for task in self.tasks], declared, inactive,
+                                                     "Stack(inactive)"))
+        self._fixed: dict[Configuration, Stack] = {}
+        self._levels: dict[tuple[int, tuple[int, ...]], Level] = {}
 
     @property
     def tasks(self) -> list[Task]:
@@ -68,6 +79,40 @@ class Stack:
     def bind(self, robot) -> list[_core.TaskLevel]:
         """The core levels over ``robot``, highest first."""
         return [level.bind(robot) for level in self.levels]
+
+    # --- runtime changes (docs/theory.md section 8) ------------------------------------------------
+    def activate(self, name: str, ramp: float = 0.2, at: float | None = None) -> None:
+        """Switch task ``name`` on at its declared level, ramping over ``ramp`` [s] from the next solve
+        (or from time ``at`` [s]): :mod:`qpwbc.schedule`."""
+        self.timeline.add(Request(name, "activate"), ramp, at)
+
+    def deactivate(self, name: str, ramp: float = 0.2, at: float | None = None) -> None:
+        """Switch task ``name`` off, ramping over ``ramp`` [s] from the next solve (or from time ``at``)."""
+        self.timeline.add(Request(name, "deactivate"), ramp, at)
+
+    def move(self, name: str, level: int, ramp: float = 0.2, at: float | None = None) -> None:
+        """Move active task ``name`` to declared level ``level`` (its rows join that level's), ramping
+        over ``ramp`` [s] from the next solve (or from time ``at``)."""
+        self.timeline.add(Request(name, "move", level), ramp, at)
+
+    def phase(self, t: float) -> Phase:
+        """The configuration at time ``t`` [s] and, during a ramp, the old one and the blend fraction."""
+        return self.timeline.phase(t)
+
+    def fixed(self, config: Configuration) -> "Stack":
+        """The stack of ``config``'s active levels with no changes of its own (built once per
+        configuration): a level whose tasks are the declared ones is the declared :class:`Level`."""
+        if config not in self._fixed:
+            levels = []
+            for k in config.active_levels:
+                tasks = config.tasks_at(k)
+                if (k, tasks) not in self._levels:
+                    declared = self.levels[k]
+                    same = tasks == tuple(i for i, d in enumerate(config.declared) if d == k)
+                    self._levels[k, tasks] = declared if same else Level([self.tasks[i] for i in tasks], declared.name)
+                levels.append(self._levels[k, tasks])
+            self._fixed[config] = Stack(levels)
+        return self._fixed[config]
 
     def prepare(self, state) -> None:
         """Every task ready for ``state``: frames sampled, time-varying targets sent (see :meth:`Task.prepare`)."""

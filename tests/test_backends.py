@@ -118,10 +118,12 @@ def test_a_capped_solve_is_reported(solver):
 def test_a_capped_out_backend_is_replaced_by_the_fallback(talos):
     """The cascade counts the capped solve, and DAQP's answer stands: torques within the box."""
     q, v, scale = hard_states(talos)["saturated_inside"]
-    controller = LevelByLevelCascade(talos, reach(talos, q), [TorqueLimits(talos, scale=scale)], solver="osqp")
+    stack, state = reach(talos, q), talos.state(q, v)
+    controller = LevelByLevelCascade(talos, stack, [TorqueLimits(talos, scale=scale)], solver="osqp")
     controller.backend = OsqpBackend(max_iter=1)      # a backend that always caps out
     controller.warm_start = False
-    cmd = controller.solve(talos.state(q, v))
+    stack.prepare(state)
+    cmd = controller.solve(state)
     assert cmd.timings["capped_solves"] >= 1
     assert cmd.timings["fallback_solves"] == cmd.timings["capped_solves"]
     assert np.all(np.abs(cmd.tau) <= scale * model_limits(talos)[0] * (1 + 1e-6))

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from qpwbc import QPController
 from qpwbc.level_cascade import LevelByLevelCascade
 from qpwbc.level_cascade import svd
 from qpwbc.sim import integrate
@@ -37,7 +38,7 @@ def rel(a, b) -> float:
 @pytest.fixture(scope="module")
 def bounded_states(bench):
     """States of the closed loop (warm cascade) from the first step the torso bound is active, plus 150 more."""
-    robot, ctrl = bench.robot, LevelByLevelCascade(bench.robot, bench.stack, bench.constraints)
+    robot, ctrl = bench.robot, QPController(bench.robot, bench.stack, bench.constraints, solver="proxsuite")
     q, v, states = bench.q0.copy(), bench.v0.copy(), []
     for k in range(1400):
         cmd = ctrl.solve(robot.state(q, v, k * bench.dt))
@@ -51,8 +52,8 @@ def bounded_states(bench):
 
 def test_warm_start_matches_the_backend_on_bounded_steps(bench, bounded_states):
     robot = bench.robot
-    warm = LevelByLevelCascade(robot, bench.stack, bench.constraints)
-    cold = LevelByLevelCascade(robot, bench.stack, bench.constraints, warm_start=False)
+    warm = QPController(robot, bench.stack, bench.constraints, solver="proxsuite")
+    cold = QPController(robot, bench.stack, bench.constraints, solver="proxsuite", warm_start=False)
     warm_levels = backend_warm = backend_cold = at_bound = 0
     for q, v, t in bounded_states:
         state = robot.state(q, v, t)
@@ -75,8 +76,8 @@ def test_a_stale_active_set_is_rejected(bench, bounded_states):
     """After a step at the torso's upper bound, a state pushing it into its lower bound: the guess is
     wrong (primal or multiplier sign) and the backend decides; the torques equal the cold cascade's."""
     robot = bench.robot
-    warm = LevelByLevelCascade(robot, bench.stack, bench.constraints)
-    cold = LevelByLevelCascade(robot, bench.stack, bench.constraints, warm_start=False)
+    warm = QPController(robot, bench.stack, bench.constraints, solver="proxsuite")
+    cold = QPController(robot, bench.stack, bench.constraints, solver="proxsuite", warm_start=False)
     q_up, v_up, t = bounded_states[50]
     i = robot.joint_index(TORSO)
     q_low, v_low = q_up.copy(), v_up.copy()
