@@ -282,6 +282,8 @@ def _validate_one(path: str, robot) -> dict:
     scenario = load_scenario(path)
     levels = " / ".join(level.name for level in scenario.stack.levels)
     summary = f"{scenario.robot.name}, {len(scenario.stack.levels)} levels: {levels}; {len(scenario.constraints)} constraints"
+    changes = len(scenario.stack.timeline.changes)
+    summary += f"; {changes} task changes scheduled" if changes else ""
     return {"file": path, "ok": True, "kind": "scenario", "summary": summary, "warnings": _warn_outside(scenario)}
 
 

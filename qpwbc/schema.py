@@ -7,7 +7,11 @@ from __future__ import annotations
 
 from typing import Annotated, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic_core import PydanticCustomError
+
+from .errors import QpwbcError
+from .schedule import ACTIONS, Configuration, Request, Timeline
 
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
 Vec6 = Annotated[list[float], Field(min_length=6, max_length=6)]
@@ -46,6 +50,12 @@ class TaskBase(Strict):
     kd: Gain | None = Field(None, description="damping [1/s]; default 2 sqrt(kp)")
     weight: float = Field(1.0, gt=0, description="weight of the task's rows inside its level")
     mask: list[bool] | None = Field(None, description="axes kept (linear then angular), default all")
+    active: bool = Field(True, description="starts switched on; false: off until a schedule entry activates it")
+
+    @property
+    def label(self) -> str:
+        """The task's name in reports: ``name``, else its frame, else its type."""
+        return self.name or getattr(self, "frame", None) or self.type
 
 
 class FrameTaskSpec(TaskBase):
@@ -100,6 +110,33 @@ class InitialSpec(Strict):
     joint_velocities: dict[str, float] = Field(default_factory=dict, description="[rad/s], others 0")
 
 
+class ScheduleEntry(Strict):
+    """One timed task change: ``{at: 1.0, deactivate: left_hand, ramp: 0.2}``; exactly one of
+    ``activate``, ``deactivate``, ``move`` (with ``level``)."""
+
+    at: float = Field(ge=0, description="when the change starts [s]")
+    ramp: float = Field(0.2, ge=0, description="blend time from the old stack to the new one [s]; 0: a step")
+    activate: str | None = Field(None, description="task switched on, at its declared level")
+    deactivate: str | None = Field(None, description="task switched off")
+    move: str | None = Field(None, description="active task moved to the declared level `level`")
+    level: int | None = Field(None, description="index of a declared level, for `move`")
+
+    @model_validator(mode="after")
+    def _one_action(self):
+        given = [action for action in ACTIONS if getattr(self, action) is not None]
+        if len(given) != 1:
+            raise PydanticCustomError("schedule_entry", "expected exactly one of {actions}, got {given}",
+                                      {"actions": ", ".join(ACTIONS), "given": " and ".join(given) or "none"})
+        if (self.level is None) == (given[0] == "move"):
+            raise PydanticCustomError("schedule_entry", "expected 'level' with 'move', and only with it")
+        return self
+
+    @property
+    def request(self) -> Request:
+        action = next(action for action in ACTIONS if getattr(self, action) is not None)
+        return Request(getattr(self, action), action, self.level)
+
+
 class ScenarioSpec(Strict):
     description: str = ""
     robot: str = Field(description="talos, g1, icub, romeo, sample_humanoid or a URDF path")
@@ -110,6 +147,22 @@ class ScenarioSpec(Strict):
     constraints: list[str] | str | None = Field(None, description="constraint files: names in constraints/ or paths")
     initial: InitialSpec = Field(default_factory=InitialSpec)
     levels: list[LevelSpec] = Field(min_length=1, description="priority levels, highest first")
+    schedule: list[ScheduleEntry] = Field(default_factory=list, description="task changes during the run, in time order")
+
+    @model_validator(mode="after")
+    def _schedule_fits_the_levels(self):
+        """Replay the schedule on the declared tasks (:class:`qpwbc.schedule.Timeline`): unknown tasks,
+        level indices, time order, overlapping ramps and an emptied stack are located errors."""
+        tasks = [(k, task) for k, level in enumerate(self.levels) for task in level.tasks]
+        try:
+            timeline = Timeline(Configuration.start([t.label for _, t in tasks], [k for k, _ in tasks],
+                                                    [t.label for _, t in tasks if not t.active], "levels"))
+            for i, entry in enumerate(self.schedule):
+                timeline.add(entry.request, entry.ramp, entry.at, f"schedule[{i}]")
+        except QpwbcError as err:   # pydantic locates a model's own errors at its root: carry the field
+            raise PydanticCustomError("located", "{reason}", {"reason": err.reason, "field": err.field}) from None
+        return self
+
 
 
 class TorqueLimitsSpec(Strict):

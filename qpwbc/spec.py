@@ -152,7 +152,10 @@ def validate_file(model, data: dict, source: str):
     except pydantic.ValidationError as err:
         first = {}  # one line per field: a union reports once per alternative
         for e in err.errors():
-            first.setdefault(_field_path(e["loc"]), _reason(e))
+            if e["type"] == "located":   # a model's own check that names the field (schema.ScenarioSpec)
+                first.setdefault(e["ctx"]["field"], e["ctx"]["reason"])
+            else:
+                first.setdefault(_field_path(e["loc"]), _reason(e))
         raise QpwbcError("\n".join(str(QpwbcError(reason, field, source)) for field, reason in first.items())) from None
 
 
@@ -283,8 +286,9 @@ def scenario_path(path) -> Path:
 
 
 def load_scenario(path=DEFAULT_SCENARIO) -> Scenario:
-    """Read, validate and build a task file (a path, or a built-in scenario's name): robot, stack,
-    constraints, ``q0``, ``v0``, ``dt``, duration. Tasks whose gains are unstable at ``dt``
+    """Read, validate and build a task file (a path, or a built-in scenario's name): robot, stack
+    (with its tasks' ``active`` flags and the ``schedule:`` of task changes), constraints, ``q0``,
+    ``v0``, ``dt``, duration. Tasks whose gains are unstable at ``dt``
     (:func:`qpwbc.sim.unstable_gain`) are errors."""
     path = scenario_path(path)
     source = str(path)
@@ -307,7 +311,7 @@ def load_scenario(path=DEFAULT_SCENARIO) -> Scenario:
             try:
                 task = build_task(task_spec, robot, state0)
             except QpwbcError as err:  # task classes prefix fields with the task's name: drop it
-                label = task_spec.name or getattr(task_spec, "frame", None) or task_spec.type
+                label = task_spec.label
                 field = err.field[len(label) + 1:] if err.field.startswith(label + ".") else err.field
                 raise QpwbcError(err.reason, f"{where}.{field}", source) from None
             if task.name in names:
@@ -326,5 +330,8 @@ def load_scenario(path=DEFAULT_SCENARIO) -> Scenario:
             raise QpwbcError(f"constraint file '{name}' not found", f"constraints[{k}]" if not isinstance(
                 spec.constraints, str) else "constraints", source)
         constraints += load_constraints(target, robot, spec.dt)
-    return Scenario(path, path.stem, spec.description, robot, Stack(levels), constraints, q0, v0,
+    stack = Stack(levels, inactive=[task.label for level in spec.levels for task in level.tasks if not task.active])
+    for i, entry in enumerate(spec.schedule):   # checked by the schema: this cannot fail
+        stack.timeline.add(entry.request, entry.ramp, entry.at, f"schedule[{i}]")
+    return Scenario(path, path.stem, spec.description, robot, stack, constraints, q0, v0,
                     spec.dt, spec.duration, spec.substeps)
