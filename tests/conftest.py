@@ -125,3 +125,12 @@ def load_example(name: str):
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+def decomposed_matrices(robot, stack, state) -> list:
+    """Per level, the matrix S the core's analytic controller decomposes at ``state`` (tasks prepared
+    by a controller's solve first): what an independent computation of rho starts from."""
+    from qpwbc import _core
+
+    core = _core.AnalyticController(robot.n, stack.bind(robot), _core.AnalyticSettings())
+    return [level.decomposed for level in core.solve(state.sample).levels]

@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from conftest import decomposed_matrices
 from qpwbc import AnalyticController, QPController
 from qpwbc.singularity import DEFAULT_BAND
 from qpwbc.sim import simulate
@@ -105,7 +106,7 @@ def test_agreement_inside_and_outside_the_band(chest_scenario, angle):
     state = near_singular_state(robot, angle, np.random.default_rng(int(angle * 1e7)))
     analytic, qp = AnalyticController(robot, stack), QPController(robot, stack)
     a, c = analytic.solve(state), qp.solve(state)
-    S = analytic._core.solve(state.sample).levels[2].decomposed
+    S = decomposed_matrices(robot, stack, state)[2]
     rho = rho_of(S)
     inside = rho < DEFAULT_BAND
     print(f"\nangle {angle:g}: rho {rho:.3g}, {'inside' if inside else 'outside'} the band, "

@@ -18,7 +18,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from conftest import FRAMES, ROBOT_NAMES, random_posture, random_rotation, random_state
+from conftest import FRAMES, ROBOT_NAMES, decomposed_matrices, random_posture, random_rotation, random_state
 from qpwbc.singularity import DEFAULT_BAND
 from qpwbc import (AnalyticController, BaseOrientationTask, ComTask, FrameTask, JointTask, OrientationTask,
                    PositionTask, PostureTask, QPController, QpwbcError, Stack)
@@ -210,8 +210,7 @@ def test_feasible_levels_met_exactly(robots, name, case, seed, controller):
         # a near-singular level is damped by design (docs/theory.md, section 6): its rho is below the
         # band (checked against the analytic controller's decomposed matrix), and the undamped
         # controller (band = 0) still meets it exactly
-        for lv, core in zip(cmd.levels, AnalyticController(robot, stack)._core.solve(state.sample).levels):
-            S = core.decomposed
+        for lv, S in zip(cmd.levels, decomposed_matrices(robot, stack, state)):
             rho = len(S) / np.sqrt(np.trace(S) * np.trace(np.linalg.inv(S)))
             assert (lv.status == "near-singular") == (rho < DEFAULT_BAND) and lv.ratio == pytest.approx(rho, rel=1e-6)
         cmd = CONTROLLERS[controller](robot, stack, band=0.0).solve(state)
