@@ -5,8 +5,8 @@ level status that does not chatter.
 Measured on the shipped scenarios (printed by the tests):
 
 - ``singular_chest``: undamped, the run diverges (tests/test_sim.py); damped, the torques stay
-  below 190 N m, the step across the rank change (rank 2 -> 3 at step 1) moves them by 0.75 N m
-  against 0.43-0.48 N m a step in the smooth stretch after the band, and the chest's error is back
+  below 190 N m, the step across the rank change (rank 2 -> 3 at step 1) moves them by 0.69 N m
+  against at most 0.48 N m a step in the smooth stretch after the band, and the chest's error is back
   under 1e-3 rad.
 """
 from __future__ import annotations
@@ -88,12 +88,6 @@ def near_singular_state(robot, angle: float, rng):
     v = np.zeros(robot.nv)
     v[:6] = 0.1 * rng.standard_normal(6)
     return robot.state(q, v)
-
-
-def chest_level(controller, state):
-    """The chest level's report, and the matrix S the analytic controller decomposed for it."""
-    cmd = controller.solve(state)
-    return cmd, cmd.levels[2]
 
 
 @pytest.mark.parametrize("angle", [1e-6, 1e-5, 1e-4, 1e-3, 1e-2, 0.3])
