@@ -9,12 +9,13 @@
 namespace qpwbc {
 
 AnalyticController::AnalyticController(int n, std::vector<std::shared_ptr<TaskLevel>> levels,
-                                       AnalyticSettings settings)
-    : n_(n), levels_(std::move(levels)), settings_(settings) {
-  command_ = command_for(n, levels_);
-  nullspace_.resize(n, n);
-  controlled_.resize(n, n);
-  joint_acceleration_.resize(n);
+                                       AnalyticSettings settings, std::shared_ptr<const BaseActuation> base)
+    : base_(n, std::move(base)), n_(base_.system_size()), levels_(std::move(levels)), settings_(settings) {
+  command_ = command_for(n, levels_, base_.actuation());
+  generalized_force_.resize(n_);
+  nullspace_.resize(n_, n_);
+  controlled_.resize(n_, n_);
+  joint_acceleration_.resize(n_);
 }
 
 void AnalyticController::invert(bool restricted, LevelReport& report) {
@@ -59,17 +60,17 @@ const Command& AnalyticController::solve(const RobotSample& sample) {
   Stopwatch watch;
   StageTimes& times = command_.times;
   times.tasks = 0.0;
-  const FloatingBaseDynamics& dynamics = sample.dynamics();
-  const auto& llt = dynamics.joint_inertia_llt();
-  VectorXd& tau = command_.torque;
+  const ControlledSystem& system = base_.update(sample);
+  const auto& llt = system.actuated_inertia_llt();
+  VectorXd& tau = generalized_force_;
   tau.setZero();
   nullspace_.setIdentity();
-  joint_acceleration_ = dynamics.zero_torque_acceleration();  // qdd_r(Gamma_0 = 0)
+  joint_acceleration_ = system.zero_force_acceleration();  // qdd_r(Gamma_0 = 0)
   int controlled = 0;
   const int last = int(levels_.size()) - 1;
   for (int k = 0; k <= last; ++k) {
     TaskLevel& level = *levels_[k];
-    level.assemble(sample);
+    level.assemble(sample, system);
     times.tasks += watch.lap();
     LevelReport& report = command_.levels[k];
     const MatrixXd& A = level.matrix();
@@ -120,7 +121,8 @@ const Command& AnalyticController::solve(const RobotSample& sample) {
     }
     times.levels[k] = watch.lap();
   }
-  dynamics.full_acceleration(joint_acceleration_, command_.acceleration);
+  system.full_acceleration(joint_acceleration_, command_.acceleration);
+  base_.output_force(system, tau, command_);
   for (int k = 0; k <= last; ++k) command_.levels[k].residual = levels_[k]->residual(command_.acceleration);
   times.output = watch.lap();
   return command_;

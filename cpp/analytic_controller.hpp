@@ -1,6 +1,9 @@
-// Sentis and Khatib's nested, dynamically consistent null-space controller for a free-floating
-// base (docs/theory.md, section 3). With Gamma_0 = 0, N_0 = I_n and, per level k, its rows
-// A_k qdd_r ~ b_k (task_level.hpp; A_k = W^1/2 J*_k):
+// Sentis and Khatib's nested, dynamically consistent null-space controller (docs/theory.md, section
+// 3), on the controlled system of the base actuation (base_actuation.hpp, section 8): free floating,
+// x = qdd_r, Gamma = A* x + h*; an actuated base, x = (P^T qdd_b, qdd_r) and the generalized forces
+// f = (f_b, Gamma) = A_a x + h_a in place of Gamma, A_a in place of A* (for a six-axis base the full
+// system: A, h, J). Written for the free-floating case, with Gamma_0 = 0, N_0 = I_n and, per level
+// k, its rows A_k qdd_r ~ b_k (task_level.hpp; A_k = W^1/2 J*_k):
 //
 //   J_k|p   = A_k N_{k-1}
 //   L_k     = J_k|p A*^-1 J_k|p^T,            Lhat_k = U_r diag(1/s_i) U_r^T over s_i > max(eps s_max, floor)
@@ -26,6 +29,7 @@
 #include <Eigen/Eigenvalues>
 #include <Eigen/QR>
 
+#include "base_actuation.hpp"
 #include "command.hpp"
 #include "task_level.hpp"
 
@@ -38,9 +42,12 @@ struct AnalyticSettings {
 
 class AnalyticController {
  public:
-  AnalyticController(int n, std::vector<std::shared_ptr<TaskLevel>> levels, AnalyticSettings settings);
+  /// For n joints and the base actuation `base`, which it does not bound (a box or thrust bound is
+  /// reported in command.base, not imposed).
+  AnalyticController(int n, std::vector<std::shared_ptr<TaskLevel>> levels, AnalyticSettings settings,
+                     std::shared_ptr<const BaseActuation> base);
 
-  /// Torques for `sample`; the levels are assembled at `sample` first.
+  /// Torques (and base wrench, thrusts) for `sample`; the levels are assembled at `sample` first.
   const Command& solve(const RobotSample& sample);
   const AnalyticSettings& settings() const { return settings_; }
 
@@ -49,10 +56,12 @@ class AnalyticController {
   /// kept_ = Q U_r diag(s^-1/2), so that Lhat_k = kept_ kept_^T; fills the level's report.
   void invert(bool restricted, LevelReport& report);
 
-  int n_;
+  ActuatedBase base_;
+  int n_;  // the controlled system's size: n free floating, r + n with an actuated base
   std::vector<std::shared_ptr<TaskLevel>> levels_;
   AnalyticSettings settings_;
   Command command_;
+  VectorXd generalized_force_;  // Gamma_k (f_k with an actuated base)
   // per-step workspaces
   MatrixXd nullspace_;          // N_{k-1} (n x n)
   MatrixXd projected_;          // J_k|p (m x n)

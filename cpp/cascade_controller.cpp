@@ -17,56 +17,75 @@ int total_rows(const std::vector<std::shared_ptr<JointLimit>>& limits) {
 }  // namespace
 
 CascadeController::CascadeController(int n, std::vector<std::shared_ptr<TaskLevel>> levels,
-                                     std::vector<std::shared_ptr<JointLimit>> limits, CascadeSettings settings)
-    : n_(n),
+                                     std::vector<std::shared_ptr<JointLimit>> limits, CascadeSettings settings,
+                                     std::shared_ptr<const BaseActuation> base)
+    : base_(n, std::move(base)),
+      n_(base_.variables()),
       levels_(std::move(levels)),
       limits_(std::move(limits)),
       settings_(settings),
-      solver_(n, total_rows(limits_), settings.solver),
+      solver_(n_, total_rows(limits_) + base_.rows(), settings.solver),
       limit_reports_(limits_.size()) {
-  const int rows = total_rows(limits_);
-  G_.setZero(rows, n);
+  const int rows = total_rows(limits_) + base_.rows(), na = base_.system_size(), k = n_ - na;
+  G_.setZero(rows, n_);
   lo_.resize(rows);
   hi_.resize(rows);
-  relaxable_.resize(rows);
+  relaxable_.setConstant(rows, false);  // the base rows are hard
   int at = 0;
   for (const auto& limit : limits_) {
     relaxable_.segment(at, limit->rows()).setConstant(limit->relaxable());
     at += limit->rows();
   }
-  final_matrix_.setZero(n, n);
-  final_target_.resize(n);
-  joint_acceleration_.resize(n);
-  command_ = command_for(n, levels_);
-  views_.reserve(levels_.size() + 1);
+  final_matrix_.setZero(na, n_);
+  final_target_.resize(na);
+  start_.resize(n_);
+  if (k > 0) {
+    for (const auto& level : levels_) padded_.emplace_back(RowMatrixXd::Zero(level->rows(), n_));
+    thrust_matrix_.setZero(k, n_);
+    thrust_matrix_.rightCols(k).setIdentity();
+    thrust_target_.setZero(k);
+  }
+  command_ = command_for(n, levels_, base_.actuation());
+  views_.reserve(levels_.size() + 2);
 }
 
-void CascadeController::assemble(const RobotSample& sample) {
-  for (const auto& level : levels_) level->assemble(sample);
+void CascadeController::assemble(const RobotSample& sample, const ControlledSystem& system) {
+  const int na = system.size();
+  for (const auto& level : levels_) level->assemble(sample, system);
   int at = 0;
   for (const auto& limit : limits_) {
     const int m = limit->rows();
-    limit->bounds(sample, G_.middleRows(at, m), lo_.segment(at, m), hi_.segment(at, m));
+    limit->bounds(sample, system, G_.middleRows(at, m).leftCols(na), lo_.segment(at, m), hi_.segment(at, m));
     at += m;
   }
+  base_.bounds(system, G_.bottomRows(base_.rows()), lo_.tail(base_.rows()), hi_.tail(base_.rows()));
   // A joint past a limit can make a row empty (lo > hi: its two viability sides disagree). Its least
   // violation, min s with lo - s <= G x <= hi + s, is at the midpoint: the row becomes that equality,
   // which level 0 then relaxes by as little as possible.
   for (Eigen::Index i = 0; i < lo_.size(); ++i) {
     if (lo_(i) > hi_(i)) lo_(i) = hi_(i) = 0.5 * (lo_(i) + hi_(i));
   }
-  const auto& dynamics = sample.dynamics();
+  auto final_matrix = final_matrix_.leftCols(na);
   if (settings_.final_level == FinalLevel::inertia) {
     // Gamma^T A*^-1 Gamma = (x - x_0)^T A* (x - x_0) = ||L^T (x - x_0)||^2
-    final_matrix_ = dynamics.joint_inertia_llt().matrixU();
-    final_target_.noalias() = final_matrix_ * dynamics.zero_torque_acceleration();
+    final_matrix = system.actuated_inertia_llt().matrixU();
+    final_target_.noalias() = final_matrix * system.zero_force_acceleration();
   } else {  // ||Gamma||^2 = ||A* x + h*||^2
-    final_matrix_ = dynamics.joint_inertia();
-    final_target_ = -dynamics.joint_bias();
+    final_matrix = system.actuated_inertia();
+    final_target_ = -system.actuated_bias();
   }
   views_.clear();
-  for (const auto& level : levels_) views_.push_back(Level{level->matrix(), level->target(), level->identity(n_)});
+  for (std::size_t i = 0; i < levels_.size(); ++i) {
+    const TaskLevel& level = *levels_[i];
+    if (padded_.empty()) {
+      views_.push_back(Level{level.matrix(), level.target(), level.identity(n_)});
+    } else {
+      padded_[i].leftCols(na) = level.matrix();
+      views_.push_back(Level{padded_[i], level.target(), false});
+    }
+  }
   views_.push_back(Level{final_matrix_, final_target_, false});
+  if (!padded_.empty()) views_.push_back(Level{thrust_matrix_, thrust_target_, false});
 }
 
 bool CascadeController::holds_hard_rows(const VectorXd& x) const {
@@ -83,25 +102,25 @@ bool CascadeController::holds_hard_rows(const VectorXd& x) const {
 const Command& CascadeController::solve(const RobotSample& sample) {
   Stopwatch watch;
   StageTimes& times = command_.times;
-  assemble(sample);
+  const ControlledSystem& system = base_.update(sample);
+  assemble(sample, system);
+  base_.start(system, start_);
   times.tasks = watch.lap();
-  const auto& dynamics = sample.dynamics();
   const Bounds bounds{G_, lo_, hi_, relaxable_};
-  const Solution& solution = solver_.solve(views_, bounds, dynamics.zero_torque_acceleration());
+  const Solution& solution = solver_.solve(views_, bounds, start_);
   // the hard rows are checked, not trusted: if the solver's point breaks one, the least-violation
   // point alone is taken, and failing that Gamma = 0 (inside every torque box)
   command_.fallback = Fallback::none;
   const VectorXd* x = &solution.x;
   if (!holds_hard_rows(solution.x)) {
     views_.clear();
-    const Solution& least = solver_.solve(views_, bounds, dynamics.zero_torque_acceleration());
+    const Solution& least = solver_.solve(views_, bounds, start_);
     command_.fallback = holds_hard_rows(least.x) ? Fallback::least_violation : Fallback::zero_torque;
-    x = command_.fallback == Fallback::least_violation ? &least.x : &dynamics.zero_torque_acceleration();
+    x = command_.fallback == Fallback::least_violation ? &least.x : &start_;
     solver_.reset();  // a failed working set is no guess for the next step
   }
   times.solver = watch.lap();
-  dynamics.torque(*x, command_.torque);
-  dynamics.full_acceleration(*x, command_.acceleration);
+  base_.output_variables(system, *x, command_);
   // levels[0] of the solution is the least violation; levels[k + 1] the k-th task level
   const bool solved = command_.fallback == Fallback::none;
   for (std::size_t k = 0; k < levels_.size(); ++k) {

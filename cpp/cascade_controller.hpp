@@ -12,11 +12,20 @@
 // starting from x_0 (Gamma = 0 is inside every torque box). With no limit active the result is
 // the analytic controller's (analytic_controller.hpp). A relaxable row left empty by a state past a
 // limit (lo > hi) is held at its midpoint, where its least violation lies.
+//
+// With an actuated base (base_actuation.hpp, docs/theory.md section 8) the variables are those of the
+// controlled system, x = (P^T qdd_b, qdd_r) with f = (f_b, Gamma) = A_a x + h_a in place of A*, h*,
+// followed by the thrusts u for thrusters. The base's rows are hard, never relaxed: a box
+// w_lo <= f_b <= w_hi, or the allocation P^T B u = f_b with u_min <= u <= u_max; the final level is
+// f^T A_a^-1 f (for a six-axis base [w; Gamma]^T A^-1 [w; Gamma]), and with thrusters a last level
+// min ||u||^2 picks the allocation when more thrusters than directions leave it free. The start is
+// Gamma = 0 with the base at its start wrench (ActuatedBase::start), the zero-torque fallback too.
 #pragma once
 
 #include <memory>
 #include <vector>
 
+#include "base_actuation.hpp"
 #include "command.hpp"
 #include "hierarchical_solver.hpp"
 #include "joint_limits.hpp"
@@ -33,8 +42,10 @@ struct CascadeSettings {
 
 class CascadeController {
  public:
+  /// For n joints, the base actuation `base`, `levels` and `limits`.
   CascadeController(int n, std::vector<std::shared_ptr<TaskLevel>> levels,
-                    std::vector<std::shared_ptr<JointLimit>> limits, CascadeSettings settings);
+                    std::vector<std::shared_ptr<JointLimit>> limits, CascadeSettings settings,
+                    std::shared_ptr<const BaseActuation> base);
 
   /// Torques for `sample`: levels and limits are assembled at `sample`, then solved.
   const Command& solve(const RobotSample& sample);
@@ -47,11 +58,12 @@ class CascadeController {
   CascadeSettings& settings() { return settings_; }
 
  private:
-  void assemble(const RobotSample& sample);
+  void assemble(const RobotSample& sample, const ControlledSystem& system);
   /// Whether x satisfies every non-relaxable row (the torque limits) to the solver's feasibility tolerance.
   bool holds_hard_rows(const VectorXd& x) const;
 
-  int n_;
+  ActuatedBase base_;
+  int n_;  // the solver's variables: n free floating, r + n (+ k thrusts) with an actuated base
   std::vector<std::shared_ptr<TaskLevel>> levels_;
   std::vector<std::shared_ptr<JointLimit>> limits_;
   CascadeSettings settings_;
@@ -64,7 +76,10 @@ class CascadeController {
   Eigen::Array<bool, Eigen::Dynamic, 1> relaxable_;
   RowMatrixXd final_matrix_;
   VectorXd final_target_;
-  VectorXd joint_acceleration_;
+  VectorXd start_;                    // the start point, and the zero-torque fallback
+  std::vector<RowMatrixXd> padded_;   // with thrusters: each level's matrix, zero on u
+  RowMatrixXd thrust_matrix_;         // [0 I_k]: min ||u||^2
+  VectorXd thrust_target_;
   std::vector<Level> views_;
 };
 

@@ -45,9 +45,20 @@ struct StageTimes {
 /// least-violation point alone, or zero torque.
 enum class Fallback { none, least_violation, zero_torque };
 
+/// What the command asks of the base (base_actuation.hpp): the wrench w in the base frame
+/// (force [N], torque [N m]; zero when free floating), the thrusts u (k) [N] with w = B u, and
+/// whether a base bound (box axis or thrust) is active (within 1e-6 relative) or violated, by how much.
+struct BaseCommand {
+  Eigen::Matrix<double, 6, 1> wrench = Eigen::Matrix<double, 6, 1>::Zero();
+  Eigen::VectorXd thrust;
+  bool active = false;
+  double violation = 0.0;
+};
+
 struct Command {
   Eigen::VectorXd torque;        ///< Gamma (n) [N m]
-  Eigen::VectorXd acceleration;  ///< qdd (nv)
+  Eigen::VectorXd acceleration;  ///< qdd (nv): A qdd + h = [base.wrench; torque]
+  BaseCommand base;
   std::vector<LevelReport> levels;
   StageTimes times;
   Fallback fallback = Fallback::none;

@@ -13,17 +13,19 @@
 #include <Eigen/Cholesky>
 #include <Eigen/Core>
 
+#include "controlled_system.hpp"
+
 namespace qpwbc {
 
 using Eigen::MatrixXd;
 using Eigen::VectorXd;
-using RowMatrixXd = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
 using MatrixRef = Eigen::Ref<MatrixXd>;
 using VectorRef = Eigen::Ref<VectorXd>;
 using ConstMatrixRef = Eigen::Ref<const MatrixXd>;
 using ConstVectorRef = Eigen::Ref<const VectorXd>;
 
-class FloatingBaseDynamics {
+/// The free-floating case of ControlledSystem (r = 0): x = qdd_r, f = Gamma, A_a = A*, h_a = h*.
+class FloatingBaseDynamics : public ControlledSystem {
  public:
   /// Workspaces for a model with nv = 6 + n velocity coordinates.
   explicit FloatingBaseDynamics(int nv);
@@ -35,12 +37,21 @@ class FloatingBaseDynamics {
   /// J* = J_r - J_b A_bb^-1 A_br (m x n) and  c_r = c - J_b A_bb^-1 h_b  (the drift of the task
   /// at qdd_r = 0), for task rows J (m x nv) with drift c = Jdot v.
   void reduce(const ConstMatrixRef& jacobian, const ConstVectorRef& drift,
-              Eigen::Ref<RowMatrixXd> generalized_jacobian, VectorRef reduced_drift) const;
+              Eigen::Ref<RowMatrixXd> generalized_jacobian, VectorRef reduced_drift) const override;
 
   /// Gamma = A* qdd_r + h*.
   void torque(const ConstVectorRef& joint_acceleration, VectorRef torque) const;
   /// The full qdd = (qdd_b, qdd_r) from qdd_r: qdd_b = -A_bb^-1 (A_br qdd_r + h_b).
-  void full_acceleration(const ConstVectorRef& joint_acceleration, VectorRef acceleration) const;
+  void full_acceleration(const ConstVectorRef& joint_acceleration, VectorRef acceleration) const override;
+
+  // ControlledSystem: the joints are the actuated coordinates
+  int size() const override { return n_; }
+  int base_size() const override { return 0; }
+  void force(const ConstVectorRef& x, VectorRef force) const override { torque(x, force); }
+  const MatrixXd& actuated_inertia() const override { return joint_inertia_; }
+  const Eigen::LLT<MatrixXd>& actuated_inertia_llt() const override { return joint_inertia_llt_; }
+  const VectorXd& actuated_bias() const override { return joint_bias_; }
+  const VectorXd& zero_force_acceleration() const override { return zero_torque_acceleration_; }
 
   int nv() const { return nv_; }
   int n() const { return n_; }

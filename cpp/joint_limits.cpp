@@ -49,13 +49,14 @@ TorqueLimit::TorqueLimit(std::string name, std::vector<int> joints, VectorXd tau
   if (tau_max_.size() != rows()) throw std::invalid_argument("one torque limit per joint");
 }
 
-void TorqueLimit::bounds(const RobotSample& sample, Eigen::Ref<RowMatrixXd> G, VectorRef lo, VectorRef hi) const {
-  const auto& dynamics = sample.dynamics();
+void TorqueLimit::bounds(const RobotSample&, const ControlledSystem& system, Eigen::Ref<RowMatrixXd> G, VectorRef lo,
+                         VectorRef hi) const {
+  const int r = system.base_size();
   for (int i = 0; i < rows(); ++i) {
-    const int j = joints()[i];
-    G.row(i) = dynamics.joint_inertia().row(j);
-    lo(i) = -tau_max_(i) - dynamics.joint_bias()(j);
-    hi(i) = tau_max_(i) - dynamics.joint_bias()(j);
+    const int j = r + joints()[i];
+    G.row(i) = system.actuated_inertia().row(j);
+    lo(i) = -tau_max_(i) - system.actuated_bias()(j);
+    hi(i) = tau_max_(i) - system.actuated_bias()(j);
   }
 }
 
@@ -76,10 +77,10 @@ AccelerationLimit::AccelerationLimit(std::string name, std::vector<int> joints, 
   if (!(dt > 0 && std::isfinite(dt))) throw std::invalid_argument("the control period dt must be positive");
 }
 
-void AccelerationLimit::bounds(const RobotSample& sample, Eigen::Ref<RowMatrixXd> G, VectorRef lo,
-                               VectorRef hi) const {
+void AccelerationLimit::bounds(const RobotSample& sample, const ControlledSystem& system, Eigen::Ref<RowMatrixXd> G,
+                               VectorRef lo, VectorRef hi) const {
   G.setZero();
-  for (int i = 0; i < rows(); ++i) G(i, joints()[i]) = 1.0;
+  for (int i = 0; i < rows(); ++i) G(i, system.base_size() + joints()[i]) = 1.0;
   acceleration_bounds(sample, lo, hi);
 }
 

@@ -1,16 +1,18 @@
-// Hard joint limits as bounds on the joint accelerations qdd_r (docs/theory.md, section 5):
-// rows  lo <= G qdd_r <= hi, with Gamma = A* qdd_r + h*.
+// Hard joint limits as bounds on the controlled system's variables x (docs/theory.md, section 5;
+// controlled_system.hpp): rows  lo <= G x <= hi, with x = (x_b, qdd_r), x_b the r actuated base
+// directions (none when free floating: x = qdd_r), and f = (f_b, Gamma) = A_a x + h_a.
 //
-//   torque:    -tau_max <= Gamma <= tau_max        G = rows of A*,  lo/hi = -+tau_max - h*   (never relaxed)
-//   velocity:  |qd + dt qdd| <= qd_max             G = rows of I,   (-+qd_max - qd) / dt
+//   torque:    -tau_max <= Gamma <= tau_max        G = rows r + j of A_a,  lo/hi = -+tau_max - h_a   (never relaxed)
+//   velocity:  |qd + dt qdd| <= qd_max             G = rows r + j of I,   (-+qd_max - qd) / dt
 //   position:  q_min + margin <= q + dt qd + dt^2 qdd / 2 <= q_max - margin, plus viability: the
 //              next state can still stop before the limit with deceleration qdd_max
-//              (viable_acceleration below); G = rows of I.
+//              (viable_acceleration below); G = rows r + j of I.
 #pragma once
 
 #include <string>
 #include <vector>
 
+#include "controlled_system.hpp"
 #include "robot_sample.hpp"
 
 namespace qpwbc {
@@ -25,7 +27,7 @@ struct LimitReport {
   std::vector<int> joints;  ///< indices of actuated joints, ascending
 };
 
-/// Bounds on qdd_r; `rows` of them, one per bounded joint, in `joints` order.
+/// Bounds on x; `rows` of them, one per bounded joint, in `joints` order.
 class JointLimit {
  public:
   JointLimit(std::string name, std::vector<int> joints, bool relaxable);
@@ -37,8 +39,9 @@ class JointLimit {
   /// Whether the least-violation level may widen these bounds when they cannot all hold.
   bool relaxable() const { return relaxable_; }
 
-  /// The rows lo <= G qdd_r <= hi at `sample` (G: rows() x n).
-  virtual void bounds(const RobotSample& sample, Eigen::Ref<RowMatrixXd> G, VectorRef lo, VectorRef hi) const = 0;
+  /// The rows lo <= G x <= hi at `sample` over `system`'s variables (G: rows() x system.size()).
+  virtual void bounds(const RobotSample& sample, const ControlledSystem& system, Eigen::Ref<RowMatrixXd> G,
+                      VectorRef lo, VectorRef hi) const = 0;
   /// Per row, the value the rows bound directly under the command (Gamma, qdd), with its bounds:
   /// the torque, or the joint acceleration.
   virtual void bounded_value(const RobotSample& sample, const ConstVectorRef& torque,
@@ -63,7 +66,8 @@ class JointLimit {
 class TorqueLimit : public JointLimit {
  public:
   TorqueLimit(std::string name, std::vector<int> joints, VectorXd tau_max);
-  void bounds(const RobotSample& sample, Eigen::Ref<RowMatrixXd> G, VectorRef lo, VectorRef hi) const override;
+  void bounds(const RobotSample& sample, const ControlledSystem& system, Eigen::Ref<RowMatrixXd> G, VectorRef lo,
+              VectorRef hi) const override;
   void bounded_value(const RobotSample& sample, const ConstVectorRef& torque, const ConstVectorRef& acceleration,
                      VectorRef value, VectorRef lo, VectorRef hi) const override;
   void quantity(const RobotSample& sample, const ConstVectorRef& torque, const ConstVectorRef& acceleration,
@@ -77,7 +81,8 @@ class TorqueLimit : public JointLimit {
 class AccelerationLimit : public JointLimit {
  public:
   AccelerationLimit(std::string name, std::vector<int> joints, double dt);
-  void bounds(const RobotSample& sample, Eigen::Ref<RowMatrixXd> G, VectorRef lo, VectorRef hi) const override;
+  void bounds(const RobotSample& sample, const ControlledSystem& system, Eigen::Ref<RowMatrixXd> G, VectorRef lo,
+              VectorRef hi) const override;
   void bounded_value(const RobotSample& sample, const ConstVectorRef& torque, const ConstVectorRef& acceleration,
                      VectorRef value, VectorRef lo, VectorRef hi) const override;
 

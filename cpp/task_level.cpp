@@ -16,8 +16,8 @@ bool TaskLevel::identity(int n) const {
   return tasks_.size() == 1 && tasks_.front()->weight() == 1.0 && tasks_.front()->identity(n);
 }
 
-void TaskLevel::assemble(const RobotSample& sample) {
-  const int n = sample.n();
+void TaskLevel::assemble(const RobotSample& sample, const ControlledSystem& system) {
+  const int n = system.size();
   if (matrix_.rows() != rows_ || matrix_.cols() != n) {
     matrix_.resize(rows_, n);
     target_.resize(rows_);
@@ -30,7 +30,7 @@ void TaskLevel::assemble(const RobotSample& sample) {
     const int m = rows.rows;
     auto A = matrix_.middleRows(at, m);
     auto c_r = reduced_drift_.segment(at, m);
-    sample.dynamics().reduce(rows.jacobian.topRows(m), rows.drift.head(m), A, c_r);
+    system.reduce(rows.jacobian.topRows(m), rows.drift.head(m), A, c_r);
     auto b = target_.segment(at, m);
     b = rows.acc.head(m) - c_r;
     const double weight = tasks_[i]->weight();
@@ -52,10 +52,11 @@ double TaskLevel::residual(const ConstVectorRef& acceleration) const {
   return std::sqrt(sum);
 }
 
-Command command_for(int n, const std::vector<std::shared_ptr<TaskLevel>>& levels) {
+Command command_for(int n, const std::vector<std::shared_ptr<TaskLevel>>& levels, const BaseActuation& base) {
   Command command;
   command.torque.setZero(n);
   command.acceleration.setZero(n + 6);
+  command.base.thrust.setZero(base.thruster_count());
   command.levels.resize(levels.size());
   command.times.levels.resize(levels.size());
   for (std::size_t k = 0; k < levels.size(); ++k) {

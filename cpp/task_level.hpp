@@ -1,15 +1,17 @@
-// A priority level: tasks sharing one priority, their rows stacked and reduced to the joint
-// accelerations qdd_r. With W = diag(weights) and the reduction of floating_base.hpp the level asks
+// A priority level: tasks sharing one priority, their rows stacked and reduced to the controlled
+// system's variables x (controlled_system.hpp; x = qdd_r when free floating). With W = diag(weights)
+// the level asks
 //
-//   W^1/2 (J* qdd_r + c_r) = W^1/2 acc,   c_r = c - J_b A_bb^-1 h_b,
+//   W^1/2 (J_a x + c_a) = W^1/2 acc    (free floating: J_a = J*, c_a = c_r = c - J_b A_bb^-1 h_b),
 //
-// i.e. the least-squares rows  A qdd_r ~ b  with A = W^1/2 J*, b = W^1/2 (acc - c_r).
+// i.e. the least-squares rows  A x ~ b  with A = W^1/2 J_a, b = W^1/2 (acc - c_a).
 #pragma once
 
 #include <memory>
 #include <string>
 #include <vector>
 
+#include "base_actuation.hpp"
 #include "command.hpp"
 #include "tasks.hpp"
 
@@ -25,9 +27,9 @@ class TaskLevel {
   /// Whether A = I_n: one task of weight 1 whose J* is the identity (a posture).
   bool identity(int n) const;
 
-  /// Compute every task's rows at `sample` and the level's A and b.
-  void assemble(const RobotSample& sample);
-  const RowMatrixXd& matrix() const { return matrix_; }  ///< A (rows x n)
+  /// Compute every task's rows at `sample` and the level's A and b over `system`'s variables.
+  void assemble(const RobotSample& sample, const ControlledSystem& system);
+  const RowMatrixXd& matrix() const { return matrix_; }  ///< A (rows x system size)
   const VectorXd& target() const { return target_; }  ///< b (rows)
   /// || J qdd + drift - acc || over the level's rows, unweighted, for the full qdd (nv).
   double residual(const ConstVectorRef& acceleration) const;
@@ -43,7 +45,8 @@ class TaskLevel {
   VectorXd reduced_drift_;
 };
 
-/// A command sized for n joints and `levels`, each level's report named: what a controller fills per step.
-Command command_for(int n, const std::vector<std::shared_ptr<TaskLevel>>& levels);
+/// A command sized for n joints, `levels` and the base's thrusters, each level's report named: what a
+/// controller fills per step.
+Command command_for(int n, const std::vector<std::shared_ptr<TaskLevel>>& levels, const BaseActuation& base);
 
 }  // namespace qpwbc

@@ -19,6 +19,7 @@ if _core.pinocchio_version != _pinocchio.__version__:
     raise ImportError(f"qpwbc's core was built against pinocchio {_core.pinocchio_version} but pinocchio "
                       f"{_pinocchio.__version__} is installed: reinstall qpwbc (pip install -e .)")
 from .analytic import AnalyticController
+from .base import FreeFloating, Thruster, Thrusters, WrenchBox
 from .cascade import QPController
 from .command import Command, ConstraintReport, LevelReport
 from .constraints import JointPositionLimits, JointVelocityLimits, TorqueLimits
@@ -32,5 +33,6 @@ from .tasks import (BaseOrientationTask, ComTask, FrameTask, JointTask, Orientat
 __all__ = [
     "AnalyticController", "QPController", "Command", "ConstraintReport", "LevelReport", "TorqueLimits", "JointPositionLimits", "JointVelocityLimits",
     "QpwbcError", "Robot", "Scenario", "load_constraints", "load_scenario", "single_threaded_blas", "Level", "Stack", "BaseOrientationTask", "ComTask", "FrameTask", "JointTask",
-    "OrientationTask", "PositionTask", "PostureTask", "Task", "TaskTerms",
+    "OrientationTask", "PositionTask", "PostureTask", "Task", "TaskTerms", "FreeFloating", "WrenchBox", "Thrusters",
+    "Thruster",
 ]

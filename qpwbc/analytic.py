@@ -5,6 +5,7 @@ import math
 import time
 
 from . import _core
+from .base import checked_base
 from .command import Command, level_reports
 from .errors import require_between
 from .stack import Stack, checked_stack
@@ -23,16 +24,24 @@ class AnalyticController:
     relative, ``floor`` absolute. It imposes no hard constraint; ``constraints`` are only
     evaluated and reported. The recursion runs in the compiled core
     (``qpwbc._core.AnalyticController``).
+
+    ``base`` (:mod:`qpwbc.base`, default free floating): with an actuated base the same recursion
+    runs on the controlled system (docs/theory.md section 8): ``x = (P^T qdd_b, qdd_r)``, the
+    generalized forces ``f = (f_b, Gamma) = A_a x + h_a`` in place of ``Gamma`` and ``A_a`` in place
+    of ``A*``; for a six-axis base the full system (``J``, ``A``, ``h``). Box and thrust bounds are
+    reported (``cmd.base_active``, ``cmd.base_violation``), not imposed; thrusters get the
+    minimum-norm allocation ``u = B^+ w``.
     """
 
     name = "analytic"
 
-    def __init__(self, robot, stack: Stack, constraints=(), eps: float = 1e-8, floor: float = 1e-12):
+    def __init__(self, robot, stack: Stack, constraints=(), eps: float = 1e-8, floor: float = 1e-12, base=None):
         self.robot, self.stack, self.constraints = robot, checked_stack(stack), list(constraints)
+        self.base = checked_base(base)
         self.eps, self.floor = require_between(eps, "eps", 0.0, 1.0), require_between(floor, "floor", 0.0, math.inf)
         settings = _core.AnalyticSettings()
         settings.eps, settings.floor = self.eps, self.floor
-        self._core = _core.AnalyticController(robot.n, stack.bind(robot), settings)
+        self._core = _core.AnalyticController(robot.n, stack.bind(robot), settings, self.base.core)
 
     def solve(self, state) -> Command:
         """Torques ``Gamma_N`` for ``state``; ``cmd.levels`` has each level's rank and residual."""
@@ -52,4 +61,4 @@ class AnalyticController:
         timings["output"] = times.output + (end - solved) / 1e3
         timings["total"] = (end - start) / 1e3 + state.timings["dynamics"]
         return Command(tau, qdd, lambda: level_reports(reports), timings,
-                       lambda: [c.report(state, tau, qdd) for c in self.constraints])
+                       lambda: [c.report(state, tau, qdd) for c in self.constraints], core.base)

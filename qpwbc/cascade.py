@@ -18,6 +18,7 @@ from __future__ import annotations
 import time
 
 from . import _core
+from .base import checked_base
 from .command import Command, ConstraintReport, level_reports
 from .errors import QpwbcError, require_between
 from .level_cascade import REGULARISERS, LevelByLevelCascade
@@ -55,15 +56,24 @@ class QPController:
     ``max_iterations``: the hierarchical solver's cap on active-set iterations per step (a capped
     step still satisfies the hard constraints and every level it finished; ``cmd.timings["capped"]``
     says so); ``always_qp``: level-by-level backends only, call the backend at every level.
+
+    ``base`` (:mod:`qpwbc.base`, default free floating): with an actuated base the variables are
+    the controlled system's (docs/theory.md section 8) and, for thrusters, the thrusts ``u``; a
+    box ``lower <= w <= upper``, the allocation ``w = B u`` and ``u_min <= u <= u_max`` are hard
+    rows, never relaxed; the final level is ``[w; Gamma]^T A^-1 [w; Gamma]`` over what the base
+    produces, then ``min ||u||^2``. Only the core's solver (``"hierarchical"``) takes an actuated base.
     """
 
     name = "qp"
 
     def __init__(self, robot, stack: Stack, constraints=(), solver: str = HIERARCHICAL, eps: float = 1e-7,
                  regulariser: str = "inertia", always_qp: bool = False, tol: float = 1e-9, warm_start: bool = True,
-                 max_iterations: int = 400):
+                 max_iterations: int = 400, base=None):
         self.robot, self.stack, self.constraints = robot, checked_stack(stack), list(constraints)
-        self.solver = solver
+        self.solver, self.base = solver, checked_base(base)
+        if solver != HIERARCHICAL and self.base.kind != "free_floating":
+            raise QpwbcError(f"a {self.base.kind} base needs the core's solver ('{HIERARCHICAL}'); the level-by-level "
+                             f"backends solve the free-floating cascade only", "solver")
         if solver != HIERARCHICAL:
             self._levelwise = LevelByLevelCascade(robot, stack, constraints, solver, eps, regulariser, always_qp, tol,
                                                   warm_start)
@@ -84,7 +94,8 @@ class QPController:
         settings.solver = solver_settings
         settings.final_level = getattr(_core.FinalLevel, regulariser)
         self.eps, self.regulariser, self.tol, self.warm_start = eps, regulariser, tol, warm_start
-        self._core = _core.CascadeController(robot.n, stack.bind(robot), [c.core for c in self.constraints], settings)
+        self._core = _core.CascadeController(robot.n, stack.bind(robot), [c.core for c in self.constraints], settings,
+                                             self.base.core)
 
     def reset(self) -> None:
         """Forget the warm-start memory: the next step starts cold."""
@@ -125,4 +136,4 @@ class QPController:
         timings["total"] = (time.perf_counter_ns() - start) / 1e3 + state.timings["dynamics"]
         return Command(tau, qdd, lambda: level_reports(reports, "QR pivot"), timings,
                        lambda: [ConstraintReport(r.name, r.active, r.violated, r.violation, [names[i] for i in r.joints])
-                                for r in limit_reports])
+                                for r in limit_reports], core.base)

@@ -74,7 +74,10 @@ def level_reports(core_reports, spectrum: str = "eigenvalue") -> list[LevelRepor
 
 
 class Command:
-    """``tau`` (n) joint torques [N m], ``qdd`` (6+n) the accelerations they produce [m/s^2, rad/s^2],
+    """``tau`` (n) joint torques [N m], ``qdd`` (6+n) the accelerations they produce [m/s^2, rad/s^2]
+    (``rnea(q, v, qdd) = [base_wrench; tau]``), ``base_wrench`` (6) the base wrench in the base frame
+    [N, N m] (zero when free floating), ``thrust`` (k) the thrusts [N] with ``base_wrench = B thrust``,
+    ``base_active`` / ``base_violation``: a box or thrust bound active (within 1e-6) / exceeded by,
     ``levels`` one :class:`LevelReport` per priority level, ``constraints`` one
     :class:`ConstraintReport` per hard constraint, ``timings`` per stage [us].
 
@@ -83,8 +86,13 @@ class Command:
     """
 
     def __init__(self, tau: np.ndarray, qdd: np.ndarray, levels: Callable[[], list[LevelReport]],
-                 timings: dict[str, float], report: Callable[[], list[ConstraintReport]] = list):
+                 timings: dict[str, float], report: Callable[[], list[ConstraintReport]] = list, base=None):
         self.tau, self.qdd, self.timings = tau, qdd, timings
+        if base is None:
+            self.base_wrench, self.thrust, self.base_active, self.base_violation = np.zeros(6), np.zeros(0), False, 0.0
+        else:   # the core's BaseCommand
+            self.base_wrench, self.thrust = base.wrench, base.thrust
+            self.base_active, self.base_violation = base.active, base.violation
         self._level_reports, self._levels = levels, None
         self._report, self._constraints = report, None
 

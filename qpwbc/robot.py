@@ -17,8 +17,12 @@ BUILTIN_URDFS = {
     "g1": "g1_description/urdf/g1_29dof_rev_1_0.urdf",
     "icub": "icub_description/robots/icub_reduced.urdf",
     "romeo": "romeo_description/urdf/romeo_small.urdf",
+    "borinot": "borinot_description/urdf/borinot_flying_arm_2.urdf",      # quadrotor + 2-DOF arm
+    "hextilt": "hextilt_description/urdf/hextilt_flying_arm_5.urdf",      # tilted hexarotor + 5-DOF arm
 }
-BUILTIN_NAMES = (*BUILTIN_URDFS, "sample_humanoid")
+#: the arm of the space manipulator (a fixed-base URDF appended to the satellite body)
+SPACE_ARM_URDF = "ur_description/urdf/ur5_robot.urdf"
+BUILTIN_NAMES = (*BUILTIN_URDFS, "sample_humanoid", "space_manipulator")
 STANDARD_GRAVITY = np.array([0.0, 0.0, -9.81])
 
 
@@ -45,6 +49,44 @@ def suggest(name: str, choices) -> str:
     """`` (did you mean 'x'?)`` for the closest of ``choices``, or an empty string."""
     close = difflib.get_close_matches(name, list(choices), n=1)
     return f" (did you mean '{close[0]}'?)" if close else ""
+
+
+#: the satellite of ``space_manipulator``: a 1.2 m aluminium-panel cube of 400 kg [m, kg]
+SATELLITE_SIDE, SATELLITE_MASS = 1.2, 400.0
+#: its reaction wheels: 6 kg each, spin inertia 0.2 kg m^2, 1 N m, 600 rad/s (a large-satellite wheel)
+WHEEL_MASS, WHEEL_INERTIA, WHEEL_TORQUE, WHEEL_SPEED = 6.0, 0.2, 1.0, 600.0
+
+
+def space_manipulator_model() -> pin.Model:
+    """A satellite with three reaction wheels and a UR5 arm, built with pinocchio.
+
+    The body is a uniform cube (side ``SATELLITE_SIDE``, mass ``SATELLITE_MASS``: inertia
+    ``m a^2 / 6`` about each axis) on a free flyer ``root_joint``; three revolute wheel joints
+    ``wheel_x``, ``wheel_y``, ``wheel_z`` at its centre spin thin discs about the body axes; the
+    UR5 of example-robot-data (fixed-base URDF) is attached by ``pinocchio.appendModel`` at the
+    centre of the top face (``arm_`` prefix on its names).
+    """
+    model = pin.Model()
+    model.name = "space_manipulator"
+    root = model.addJoint(0, pin.JointModelFreeFlyer(), pin.SE3.Identity(), "root_joint")
+    a = SATELLITE_SIDE
+    model.appendBodyToJoint(root, pin.Inertia(SATELLITE_MASS, np.zeros(3), np.eye(3) * SATELLITE_MASS * a * a / 6),
+                            pin.SE3.Identity())
+    model.addBodyFrame("satellite", root, pin.SE3.Identity(), model.addJointFrame(root))
+    for axis, joint in (("x", pin.JointModelRX()), ("y", pin.JointModelRY()), ("z", pin.JointModelRZ())):
+        wheel = model.addJoint(root, joint, pin.SE3.Identity(), f"wheel_{axis}",
+                               np.array([WHEEL_TORQUE]), np.array([WHEEL_SPEED]), np.array([-1e20]), np.array([1e20]))
+        spin = np.full(3, WHEEL_INERTIA / 2)
+        spin["xyz".index(axis)] = WHEEL_INERTIA
+        model.appendBodyToJoint(wheel, pin.Inertia(WHEEL_MASS, np.zeros(3), np.diag(spin)), pin.SE3.Identity())
+        model.addBodyFrame(f"wheel_{axis}_link", wheel, pin.SE3.Identity(), model.addJointFrame(wheel))
+    arm = pin.buildModelFromUrdf(str(example_robot_data_dir() / SPACE_ARM_URDF))
+    for i in range(1, arm.njoints):
+        arm.names[i] = "arm_" + arm.names[i]
+    for frame in arm.frames:
+        frame.name = "arm_" + frame.name
+    mount = pin.SE3(np.eye(3), np.array([0.0, 0.0, a / 2]))
+    return pin.appendModel(model, arm, model.getFrameId("satellite"), mount)
 
 
 class Robot:
@@ -116,6 +158,8 @@ class Robot:
         """
         if name_or_urdf == "sample_humanoid":
             return cls(pin.buildSampleModelHumanoid(), name_or_urdf, gravity)
+        if name_or_urdf == "space_manipulator":
+            return cls(space_manipulator_model(), name_or_urdf, gravity)
         if name_or_urdf in BUILTIN_URDFS:
             path = example_robot_data_dir() / BUILTIN_URDFS[name_or_urdf]
         elif str(name_or_urdf).endswith(".urdf"):

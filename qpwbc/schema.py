@@ -22,11 +22,21 @@ class Strict(BaseModel):
 MAX_DURATION = 600.0
 
 
+class TumbleSpec(Strict):
+    """The target turns at a constant rate about an axis through a centre, as a point on a tumbling body."""
+
+    centre_offset: Vec3 = Field(description="the rotation centre, from the target point [m]")
+    axis: Vec3 = Field(description="rotation axis (normalised; not zero)")
+    rate: float = Field(description="angular rate [rad/s]")
+
+
 class PositionTarget(Strict):
     """A position target; not given, the initial position holds. ``position`` and ``offset`` exclude each other."""
 
     position: Vec3 | None = Field(None, description="absolute position [m] (world, or in the reference frame)")
     offset: Vec3 | None = Field(None, description="displacement from the initial position [m]")
+    tumble: TumbleSpec | None = Field(None, description="move the target as a point of a body tumbling about "
+                                                       "a fixed centre (position tasks only)")
 
 
 class OrientationTarget(Strict):
@@ -100,6 +110,46 @@ class InitialSpec(Strict):
     joint_velocities: dict[str, float] = Field(default_factory=dict, description="[rad/s], others 0")
 
 
+class FreeFloatingSpec(Strict):
+    """Nothing acts on the base: w = 0 (the default)."""
+
+    kind: Literal["free_floating"]
+
+
+BoxBound = Annotated[list[float | None], Field(min_length=6, max_length=6)]
+
+
+class WrenchBoxSpec(Strict):
+    """An ideal six-axis actuator: lower <= w <= upper per axis, w in the base frame; null: unbounded."""
+
+    kind: Literal["wrench_box"]
+    lower: BoxBound = Field([None] * 6, description="force x y z [N], torque x y z [N m]; null: unbounded")
+    upper: BoxBound = Field([None] * 6, description="force x y z [N], torque x y z [N m]; null: unbounded")
+
+
+class ThrusterSpec(Strict):
+    """One thruster or rotor, in the base frame: w += u [d; p x d + c d], min_thrust <= u <= max_thrust."""
+
+    name: str | None = Field(None, description="label in reports (default thruster_i)")
+    position: Vec3 = Field(description="p, where it pushes, base frame [m]")
+    direction: Vec3 = Field(description="d, the direction of its thrust (normalised; not zero)")
+    torque_coefficient: float = Field(0.0, description="c [m]: drag torque c u along d; its sign is the spin "
+                                                         "(+: counter-clockwise about d)")
+    min_thrust: float = Field(0.0, ge=0, description="[N], >= 0: a thruster only pushes")
+    max_thrust: float = Field(gt=0, description="[N]")
+
+
+class ThrustersSpec(Strict):
+    """w = B u with one column of B per thruster."""
+
+    kind: Literal["thrusters"]
+    geometry: str = Field("", description="where the thruster geometry comes from (free text)")
+    thrusters: list[ThrusterSpec] = Field(min_length=1)
+
+
+BaseSpec = Annotated[Union[FreeFloatingSpec, WrenchBoxSpec, ThrustersSpec], Field(discriminator="kind")]
+
+
 class ScenarioSpec(Strict):
     description: str = ""
     robot: str = Field(description="talos, g1, icub, romeo, sample_humanoid or a URDF path")
@@ -109,6 +159,8 @@ class ScenarioSpec(Strict):
     duration: float = Field(2.0, gt=0, le=MAX_DURATION, description="simulated time [s], at least one dt")
     constraints: list[str] | str | None = Field(None, description="constraint files: names in constraints/ or paths")
     initial: InitialSpec = Field(default_factory=InitialSpec)
+    base: BaseSpec = Field(default_factory=lambda: FreeFloatingSpec(kind="free_floating"),
+                           description="what acts on the floating base (qpwbc.base)")
     levels: list[LevelSpec] = Field(min_length=1, description="priority levels, highest first")
 
 
@@ -144,4 +196,5 @@ class ConstraintFileSpec(Strict):
 
 
 TAGS = {"frame", "position", "orientation", "base_orientation", "joints", "posture", "com",
+        "free_floating", "wrench_box", "thrusters",
         "torque_limits", "joint_velocity_limits", "joint_position_limits"}

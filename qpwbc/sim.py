@@ -1,4 +1,5 @@
-"""Closed-loop simulation of the free-floating plant: ``A qdd + h = S^T Gamma``, base unactuated.
+"""Closed-loop simulation of the plant ``A qdd + h = [w; Gamma]``: base unactuated (``w = 0``) or
+actuated by the controller's base wrench ``w`` (:mod:`qpwbc.base`), held in the base frame like the torques.
 
 The controller runs every ``dt`` and holds its torques (zero-order hold) over ``substeps``
 integrator steps. A plant is any object with a ``name``, ``describe()`` (one line) and
@@ -37,8 +38,11 @@ class Log:
     - ``momentum``: total spatial momentum about the world origin, world axes (linear, angular)
       [kg m/s, kg m^2/s]
     - ``com``: centre of mass, world [m]
-    - ``base_wrench``: ``||rnea(q, v, qdd)[:6]||`` of the command, the base wrench it implies
-      (0 up to rounding) [N, N m]
+    - ``base_wrench``: ``||rnea(q, v, qdd)[:6] - w||`` of the command, the base wrench it implies
+      beyond the one it commands (0 up to rounding) [N, N m]
+    - ``wrench``: the commanded base wrench ``w`` (6, base frame; zeros when free floating) [N, N m]
+    - ``thrust``: the commanded thrusts ``u`` (k; empty without thrusters) [N]
+    - ``base_active``: a box or thrust bound was active in the command
     - ``step_time_us``: ``cmd.timings["total"]``, the controller's time for the step [us]
     - ``fallbacks``: QP solves the backend failed (or hit its iteration cap) that the fallback took over
     """
@@ -53,6 +57,9 @@ class Log:
     momentum: list = field(default_factory=list)
     com: list = field(default_factory=list)
     base_wrench: list = field(default_factory=list)
+    wrench: list = field(default_factory=list)
+    thrust: list = field(default_factory=list)
+    base_active: list = field(default_factory=list)
     step_time_us: list = field(default_factory=list)
     fallbacks: list = field(default_factory=list)
 
@@ -61,13 +68,13 @@ class Log:
         return np.asarray(getattr(self, name))
 
 
-def plant_acceleration(robot, q, v, tau) -> np.ndarray:
-    """``qdd = ABA(q, v, S^T Gamma)``: forward dynamics with a zero base wrench."""
-    return pin.aba(robot.model, robot.data, q, v, np.concatenate([np.zeros(6), tau]))
+def plant_acceleration(robot, q, v, tau, wrench=None) -> np.ndarray:
+    """``qdd = ABA(q, v, [w; Gamma])``: forward dynamics under the base wrench ``w`` (base frame; zero if ``None``)."""
+    return pin.aba(robot.model, robot.data, q, v, np.concatenate([np.zeros(6) if wrench is None else wrench, tau]))
 
 
-def integrate(robot, q, v, tau, h: float, integrator: str = "rk4"):
-    """One step of length ``h`` [s] under constant torques.
+def integrate(robot, q, v, tau, h: float, integrator: str = "rk4", wrench=None):
+    """One step of length ``h`` [s] under constant torques (and base wrench ``w``, constant in the base frame).
 
     ``euler``: semi-implicit, ``v+ = v + h qdd``, ``q+ = q (+) h v+`` (first order). ``rk4``:
     Runge-Kutta-Munthe-Kaas on ``(q, v)``, stages ``q (+) c h v_i`` (pinocchio's exp map), the
@@ -75,15 +82,15 @@ def integrate(robot, q, v, tau, h: float, integrator: str = "rk4"):
     """
     model = robot.model
     if integrator == "euler":
-        v_next = v + h * plant_acceleration(robot, q, v, tau)
+        v_next = v + h * plant_acceleration(robot, q, v, tau, wrench)
         return pin.integrate(model, q, h * v_next), v_next
-    a1 = plant_acceleration(robot, q, v, tau)
+    a1 = plant_acceleration(robot, q, v, tau, wrench)
     v2 = v + 0.5 * h * a1
-    a2 = plant_acceleration(robot, pin.integrate(model, q, 0.5 * h * v), v2, tau)
+    a2 = plant_acceleration(robot, pin.integrate(model, q, 0.5 * h * v), v2, tau, wrench)
     v3 = v + 0.5 * h * a2
-    a3 = plant_acceleration(robot, pin.integrate(model, q, 0.5 * h * v2), v3, tau)
+    a3 = plant_acceleration(robot, pin.integrate(model, q, 0.5 * h * v2), v3, tau, wrench)
     v4 = v + h * a3
-    a4 = plant_acceleration(robot, pin.integrate(model, q, h * v3), v4, tau)
+    a4 = plant_acceleration(robot, pin.integrate(model, q, h * v3), v4, tau, wrench)
     step = h / 6 * (v + 2 * v2 + 2 * v3 + v4)
     # Munthe-Kaas correction on the base's SE(3): without it the scheme is second order there
     step[:6] += h * h / 12 * pin.Motion(v[:6]).cross(pin.Motion(v4[:6])).vector
@@ -100,9 +107,12 @@ class PinocchioPlant:
             raise QpwbcError(f"expected one of {INTEGRATORS}, got '{integrator}'", "integrator")
         self.robot, self.integrator = robot, integrator
 
-    def step(self, q, v, tau, h: float):
-        """``(q, v)`` after ``h`` [s] under constant joint torques ``tau`` [N m]."""
-        return integrate(self.robot, q, v, tau, h, self.integrator)
+    #: the plant takes a base wrench (``step(..., wrench=)``)
+    base_wrench = True
+
+    def step(self, q, v, tau, h: float, wrench=None):
+        """``(q, v)`` after ``h`` [s] under constant joint torques ``tau`` [N m] and base wrench ``wrench``."""
+        return integrate(self.robot, q, v, tau, h, self.integrator, wrench)
 
     def describe(self) -> str:
         """One line: dynamics and integrator."""
@@ -177,6 +187,10 @@ def simulate(robot, controller, q0, v0, dt: float, duration: float, substeps: in
     """
     steps = check_loop(dt, duration, substeps, integrator)
     plant = plant or PinocchioPlant(robot, integrator)
+    actuated = getattr(controller, "base", None) is not None and controller.base.kind != "free_floating"
+    if actuated and not getattr(plant, "base_wrench", False):
+        raise QpwbcError(f"the {plant.name} plant takes no base wrench: a {controller.base.kind} base runs on the "
+                         "pinocchio plant", "plant")
     q, v = robot.check_configuration(q0, v0)
     log = Log()
     worst = ("", 0.0, 0)   # the worst-conditioned level so far: (name, condition, step)
@@ -194,7 +208,8 @@ def simulate(robot, controller, q0, v0, dt: float, duration: float, substeps: in
             if np.isfinite(level.condition) and level.condition > worst[1]:
                 worst = (level.name, level.condition, k)
         for _ in range(substeps):
-            q, v = plant.step(q, v, cmd.tau, dt / substeps)
+            q, v = (plant.step(q, v, cmd.tau, dt / substeps, cmd.base_wrench) if actuated
+                    else plant.step(q, v, cmd.tau, dt / substeps))
         if not (np.isfinite(q).all() and np.isfinite(v).all()):
             raise QpwbcError(divergence(controller, dt, steps, k, state.t, cmd.tau, worst), "simulate")
     return log
@@ -235,6 +250,9 @@ def record(log: Log, robot, state, controller, cmd) -> None:
     log.momentum.append(state.world_momentum())
     log.com.append(state.com.copy())
     wrench = pin.rnea(robot.model, robot.data, state.q, state.v, cmd.qdd)[:6]
-    log.base_wrench.append(float(np.linalg.norm(wrench)))
+    log.base_wrench.append(float(np.linalg.norm(wrench - cmd.base_wrench)))
+    log.wrench.append(np.array(cmd.base_wrench))
+    log.thrust.append(np.array(cmd.thrust))
+    log.base_active.append(bool(cmd.base_active))
     log.step_time_us.append(cmd.timings["total"])
     log.fallbacks.append(int(cmd.timings.get("fallback_solves", 0)))

@@ -16,6 +16,7 @@ import pydantic
 import yaml
 
 from . import schema
+from .base import FREE_FLOATING, Thruster, Thrusters, WrenchBox
 from .constraints import JointPositionLimits, JointVelocityLimits, TorqueLimits
 from .errors import QpwbcError
 from .robot import Robot, suggest
@@ -60,6 +61,7 @@ class Scenario:
     dt: float
     duration: float
     substeps: int
+    base: object = FREE_FLOATING   # a qpwbc.base.BaseActuation
 
     @property
     def steps(self) -> int:
@@ -124,8 +126,8 @@ def _field_path(loc) -> str:
     for i, item in enumerate(loc):
         if isinstance(item, int):
             parts.append(f"[{item}]")
-        elif item in schema.TAGS and i and isinstance(loc[i - 1], int):
-            continue  # the discriminator pydantic inserts after a list index
+        elif item in schema.TAGS and i and (isinstance(loc[i - 1], int) or loc[i - 1] == "base"):
+            continue  # the discriminator pydantic inserts after a list index (or the base section)
         elif "[" in str(item) or "-" in str(item):
             continue  # pydantic's names for union members (constrained-float, list[...], function-...)
         else:
@@ -248,8 +250,14 @@ def build_task(spec, robot: Robot, state0):
         robot.frame_id(spec.frame, "frame")
         if spec.reference is not None:
             robot.frame_id(spec.reference, "reference")
-        return FRAME_TASKS[spec.type].from_state(state0, spec.frame, reference=spec.reference, name=spec.name,
+        task = FRAME_TASKS[spec.type].from_state(state0, spec.frame, reference=spec.reference, name=spec.name,
                                                  **_targets(spec.target), **gains)
+        tumble = getattr(spec.target, "tumble", None)
+        if tumble is not None:
+            if spec.type != "position":
+                raise QpwbcError("only a position task's target can tumble", "target.tumble")
+            tumbling(task, tumble)
+        return task
     if spec.type == "base_orientation":
         R0 = state0.frame_pose("root_joint").rotation
         rotation = offset_rotation(R0, _rpy(spec.target.rpy), _rpy(spec.target.rpy_offset))
@@ -268,6 +276,37 @@ def build_task(spec, robot: Robot, state0):
         return PostureTask(target, name=spec.name or "posture", **gains)
     target = [spec.joints[name] + (q_r[i] if spec.offset else 0.0) for name, i in indices.items()]
     return JointTask(list(indices), np.array(target), name=spec.name or "joints", **gains)
+
+
+def build_base(spec, robot: Robot):
+    """The :mod:`qpwbc.base` object of a ``base:`` section (fields located under ``base``)."""
+    try:
+        if spec.kind == "wrench_box":
+            unbounded = lambda values, fill: [fill if v is None else v for v in values]  # noqa: E731
+            return WrenchBox(unbounded(spec.lower, -np.inf), unbounded(spec.upper, np.inf))
+        if spec.kind == "thrusters":
+            base = Thrusters([Thruster(t.position, t.direction, t.max_thrust, t.min_thrust, t.torque_coefficient,
+                                       t.name or "") for t in spec.thrusters], spec.geometry)
+            base.check_inside(robot)
+            return base
+    except QpwbcError as err:
+        raise err.located(prefix="base") from None
+    return FREE_FLOATING
+
+
+def tumbling(task, spec) -> None:
+    """Turn ``task``'s constant target ``p0`` into ``p(t) = c + R(w t) (p0 - c)``, ``c = p0 + centre_offset``,
+    ``w = rate * axis``, with the feed-forwards ``w x (p - c)`` and ``w x (w x (p - c))``."""
+    axis = np.array(spec.axis, dtype=float)
+    if np.linalg.norm(axis) < 1e-9:
+        raise QpwbcError("a rotation axis of zero length, expected a non-zero vector", "target.tumble.axis")
+    omega = spec.rate * axis / np.linalg.norm(axis)
+    p0 = np.array(task.target, dtype=float)
+    centre = p0 + np.array(spec.centre_offset, dtype=float)
+    arm = lambda t: pin.exp3(omega * t) @ (p0 - centre)   # noqa: E731
+    task.target = lambda t: centre + arm(t)
+    task.target_velocity = lambda t: np.cross(omega, arm(t))
+    task.target_acceleration = lambda t: np.cross(omega, np.cross(omega, arm(t)))
 
 
 def scenario_path(path) -> Path:
@@ -299,6 +338,10 @@ def load_scenario(path=DEFAULT_SCENARIO) -> Scenario:
         state0 = robot.state(q0, v0)
     except QpwbcError as err:
         raise err.located(source) from None
+    try:
+        base = build_base(spec.base, robot)
+    except QpwbcError as err:
+        raise err.located(source) from None
     levels, names = [], set()
     for i, level in enumerate(spec.levels):
         tasks = []
@@ -327,4 +370,4 @@ def load_scenario(path=DEFAULT_SCENARIO) -> Scenario:
                 spec.constraints, str) else "constraints", source)
         constraints += load_constraints(target, robot, spec.dt)
     return Scenario(path, path.stem, spec.description, robot, Stack(levels), constraints, q0, v0,
-                    spec.dt, spec.duration, spec.substeps)
+                    spec.dt, spec.duration, spec.substeps, base)

@@ -29,7 +29,13 @@ void expose_controllers(nb::module_& m) {
       .def_ro("least_violation", &StageTimes::least_violation)
       .def_ro("levels", &StageTimes::levels)
       .def_ro("output", &StageTimes::output);
+  nb::class_<BaseCommand>(m, "BaseCommand")
+      .def_ro("wrench", &BaseCommand::wrench, nb::rv_policy::copy)
+      .def_ro("thrust", &BaseCommand::thrust, nb::rv_policy::copy)
+      .def_ro("active", &BaseCommand::active)
+      .def_ro("violation", &BaseCommand::violation);
   nb::class_<Command>(m, "Command")
+      .def_ro("base", &Command::base)
       .def_ro("torque", &Command::torque, nb::rv_policy::copy)
       .def_ro("acceleration", &Command::acceleration, nb::rv_policy::copy)
       .def_ro("levels", &Command::levels)
@@ -41,8 +47,8 @@ void expose_controllers(nb::module_& m) {
       .def_rw("eps", &AnalyticSettings::eps)
       .def_rw("floor", &AnalyticSettings::floor);
   nb::class_<AnalyticController>(m, "AnalyticController", "nested dynamically consistent null-space torques")
-      .def(nb::init<int, std::vector<std::shared_ptr<TaskLevel>>, AnalyticSettings>(), "n"_a, "levels"_a,
-           "settings"_a)
+      .def(nb::init<int, std::vector<std::shared_ptr<TaskLevel>>, AnalyticSettings, std::shared_ptr<const BaseActuation>>(),
+           "n"_a, "levels"_a, "settings"_a, "base"_a)
       .def("solve", &AnalyticController::solve, "sample"_a, nb::rv_policy::reference_internal);
 
   nb::enum_<FinalLevel>(m, "FinalLevel").value("inertia", FinalLevel::inertia).value("euclidean", FinalLevel::euclidean);
@@ -52,8 +58,8 @@ void expose_controllers(nb::module_& m) {
       .def_rw("final_level", &CascadeSettings::final_level);
   nb::class_<CascadeController>(m, "CascadeController", "strict-priority cascade over qdd_r with the hierarchical solver")
       .def(nb::init<int, std::vector<std::shared_ptr<TaskLevel>>, std::vector<std::shared_ptr<JointLimit>>,
-                    CascadeSettings>(),
-           "n"_a, "levels"_a, "limits"_a, "settings"_a)
+                    CascadeSettings, std::shared_ptr<const BaseActuation>>(),
+           "n"_a, "levels"_a, "limits"_a, "settings"_a, "base"_a)
       .def("solve", &CascadeController::solve, "sample"_a, nb::rv_policy::reference_internal)
       .def_prop_ro("limit_reports", &CascadeController::limit_reports)
       .def_prop_ro("solution", &CascadeController::solution, nb::rv_policy::reference_internal)

@@ -28,7 +28,7 @@ void expose_limits(nb::module_& m) {
           [](const JointLimit& limit, const RobotSample& sample) {
             RowMatrixXd G(limit.rows(), sample.n());
             VectorXd lo(limit.rows()), hi(limit.rows());
-            limit.bounds(sample, G, lo, hi);
+            limit.bounds(sample, sample.dynamics(), G, lo, hi);
             return nb::make_tuple(G, lo, hi);
           },
           "sample"_a, "(G, lo, hi) on qdd_r at `sample`")

@@ -98,7 +98,9 @@ void expose_tasks(nb::module_& m) {
       .def_prop_ro("name", &TaskLevel::name)
       .def_prop_ro("rows", &TaskLevel::rows)
       .def("identity", &TaskLevel::identity, "n"_a)
-      .def("assemble", &TaskLevel::assemble, "sample"_a)
+      .def(
+          "assemble", [](TaskLevel& level, const RobotSample& sample) { level.assemble(sample, sample.dynamics()); },
+          "sample"_a, "assemble over the free-floating reduction (x = qdd_r)")
       .def_prop_ro("matrix", &TaskLevel::matrix, nb::rv_policy::copy)
       .def_prop_ro("target", &TaskLevel::target, nb::rv_policy::copy)
       .def("residual", &TaskLevel::residual, "acceleration"_a);

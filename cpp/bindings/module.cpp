@@ -5,6 +5,7 @@ NB_MODULE(_core, m) {
   m.doc() = "qpwbc's compiled core: pinocchio's rigid-body computations (linked), free-floating reduction, task terms, both controllers";
   m.attr("native_build") = bool(QPWBC_NATIVE_BUILD);
   qpwbc::bindings::expose_floating_base(m);
+  qpwbc::bindings::expose_base(m);
   qpwbc::bindings::expose_rigid_body(m);
   qpwbc::bindings::expose_tasks(m);
   qpwbc::bindings::expose_limits(m);

@@ -1,0 +1,285 @@
+#include "base_actuation.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <stdexcept>
+#include <string>
+
+#include <Eigen/Geometry>
+#include <Eigen/SVD>
+
+namespace qpwbc {
+
+namespace {
+constexpr double kRankTolerance = 1e-9;    // singular values of B below this times the largest are zero
+constexpr double kReportTolerance = 1e-6;  // a bound within this (relative) is active, as for joint limits
+
+/// How far `value` is past [lo, hi] (0 inside); `active` when it is within kReportTolerance of a bound.
+double excess(const ConstVectorRef& value, const ConstVectorRef& lo, const ConstVectorRef& hi, bool& active) {
+  double worst = 0.0;
+  for (Eigen::Index i = 0; i < value.size(); ++i) {
+    worst = std::max({worst, lo(i) - value(i), value(i) - hi(i)});
+    active |= std::abs(value(i) - lo(i)) <= kReportTolerance * (1 + std::abs(lo(i))) ||
+              std::abs(value(i) - hi(i)) <= kReportTolerance * (1 + std::abs(hi(i)));
+  }
+  return worst;
+}
+}  // namespace
+
+BaseActuation::BaseActuation(BaseKind kind) : kind_(kind), actuated_(6, 0), unactuated_(Matrix6Xd::Identity(6, 6)),
+                                              allocation_(6, 0) {}
+
+BaseActuation BaseActuation::free_floating() { return BaseActuation(BaseKind::free_floating); }
+
+BaseActuation BaseActuation::wrench_box(const Vector6d& lower, const Vector6d& upper) {
+  for (int i = 0; i < 6; ++i) {
+    if (std::isnan(lower(i)) || std::isnan(upper(i)) || lower(i) > upper(i))
+      throw std::invalid_argument("wrench_box: axis " + std::to_string(i) + " needs lower <= upper, got " +
+                                  std::to_string(lower(i)) + " > " + std::to_string(upper(i)));
+  }
+  BaseActuation base(BaseKind::wrench_box);
+  base.wrench_lower_ = lower;
+  base.wrench_upper_ = upper;
+  base.set_directions(Matrix6Xd::Identity(6, 6));
+  return base;
+}
+
+BaseActuation BaseActuation::thrusters(const std::vector<Thruster>& thrusters) {
+  if (thrusters.empty()) throw std::invalid_argument("thrusters: expected at least one thruster");
+  BaseActuation base(BaseKind::thrusters);
+  const int k = int(thrusters.size());
+  base.allocation_.resize(6, k);
+  base.thrust_lower_.resize(k);
+  base.thrust_upper_.resize(k);
+  for (int i = 0; i < k; ++i) {
+    const Thruster& t = thrusters[i];
+    const std::string where = "thrusters[" + std::to_string(i) + "]: ";
+    if (!t.position.allFinite() || !t.direction.allFinite() || !std::isfinite(t.torque_coefficient) ||
+        std::isnan(t.min_thrust) || std::isnan(t.max_thrust))
+      throw std::invalid_argument(where + "non-finite data");
+    if (std::abs(t.direction.norm() - 1.0) > 1e-9) throw std::invalid_argument(where + "direction must be a unit vector");
+    if (!(0.0 <= t.min_thrust && t.min_thrust <= t.max_thrust))
+      throw std::invalid_argument(where + "expected 0 <= min_thrust <= max_thrust");
+    base.allocation_.col(i).head<3>() = t.direction;
+    base.allocation_.col(i).tail<3>() = t.position.cross(t.direction) + t.torque_coefficient * t.direction;
+    base.thrust_lower_(i) = t.min_thrust;
+    base.thrust_upper_(i) = t.max_thrust;
+  }
+  base.set_directions(base.allocation_);
+  return base;
+}
+
+void BaseActuation::set_directions(const Matrix6Xd& wrenches) {
+  const Eigen::JacobiSVD<MatrixXd> svd(wrenches, Eigen::ComputeFullU);
+  const auto& s = svd.singularValues();
+  int rank = 0;
+  while (rank < s.size() && s(rank) > kRankTolerance * s(0)) ++rank;
+  if (rank == 6) {  // every wrench: any orthonormal basis, and the identity keeps A_a = A exactly
+    actuated_ = Matrix6Xd::Identity(6, 6);
+    unactuated_.resize(6, 0);
+  } else {
+    actuated_ = svd.matrixU().leftCols(rank);
+    unactuated_ = svd.matrixU().rightCols(6 - rank);
+  }
+}
+
+ActuatedDynamics::ActuatedDynamics(int nv, const BaseActuation& base)
+    : n_(nv - 6), r_(base.actuated()), o_(6 - base.actuated()) {
+  if (r_ < 1) throw std::invalid_argument("ActuatedDynamics needs at least one actuated base direction");
+  const int na = r_ + n_;
+  rotation_.leftCols(o_) = base.unactuated_directions();
+  rotation_.rightCols(r_) = base.actuated_directions();
+  actuated_directions_ = base.actuated_directions();
+  rotated_.setZero(nv, nv);
+  rotated_bias_.setZero(nv);
+  unactuated_llt_ = Eigen::LLT<MatrixXd>(o_);
+  coupling_.setZero(o_, na);
+  coupling_bias_.setZero(o_);
+  base_coupling_.setZero(6, na);
+  base_bias_.setZero();
+  inertia_.setZero(na, na);
+  llt_ = Eigen::LLT<MatrixXd>(na);
+  bias_.setZero(na);
+  zero_force_acceleration_.setZero(na);
+}
+
+bool ActuatedDynamics::update(const ConstMatrixRef& inertia, const ConstVectorRef& nonlinear) {
+  const int na = r_ + n_;
+  if (o_ == 0) {  // P = I: the full system
+    inertia_ = inertia;
+    bias_ = nonlinear;
+  } else {
+    // A' = T_nv^T A T_nv, h' = T_nv^T h with T_nv = blockdiag(T, I_n)
+    rotated_.topLeftCorner<6, 6>().noalias() = rotation_.transpose() * (inertia.topLeftCorner<6, 6>() * rotation_);
+    rotated_.topRightCorner(6, n_).noalias() = rotation_.transpose() * inertia.topRightCorner(6, n_);
+    rotated_.bottomLeftCorner(n_, 6) = rotated_.topRightCorner(6, n_).transpose();
+    rotated_.bottomRightCorner(n_, n_) = inertia.bottomRightCorner(n_, n_);
+    rotated_bias_.head<6>().noalias() = rotation_.transpose() * nonlinear.head<6>();
+    rotated_bias_.tail(n_) = nonlinear.tail(n_);
+    unactuated_llt_.compute(rotated_.topLeftCorner(o_, o_));
+    if (unactuated_llt_.info() != Eigen::Success) return false;
+    coupling_ = rotated_.topRightCorner(o_, na);
+    unactuated_llt_.solveInPlace(coupling_);
+    coupling_bias_ = rotated_bias_.head(o_);
+    unactuated_llt_.solveInPlace(coupling_bias_);
+    inertia_ = rotated_.bottomRightCorner(na, na);
+    inertia_.noalias() -= rotated_.bottomLeftCorner(na, o_) * coupling_;
+    bias_ = rotated_bias_.tail(na);
+    bias_.noalias() -= rotated_.bottomLeftCorner(na, o_) * coupling_bias_;
+    base_coupling_.noalias() = rotation_.leftCols(o_) * coupling_;
+    base_bias_.noalias() = rotation_.leftCols(o_) * coupling_bias_;
+  }
+  llt_.compute(inertia_);
+  if (llt_.info() != Eigen::Success) return false;
+  zero_force_acceleration_ = -bias_;
+  llt_.solveInPlace(zero_force_acceleration_);
+  return true;
+}
+
+void ActuatedDynamics::reduce(const ConstMatrixRef& jacobian, const ConstVectorRef& drift,
+                              Eigen::Ref<RowMatrixXd> reduced_jacobian, VectorRef reduced_drift) const {
+  reduced_drift = drift;
+  if (o_ == 0) {
+    reduced_jacobian = jacobian;
+    return;
+  }
+  // J_a = [J_b P, J_r] - J_b (U C),  c_a = c - J_b (U e)
+  const auto J_b = jacobian.leftCols<6>();
+  reduced_jacobian.leftCols(r_).noalias() = J_b * actuated_directions_;
+  reduced_jacobian.rightCols(n_) = jacobian.rightCols(n_);
+  reduced_jacobian.noalias() -= J_b * base_coupling_;
+  reduced_drift.noalias() -= J_b * base_bias_;
+}
+
+void ActuatedDynamics::force(const ConstVectorRef& x, VectorRef force) const {
+  force = bias_;
+  force.noalias() += inertia_ * x;
+}
+
+void ActuatedDynamics::full_acceleration(const ConstVectorRef& x, VectorRef acceleration) const {
+  if (o_ == 0) {
+    acceleration = x;
+    return;
+  }
+  // qdd_b = U qdd'_o + P x_b = P x_b - (U C) x - U e,  qdd_r = x_r
+  acceleration.head<6>() = -base_bias_;
+  acceleration.head<6>().noalias() -= base_coupling_ * x;
+  acceleration.head<6>().noalias() += actuated_directions_ * x.head(r_);
+  acceleration.tail(n_) = x.tail(n_);
+}
+
+ActuatedBase::ActuatedBase(int n, std::shared_ptr<const BaseActuation> base) : n_(n), base_(std::move(base)) {
+  if (!base_) throw std::invalid_argument("ActuatedBase: no base actuation");
+  if (base_->kind() != BaseKind::free_floating) actuated_ = std::make_unique<ActuatedDynamics>(n + 6, *base_);
+  if (base_->kind() == BaseKind::thrusters) {
+    allocation_inverse_ = base_->allocation().completeOrthogonalDecomposition().pseudoInverse();
+    reduced_allocation_ = base_->actuated_directions().transpose() * base_->allocation();
+  }
+  force_.setZero(system_size());
+  x_.setZero(system_size());
+}
+
+int ActuatedBase::rows() const {
+  switch (base_->kind()) {
+    case BaseKind::wrench_box: return 6;
+    case BaseKind::thrusters: return base_->actuated() + base_->thruster_count();
+    case BaseKind::free_floating: break;
+  }
+  return 0;
+}
+
+const ControlledSystem& ActuatedBase::update(const RobotSample& sample) {
+  if (!actuated_) return sample.dynamics();
+  if (!actuated_->update(sample.dynamics().inertia(), sample.nonlinear()))
+    throw std::runtime_error("the actuated-base inertia is not positive definite at this state");
+  return *actuated_;
+}
+
+void ActuatedBase::start(const ControlledSystem& system, VectorRef start) const {
+  const int na = system_size(), r = base_->actuated();
+  switch (base_->kind()) {
+    case BaseKind::free_floating:
+      start = system.zero_force_acceleration();
+      return;
+    case BaseKind::wrench_box:
+      start.head(r) = Vector6d::Zero().cwiseMax(base_->wrench_lower()).cwiseMin(base_->wrench_upper());
+      break;
+    case BaseKind::thrusters:
+      start.tail(base_->thruster_count()) = base_->thrust_lower();
+      start.head(r).noalias() = reduced_allocation_ * base_->thrust_lower();
+      break;
+  }
+  start.segment(r, n_).setZero();
+  start.head(na) -= system.actuated_bias();
+  system.actuated_inertia_llt().solveInPlace(start.head(na));
+}
+
+void ActuatedBase::bounds(const ControlledSystem& system, Eigen::Ref<RowMatrixXd> G, VectorRef lo,
+                          VectorRef hi) const {
+  const int na = system_size(), r = base_->actuated(), k = base_->thruster_count();
+  const MatrixXd& A_a = system.actuated_inertia();
+  const VectorXd& h_a = system.actuated_bias();
+  G.setZero();
+  if (base_->kind() == BaseKind::wrench_box) {
+    G.leftCols(na) = A_a.topRows(6);
+    lo = base_->wrench_lower() - h_a.head<6>();
+    hi = base_->wrench_upper() - h_a.head<6>();
+  } else if (base_->kind() == BaseKind::thrusters) {
+    G.topLeftCorner(r, na) = -A_a.topRows(r);
+    G.topRightCorner(r, k) = reduced_allocation_;
+    lo.head(r) = h_a.head(r);
+    hi.head(r) = h_a.head(r);
+    G.bottomRightCorner(k, k).setIdentity();
+    lo.tail(k) = base_->thrust_lower();
+    hi.tail(k) = base_->thrust_upper();
+  }
+}
+
+void ActuatedBase::output_force(const ControlledSystem& system, const ConstVectorRef& force, Command& command) {
+  const int r = base_->actuated();
+  command.torque = force.tail(n_);
+  if (!actuated_) return;
+  command.base.wrench.noalias() = base_->actuated_directions() * force.head(r);
+  if (base_->kind() == BaseKind::thrusters) command.base.thrust.noalias() = allocation_inverse_ * command.base.wrench;
+  finish(system, command);
+}
+
+void ActuatedBase::output_variables(const ControlledSystem& system, const ConstVectorRef& variables,
+                                    Command& command) {
+  const int na = system_size();
+  const auto x = variables.head(na);
+  if (!actuated_) {
+    system.force(x, command.torque);
+    system.full_acceleration(x, command.acceleration);
+    return;
+  }
+  system.force(x, force_);
+  command.torque = force_.tail(n_);
+  if (base_->kind() == BaseKind::wrench_box) {
+    command.base.wrench = force_.head<6>().cwiseMax(base_->wrench_lower()).cwiseMin(base_->wrench_upper());
+  } else {
+    command.base.thrust =
+        variables.tail(base_->thruster_count()).cwiseMax(base_->thrust_lower()).cwiseMin(base_->thrust_upper());
+  }
+  finish(system, command);
+}
+
+void ActuatedBase::finish(const ControlledSystem& system, Command& command) {
+  const int r = base_->actuated();
+  BaseCommand& base = command.base;
+  base.active = false;
+  if (base_->kind() == BaseKind::thrusters) {
+    base.wrench.noalias() = base_->allocation() * base.thrust;
+    base.violation = excess(base.thrust, base_->thrust_lower(), base_->thrust_upper(), base.active);
+  } else {
+    base.violation = excess(base.wrench, base_->wrench_lower(), base_->wrench_upper(), base.active);
+  }
+  // qdd from what is sent: x = A_a^-1 ([P^T w; Gamma] - h_a)
+  x_.head(r).noalias() = base_->actuated_directions().transpose() * base.wrench;
+  x_.tail(n_) = command.torque;
+  x_ -= system.actuated_bias();
+  system.actuated_inertia_llt().solveInPlace(x_);
+  system.full_acceleration(x_, command.acceleration);
+}
+
+}  // namespace qpwbc

@@ -1,0 +1,167 @@
+// What acts on the floating base, and the controlled system it leaves (docs/theory.md, section 8).
+//
+// The dynamics are  A qdd + h = [w; Gamma],  w the base wrench in the base frame (force, then
+// torque about the base origin), as pinocchio's free-flyer joint takes it. Three kinds:
+//
+//   free_floating:  w = 0 (the paper's case);
+//   wrench_box:     w_lo <= w <= w_hi per axis (an ideal six-axis actuator; +-inf allowed);
+//   thrusters:      w = B u, u_min <= u <= u_max, one column of B per thruster i at position p_i
+//                   with unit direction d_i in the base frame and torque coefficient c_i [m]
+//                   (signed by the spin: the drag torque of the rotor is c_i u_i d_i):
+//                   B_i = [d_i ; p_i x d_i + c_i d_i].
+//
+// The actuated wrench directions are P (6 x r), an orthonormal basis of range(B) (P = I for a
+// box, empty when free floating); U (6 x (6 - r)) completes it: U^T w = 0 always, those are the
+// wrenches the base cannot produce.
+#pragma once
+
+#include <memory>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "command.hpp"
+#include "controlled_system.hpp"
+#include "floating_base.hpp"
+#include "robot_sample.hpp"
+
+namespace qpwbc {
+
+enum class BaseKind { free_floating, wrench_box, thrusters };
+
+/// One thruster or rotor, in the base frame: thrust u [N] along `direction` (unit) at `position` [m];
+/// drag torque torque_coefficient * u along `direction` [m]; min_thrust <= u <= max_thrust [N].
+struct Thruster {
+  Eigen::Vector3d position = Eigen::Vector3d::Zero();
+  Eigen::Vector3d direction = Eigen::Vector3d::UnitZ();
+  double torque_coefficient = 0.0;
+  double min_thrust = 0.0;
+  double max_thrust = 0.0;
+};
+
+class BaseActuation {
+ public:
+  /// w = 0.
+  static BaseActuation free_floating();
+  /// lower <= w <= upper per axis (force x y z [N], torque x y z [N m]); throws std::invalid_argument
+  /// unless lower <= upper with no NaN.
+  static BaseActuation wrench_box(const Vector6d& lower, const Vector6d& upper);
+  /// w = B u with B from `thrusters`; throws std::invalid_argument on a direction that is not unit
+  /// length, non-finite data or bounds outside 0 <= min <= max.
+  static BaseActuation thrusters(const std::vector<Thruster>& thrusters);
+
+  BaseKind kind() const { return kind_; }
+  /// r: the number of independent wrench directions the base produces (rank B; 6 for a box).
+  int actuated() const { return int(actuated_.cols()); }
+  int thruster_count() const { return int(allocation_.cols()); }
+  const Matrix6Xd& actuated_directions() const { return actuated_; }      ///< P (6 x r), orthonormal
+  const Matrix6Xd& unactuated_directions() const { return unactuated_; }  ///< U (6 x (6 - r))
+  const Matrix6Xd& allocation() const { return allocation_; }             ///< B (6 x k)
+  const Vector6d& wrench_lower() const { return wrench_lower_; }
+  const Vector6d& wrench_upper() const { return wrench_upper_; }
+  const VectorXd& thrust_lower() const { return thrust_lower_; }
+  const VectorXd& thrust_upper() const { return thrust_upper_; }
+
+ private:
+  explicit BaseActuation(BaseKind kind);
+  /// P and U from the SVD of `wrenches` (6 x k): singular values above 1e-9 times the largest.
+  void set_directions(const Matrix6Xd& wrenches);
+
+  BaseKind kind_;
+  Matrix6Xd actuated_, unactuated_, allocation_;
+  Vector6d wrench_lower_ = Vector6d::Zero(), wrench_upper_ = Vector6d::Zero();
+  VectorXd thrust_lower_, thrust_upper_;
+};
+
+/// The reduction of  A qdd + h = [P f_b; Gamma]  to x = (P^T qdd_b, qdd_r) for r >= 1 actuated base
+/// directions. With T = [U P] (6 x 6, orthogonal) rotating the base coordinates, A' = T_nv^T A T_nv
+/// and h' = T_nv^T h (T_nv = blockdiag(T, I_n)) split into the unactuated block (o, the 6 - r rows
+/// U^T) and the actuated one (a, size r + n):
+///
+///   A_a = A'_aa - A'_ao A'_oo^-1 A'_oa,    h_a = h'_a - A'_ao A'_oo^-1 h'_o,
+///   qdd'_o = -A'_oo^-1 (A'_oa x + h'_o),    qdd_b = U qdd'_o + P x_b,   qdd_r = x_r,
+///   J_a = J'_a - J'_o A'_oo^-1 A'_oa,      c_a = c - J'_o A'_oo^-1 h'_o   (J' = J T_nv).
+///
+/// r = 6 (P = I): no unactuated block, A_a = A, h_a = h, J_a = J. Workspaces are sized at
+/// construction; update() does not allocate.
+class ActuatedDynamics : public ControlledSystem {
+ public:
+  ActuatedDynamics(int nv, const BaseActuation& base);
+
+  /// The reduction at one state from A (symmetric, nv x nv) and h; false if A'_oo or A_a is not
+  /// positive definite.
+  bool update(const ConstMatrixRef& inertia, const ConstVectorRef& nonlinear);
+
+  int size() const override { return int(inertia_.rows()); }
+  int base_size() const override { return r_; }
+  void reduce(const ConstMatrixRef& jacobian, const ConstVectorRef& drift, Eigen::Ref<RowMatrixXd> reduced_jacobian,
+              VectorRef reduced_drift) const override;
+  void force(const ConstVectorRef& x, VectorRef force) const override;
+  void full_acceleration(const ConstVectorRef& x, VectorRef acceleration) const override;
+  const MatrixXd& actuated_inertia() const override { return inertia_; }
+  const Eigen::LLT<MatrixXd>& actuated_inertia_llt() const override { return llt_; }
+  const VectorXd& actuated_bias() const override { return bias_; }
+  const VectorXd& zero_force_acceleration() const override { return zero_force_acceleration_; }
+
+ private:
+  int n_, r_, o_;  // o = 6 - r unactuated directions
+  Eigen::Matrix<double, 6, 6> rotation_;  // T = [U P]
+  MatrixXd rotated_;                // A' (nv x nv)
+  VectorXd rotated_bias_;           // h'
+  Eigen::LLT<MatrixXd> unactuated_llt_;  // A'_oo
+  MatrixXd coupling_;               // A'_oo^-1 A'_oa (o x (r + n))
+  VectorXd coupling_bias_;          // A'_oo^-1 h'_o (o)
+  Matrix6Xd actuated_directions_;   // P
+  Matrix6Xd base_coupling_;         // U A'_oo^-1 A'_oa (6 x (r + n))
+  Vector6d base_bias_;              // U A'_oo^-1 h'_o
+  MatrixXd inertia_;                // A_a
+  Eigen::LLT<MatrixXd> llt_;
+  VectorXd bias_, zero_force_acceleration_;
+};
+
+/// A controller's view of its base actuation at every step: the system it controls (the sample's
+/// free-floating reduction, or an ActuatedDynamics of its own), the point it starts from, the
+/// cascade's hard base rows, and the command's base wrench and thrust. Per step, nothing allocates.
+class ActuatedBase {
+ public:
+  ActuatedBase(int n, std::shared_ptr<const BaseActuation> base);
+
+  const BaseActuation& actuation() const { return *base_; }
+  /// r + n, the controlled system's size
+  int system_size() const { return n_ + base_->actuated(); }
+  /// r + n + k: the cascade's variables (x, then the thrusts u)
+  int variables() const { return system_size() + base_->thruster_count(); }
+  /// hard rows the cascade adds: a box's r rows on f_b, or r allocation equalities and k thrust bounds
+  int rows() const;
+
+  /// The controlled system at `sample` (throws std::runtime_error if the actuated reduction is not
+  /// positive definite).
+  const ControlledSystem& update(const RobotSample& sample);
+  /// The cascade's start point (variables()): Gamma = 0 with the base at w_0 = clamp(0, w_lo, w_hi)
+  /// (box) or u = u_min (thrusters): x = A_a^-1 (f_0 - h_a). It satisfies every hard base row.
+  void start(const ControlledSystem& system, VectorRef start) const;
+  /// The cascade's base rows lo <= G (x, u) <= hi (G: rows() x variables()), never relaxed:
+  ///   box:        w_lo - h_a,b <= A_a,b x <= w_hi - h_a,b            (f_b = w, P = I)
+  ///   thrusters:  P^T B u - A_a,b x = h_a,b  (f_b = P^T B u),   u_min <= u <= u_max
+  void bounds(const ControlledSystem& system, Eigen::Ref<RowMatrixXd> G, VectorRef lo, VectorRef hi) const;
+  /// The command from the generalized forces f (system_size()): Gamma = f_r, w = P f_b; thrusters get
+  /// the minimum-norm allocation u = B^+ w (analytic: bounds reported, not imposed).
+  void output_force(const ControlledSystem& system, const ConstVectorRef& force, Command& command);
+  /// The command from the cascade's variables (variables()): Gamma = f_r(x); u clamped to its bounds
+  /// (box: w clamped), w = B u, and x recomputed from (P^T w, Gamma) so that qdd is what the sent
+  /// command produces: rnea(q, v, qdd) = [w; Gamma].
+  void output_variables(const ControlledSystem& system, const ConstVectorRef& variables, Command& command);
+
+ private:
+  /// w = B u (or the box's w), the report of the base bounds, qdd from x.
+  void finish(const ControlledSystem& system, Command& command);
+
+  int n_;
+  std::shared_ptr<const BaseActuation> base_;
+  std::unique_ptr<ActuatedDynamics> actuated_;  // null when free floating
+  MatrixXd allocation_inverse_;   // B^+ (k x 6)
+  MatrixXd reduced_allocation_;   // P^T B (r x k)
+  VectorXd force_, x_;            // workspaces: f and x (system_size())
+};
+
+}  // namespace qpwbc
