@@ -122,8 +122,8 @@ def _controller(scenario, name: str, solver: str):
     from .cascade import QPController
 
     if name == "analytic":
-        return AnalyticController(scenario.robot, scenario.stack, scenario.constraints)
-    return QPController(scenario.robot, scenario.stack, scenario.constraints, solver=solver)
+        return AnalyticController(scenario.robot, scenario.stack, scenario.constraints, base=scenario.base)
+    return QPController(scenario.robot, scenario.stack, scenario.constraints, solver=solver, base=scenario.base)
 
 
 def _write_json(path, payload) -> None:

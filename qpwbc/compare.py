@@ -26,22 +26,26 @@ def compare_runs(scenario, solver: str = "proxsuite", progress: bool = True, pla
     """:func:`compare`'s result and the closed-loop logs it summarises, ``{"qp": Log, "analytic": Log}``."""
     robot = scenario.robot
     plant = plant or PinocchioPlant(robot)
-    qp = QPController(robot, scenario.stack, scenario.constraints, solver=solver)
-    analytic = AnalyticController(robot, scenario.stack, scenario.constraints)
+    qp = QPController(robot, scenario.stack, scenario.constraints, solver=solver, base=scenario.base)
+    analytic = AnalyticController(robot, scenario.stack, scenario.constraints, base=scenario.base)
     q, v = scenario.q0.copy(), scenario.v0.copy()
-    diff, active, broken, violation = [], [], {}, 0.0
+    actuated = scenario.base.kind != "free_floating"
+    diff, active, broken, violation, wrenches = [], [], {}, 0.0, []
     for k in tqdm(range(scenario.steps), desc="same states", disable=not progress, leave=False, unit="step"):
         state = robot.state(q, v, k * scenario.dt)
         cmd_qp, cmd_an = qp.solve(state), analytic.solve(state)
         diff.append(float(np.max(np.abs(cmd_qp.tau - cmd_an.tau))))
-        active.append(any(c.active for c in cmd_qp.constraints) or any(lv.qp for lv in cmd_qp.levels))
+        wrenches.append((cmd_qp.base_wrench, cmd_an.base_wrench))
+        active.append(any(c.active for c in cmd_qp.constraints) or any(lv.qp for lv in cmd_qp.levels)
+                      or cmd_qp.base_active)
         for c in cmd_an.constraints:
             if c.violated:
                 broken[c.name] = broken.get(c.name, 0) + 1
                 violation = max(violation, c.violation)
         for _ in range(scenario.substeps):
-            q, v = plant.step(q, v, cmd_qp.tau, scenario.dt / scenario.substeps)
-    diff, active = np.array(diff), np.array(active)
+            q, v = (plant.step(q, v, cmd_qp.tau, scenario.dt / scenario.substeps, cmd_qp.base_wrench) if actuated
+                    else plant.step(q, v, cmd_qp.tau, scenario.dt / scenario.substeps))
+    diff, active, wrenches = np.array(diff), np.array(active), np.array(wrenches)
     runs, logs = {}, {}
     for ctrl in (qp, analytic):
         logs[ctrl.name] = simulate(robot, ctrl, scenario.q0, scenario.v0, scenario.dt, scenario.duration,
@@ -52,6 +56,7 @@ def compare_runs(scenario, solver: str = "proxsuite", progress: bool = True, pla
         "scenario": str(scenario.path),
         "steps": int(diff.size),
         "solver": solver,
+        "base": scenario.base.kind,
         "same_states": {
             "tau_diff_max": float(diff.max()),
             "tau_diff_median": float(np.median(diff)),
@@ -62,6 +67,10 @@ def compare_runs(scenario, solver: str = "proxsuite", progress: bool = True, pla
             "analytic_max_violation": violation,
             "tau_diff": diff.tolist(),
             "active": active.tolist(),
+            # the base wrench (base frame) of each controller, step by step: [qp (6), analytic (6)]
+            "base_wrench_qp": wrenches[:, 0].tolist(),
+            "base_wrench_analytic": wrenches[:, 1].tolist(),
+            "base_wrench_diff_max": float(np.abs(wrenches[:, 0] - wrenches[:, 1]).max()),
         },
         "closed_loop": runs,
     }, logs
@@ -81,6 +90,13 @@ def format_compare(result: dict) -> str:
         lines.append(f"  the analytic command breaks: {broken} (worst excess {s['analytic_max_violation']:.3e})")
     else:
         lines.append("  the analytic command breaks no limit")
+    if result["base"] != "free_floating":
+        qp_w, an_w = np.array(s["base_wrench_qp"]), np.array(s["base_wrench_analytic"])
+        lines.append(f"  base wrench ({result['base']}), same states: {'':<9}{'qp':>11}{'analytic':>16}")
+        for label, part in (("max |force| [N]", slice(0, 3)), ("max |torque| [N m]", slice(3, 6))):
+            lines.append(f"  {'':<41}{label:<22}{np.linalg.norm(qp_w[:, part], axis=1).max():>11.4g}"
+                         f"{np.linalg.norm(an_w[:, part], axis=1).max():>16.4g}")
+        lines.append(f"  {'':<41}{'max |w_qp - w_an|':<22}{s['base_wrench_diff_max']:>11.3e}")
     lines.append(f"  closed loop from the same initial state:  {'task':<22}{'qp final':>11}{'analytic final':>16}")
     qp, an = result["closed_loop"]["qp"], result["closed_loop"]["analytic"]
     for name in qp["tasks"]:

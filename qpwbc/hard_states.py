@@ -76,9 +76,9 @@ def profile_hard(scenarios, count: int, solver: str, seed: int = 0, progress: bo
         states = hard_states(scenario, count, seed)
         result["scenarios"][scenario.name] = {
             "robot": robot.name,
-            "qp": time_controller(lambda: QPController(robot, scenario.stack, constraints, solver=solver),
+            "qp": time_controller(lambda: QPController(robot, scenario.stack, constraints, solver=solver, base=scenario.base),
                                   robot, states, constraints),
-            "analytic": time_controller(lambda: AnalyticController(robot, scenario.stack, constraints),
+            "analytic": time_controller(lambda: AnalyticController(robot, scenario.stack, constraints, base=scenario.base),
                                         robot, states, constraints),
         }
     return result

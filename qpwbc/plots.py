@@ -35,10 +35,14 @@ def plot_profile(result: dict, path) -> None:
 
 
 def run_figure(log, scenario):
-    """``(pyplot, figure)``: task errors, torques over their limits, momentum and CoM drift against time."""
+    """``(pyplot, figure)``: task errors, torques over their limits, momentum and CoM drift against
+    time; with an actuated base a fourth panel: the thrusts between their bounds (thrusters) or the
+    base wrench (a box)."""
     from .constraints import TorqueLimits
 
-    plt, fig, (ax_err, ax_tau, ax_mom) = _figure(3)
+    base = scenario.base
+    plt, fig, axes = _figure(3 if base.kind == "free_floating" else 4)
+    ax_err, ax_tau, ax_mom = axes[:3]
     t = log.arrays("t")
     for name, errors in log.task_errors.items():
         ax_err.semilogy(t, np.maximum(errors, 1e-12), label=name)
@@ -57,6 +61,25 @@ def run_figure(log, scenario):
     ax_mom.set_xlabel("time [s]")
     ax_mom.set_ylabel("drift from t = 0\n[kg m/s, kg m^2/s, m]")
     ax_mom.legend(fontsize=7)
+    if base.kind == "thrusters":
+        ax = axes[3]
+        thrust = log.arrays("thrust")
+        for i, name in enumerate(base.names):
+            ax.plot(t, thrust[:, i], lw=0.8, label=name)
+        ax.axhline(float(base.max_thrust.max()), color="k", ls="--", lw=1)
+        ax.axhline(float(base.min_thrust.min()), color="k", ls=":", lw=1)
+        ax.set_ylabel("thrust u [N]\n(bounds dashed)")
+        ax.legend(fontsize=6, ncol=6, loc="upper right")
+    elif base.kind == "wrench_box":
+        ax = axes[3]
+        wrench = log.arrays("wrench")
+        ax.plot(t, np.linalg.norm(wrench[:, :3], axis=1), label="|force| [N]")
+        ax.plot(t, np.linalg.norm(wrench[:, 3:], axis=1), label="|torque| [N m]")
+        ax.set_ylabel("base wrench")
+        ax.legend(fontsize=7)
+    if base.kind != "free_floating":
+        ax_mom.set_xlabel("")
+        axes[3].set_xlabel("time [s]")
     return plt, fig
 
 

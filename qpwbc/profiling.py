@@ -101,13 +101,13 @@ def _states(scenario, count: int | None, seed: int, progress: bool):
             q = pin.integrate(robot.model, scenario.q0, rng.normal(scale=0.3, size=robot.nv))
             states.append((q, rng.normal(scale=0.5, size=robot.nv), k * scenario.dt))
         return states
-    controller = QPController(robot, scenario.stack, scenario.constraints)
+    controller = QPController(robot, scenario.stack, scenario.constraints, base=scenario.base)
     q, v, states = scenario.q0.copy(), scenario.v0.copy(), []
     for k in tqdm(range(scenario.steps), desc="trajectory", disable=not progress, leave=False, unit="step"):
         states.append((q.copy(), v.copy(), k * scenario.dt))
         cmd = controller.solve(robot.state(q, v, k * scenario.dt))
         for _ in range(scenario.substeps):
-            q, v = integrate(robot, q, v, cmd.tau, scenario.dt / scenario.substeps)
+            q, v = integrate(robot, q, v, cmd.tau, scenario.dt / scenario.substeps, wrench=cmd.base_wrench)
     return states
 
 
@@ -131,9 +131,13 @@ def profile_scenario(scenario, solvers, states: int | None = None, seed: int = 0
     result = {"scenario": str(scenario.path), "robot": scenario.robot.name, "nv": scenario.robot.nv,
               "levels": len(scenario.stack.levels), "states": len(trajectory),
               "source": "random" if states else "closed loop", "controllers": {}}
-    controllers = [("analytic", AnalyticController(scenario.robot, scenario.stack, scenario.constraints))]
-    controllers += [(f"qp/{name}", QPController(scenario.robot, scenario.stack, scenario.constraints, solver=name))
-                    for name in solvers]
+    controllers = [("analytic", AnalyticController(scenario.robot, scenario.stack, scenario.constraints,
+                                                   base=scenario.base))]
+    if scenario.base.kind != "free_floating":   # the level-by-level backends solve the free-floating cascade only
+        solvers = [name for name in solvers if name == "hierarchical"]
+        result["skipped_solvers"] = "an actuated base runs on the hierarchical solver only"
+    controllers += [(f"qp/{name}", QPController(scenario.robot, scenario.stack, scenario.constraints, solver=name,
+                                                base=scenario.base)) for name in solvers]
     for label, controller in controllers:
         profiler = profile_controller(controller, scenario.robot, trajectory, progress, desc=label)
         result["controllers"][label] = profiler.stats()

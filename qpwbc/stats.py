@@ -40,7 +40,26 @@ def summarize_run(log, scenario, controller) -> dict:
         "tasks": {name: {"final_error": errors[-1], "max_error": float(max(errors))}
                   for name, errors in log.task_errors.items()},
         "step_time_us": timing_stats(log.step_time_us),
+        "base": base_summary(log, scenario.dt, getattr(controller, "base", None)),
     }
+
+
+def base_summary(log, dt: float, base) -> dict:
+    """What the base actuation did: ``kind``; the largest commanded force and torque [N, N m]; the
+    steps on which a box or thrust bound was active; with thrusters, per thruster and in total, the
+    peak thrust [N] and the integrated thrust ``sum u dt`` [N s] (a fuel proxy: propellant mass is
+    it divided by the exhaust velocity)."""
+    kind = base.kind if base is not None else "free_floating"
+    wrench = log.arrays("wrench") if log.wrench else np.zeros((0, 6))
+    result = {"kind": kind, "max_force_N": float(np.linalg.norm(wrench[:, :3], axis=1).max(initial=0.0)),
+              "max_torque_Nm": float(np.linalg.norm(wrench[:, 3:], axis=1).max(initial=0.0)),
+              "bound_active_steps": int(sum(log.base_active))}
+    if kind == "thrusters" and log.thrust:
+        thrust = log.arrays("thrust")
+        result.update(peak_thrust_N=float(thrust.max()), integrated_thrust_Ns=float(thrust.sum() * dt),
+                      thrusters={name: {"peak_N": float(thrust[:, i].max()), "integrated_Ns": float(thrust[:, i].sum() * dt)}
+                                 for i, name in enumerate(base.names)})
+    return result
 
 
 def _steps_where(log, flag: str) -> dict:
@@ -69,5 +88,12 @@ def format_run(summary: dict) -> str:
     if summary["fallback_solves"]:
         lines.append(f"  QP fallback               DAQP solved {summary['fallback_solves']} QPs that the "
                      f"{summary['solver']} backend failed on or capped out")
+    base = summary["base"]
+    if base["kind"] != "free_floating":
+        lines.append(f"  base ({base['kind']})        max force {base['max_force_N']:.4g} N, max torque "
+                     f"{base['max_torque_Nm']:.4g} N m, a bound active on {base['bound_active_steps']} of {summary['steps']} steps")
+        if "peak_thrust_N" in base:
+            lines.append(f"  thrust                    peak {base['peak_thrust_N']:.4g} N, integrated "
+                         f"{base['integrated_thrust_Ns']:.4g} N s (all thrusters)")
     lines.append(f"  step time                 median {s['median']:.0f} us, p95 {s['p95']:.0f} us")
     return "\n".join(lines)
