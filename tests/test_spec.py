@@ -84,8 +84,9 @@ def test_offset_target_is_initial_pose_plus_offset(scenarios, path):
         else:
             R_expected = pin.rpy.rpyToMatrix(np.array(target.get("rpy_offset", [0.0, 0.0, 0.0]))) @ pose0.rotation
         task = next(t for t in scn.stack.tasks if t.name == task_spec.get("name", task_spec["frame"]))
-        if task_spec["type"] == "position":
-            assert np.allclose(task.target, p_expected, rtol=0, atol=1e-12), task.name
+        if task_spec["type"] == "position":   # a tumbling target starts there (t = 0)
+            target0 = task.target(0.0) if callable(task.target) else task.target
+            assert np.allclose(target0, p_expected, rtol=0, atol=1e-12), task.name
         elif task_spec["type"] == "frame":
             assert np.allclose(task.target.translation, p_expected, rtol=0, atol=1e-12), task.name
             assert np.allclose(task.target.rotation, R_expected, rtol=0, atol=1e-12), task.name
