@@ -17,34 +17,39 @@ int total_rows(const std::vector<std::shared_ptr<JointLimit>>& limits) {
 }  // namespace
 
 CascadeController::CascadeController(int n, std::vector<std::shared_ptr<TaskLevel>> levels,
-                                     std::vector<std::shared_ptr<JointLimit>> limits, CascadeSettings settings)
-    : n_(n),
+                                     std::vector<std::shared_ptr<JointLimit>> limits, CascadeSettings settings,
+                                     std::shared_ptr<const BaseActuation> base)
+    : base_(n, std::move(base)),
+      n_(base_.variables()),
       levels_(std::move(levels)),
       limits_(std::move(limits)),
       settings_(settings),
-      solver_(n, total_rows(limits_), settings.solver),
+      solver_(n_, total_rows(limits_) + base_.rows(), settings.solver),
       limit_reports_(limits_.size()) {
-  const int rows = total_rows(limits_);
-  joint_rows_.setZero(rows, n);
-  G_.setZero(rows, n);
-  factor_inverse_.setZero(n, n);
-  start_.resize(n);
+  const int rows = total_rows(limits_) + base_.rows(), na = base_.system_size(), internal = base_.internal();
+  joint_rows_.setZero(rows, na);
+  G_.setZero(rows, n_);  // the limits' columns on nu stay zero
+  factor_inverse_.setZero(na, na);
+  system_variables_.setZero(na);
+  start_.setZero(n_);
   monitors_.resize(levels_.size());
   metric_levels_.resize(levels_.size());
-  for (std::size_t k = 0; k < levels_.size(); ++k) metric_levels_[k].resize(levels_[k]->rows(), n);
+  for (std::size_t k = 0; k < levels_.size(); ++k) metric_levels_[k].setZero(levels_[k]->rows(), n_);
   lo_.resize(rows);
   hi_.resize(rows);
-  relaxable_.resize(rows);
+  relaxable_.setConstant(rows, false);  // the base rows are hard
   int at = 0;
   for (const auto& limit : limits_) {
     relaxable_.segment(at, limit->rows()).setConstant(limit->relaxable());
     at += limit->rows();
   }
-  final_matrix_.setZero(n, n);
-  final_target_.resize(n);
-  joint_acceleration_.resize(n);
-  command_ = command_for(n, levels_);
-  views_.reserve(levels_.size() + 1);
+  final_matrix_.setZero(na, n_);
+  final_target_.resize(na);
+  internal_matrix_.setZero(internal, n_);
+  internal_matrix_.rightCols(internal).setIdentity();
+  internal_target_.setZero(internal);
+  command_ = command_for(n, levels_, base_.actuation());
+  views_.reserve(levels_.size() + 2);
 }
 
 void CascadeController::reset() {
@@ -52,46 +57,56 @@ void CascadeController::reset() {
   for (LevelMonitor& monitor : monitors_) monitor.reset();
 }
 
-void CascadeController::assemble(const RobotSample& sample) {
-  const auto& dynamics = sample.dynamics();
-  const auto U = dynamics.joint_inertia_llt().matrixU();
+void CascadeController::assemble(const RobotSample& sample, const ControlledSystem& system) {
+  const int na = system.size(), internal = base_.internal(), base_rows = base_.rows();
+  const auto U = system.actuated_inertia_llt().matrixU();  // A_a = U^T U
   factor_inverse_.setIdentity();
   U.solveInPlace(factor_inverse_);
   const auto U_inverse = factor_inverse_.triangularView<Eigen::Upper>();
   for (std::size_t k = 0; k < levels_.size(); ++k) {
     TaskLevel& level = *levels_[k];
-    level.assemble(sample);
+    level.assemble(sample, system);
     if (level.identity(n_)) {
       metric_levels_[k] = factor_inverse_;
     } else {
-      metric_levels_[k].noalias() = level.matrix() * U_inverse;
+      metric_levels_[k].leftCols(na).noalias() = level.matrix() * U_inverse;
     }
   }
   int at = 0;
   for (const auto& limit : limits_) {
     const int m = limit->rows();
-    limit->bounds(sample, joint_rows_.middleRows(at, m), lo_.segment(at, m), hi_.segment(at, m));
+    limit->bounds(sample, system, joint_rows_.middleRows(at, m), lo_.segment(at, m), hi_.segment(at, m));
     at += m;
   }
-  G_.noalias() = joint_rows_ * U_inverse;
+  base_.bounds(system, joint_rows_.bottomRows(base_rows), G_.bottomRightCorner(base_rows, internal),
+               lo_.tail(base_rows), hi_.tail(base_rows));
+  G_.leftCols(na).noalias() = joint_rows_ * U_inverse;
   // A joint past a limit can make a row empty (lo > hi: its two viability sides disagree). Its least
   // violation, min s with lo - s <= G x <= hi + s, is at the midpoint: the row becomes that equality,
   // which level 0 then relaxes by as little as possible.
   for (Eigen::Index i = 0; i < lo_.size(); ++i) {
     if (lo_(i) > hi_(i)) lo_(i) = hi_(i) = 0.5 * (lo_(i) + hi_(i));
   }
-  start_.noalias() = U * dynamics.zero_torque_acceleration();
+  base_.start(system, system_variables_, start_.tail(internal));
+  start_.head(na).noalias() = U * system_variables_;  // z_0 = U x_0
   views_.clear();
   const double band = settings_.robustness.band;
   for (std::size_t k = 0; k < levels_.size(); ++k)
     views_.push_back(Level{metric_levels_[k], levels_[k]->target(), false, band});
-  if (settings_.final_level == FinalLevel::inertia) {  // Gamma^T A*^-1 Gamma = ||z - z_0||^2
-    views_.push_back(Level{final_matrix_, start_, true});
-  } else {  // ||Gamma||^2 = ||U^T z + h*||^2
-    final_matrix_ = U.transpose();
-    final_target_ = -dynamics.joint_bias();
+  if (settings_.final_level == FinalLevel::inertia) {  // f^T A_a^-1 f = ||z - z_0||^2
+    if (internal == 0) {
+      views_.push_back(Level{final_matrix_, start_, true});
+    } else {
+      final_matrix_.leftCols(na).setIdentity();
+      views_.push_back(Level{final_matrix_, start_.head(na), false});
+    }
+  } else {  // ||f||^2 = ||U^T z + h_a||^2
+    final_matrix_.leftCols(na) = U.transpose();
+    final_target_ = -system.actuated_bias();
     views_.push_back(Level{final_matrix_, final_target_, false});
   }
+  // min ||nu||^2 (= ||u||^2 less what f_b fixes): the allocation left free by more thrusters than directions
+  if (internal > 0) views_.push_back(Level{internal_matrix_, internal_target_, false});
 }
 
 bool CascadeController::holds_hard_rows(const VectorXd& z) const {
@@ -108,9 +123,9 @@ bool CascadeController::holds_hard_rows(const VectorXd& z) const {
 const Command& CascadeController::solve(const RobotSample& sample) {
   Stopwatch watch;
   StageTimes& times = command_.times;
-  assemble(sample);
+  const ControlledSystem& system = base_.update(sample);
+  assemble(sample, system);
   times.tasks = watch.lap();
-  const auto& dynamics = sample.dynamics();
   const Bounds bounds{G_, lo_, hi_, relaxable_};
   const Solution& solution = solver_.solve(views_, bounds, start_);
   // the hard rows are checked, not trusted: if the solver's point breaks one, the least-violation
@@ -125,9 +140,9 @@ const Command& CascadeController::solve(const RobotSample& sample) {
     solver_.reset();  // a failed working set is no guess for the next step
   }
   times.solver = watch.lap();
-  joint_acceleration_ = dynamics.joint_inertia_llt().matrixU().solve(*z);  // x = U^-1 z
-  dynamics.torque(joint_acceleration_, command_.torque);
-  dynamics.full_acceleration(joint_acceleration_, command_.acceleration);
+  const int na = system.size();
+  system_variables_ = system.actuated_inertia_llt().matrixU().solve(z->head(na));  // x = U^-1 z
+  base_.output_variables(system, system_variables_, z->tail(base_.internal()), command_);
   // levels[0] of the solution is the least violation; levels[k + 1] the k-th task level
   const bool solved = command_.fallback == Fallback::none;
   for (std::size_t k = 0; k < levels_.size(); ++k) {

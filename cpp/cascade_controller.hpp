@@ -1,26 +1,35 @@
-// The strict-priority cascade over the joint torques (docs/theory.md, sections 4, 5 and 9).
+// The strict-priority cascade over the joint torques (docs/theory.md, sections 4, 5, 9 and 10).
 //
-// The variables are the metric coordinates z = U x of the joint accelerations x = qdd_r, with
-// A* = U^T U (U upper triangular): ||dz||^2 = dx^T A* dx = dGamma^T A*^-1 dGamma is the dynamically
-// consistent metric, in which the analytic controller measures its levels too, and
-// Gamma = U^T z + h* (a bijection). Every level is a least squares  A_k U^-1 z ~ b_k
-// (task_level.hpp) and every joint limit a row  lo <= G U^-1 z <= hi  (joint_limits.hpp). The
-// hierarchical solver (hierarchical_solver.hpp) solves
+// It works on the controlled system of the base actuation (controlled_system.hpp): x = qdd_r and
+// f = Gamma = A* x + h* when free floating; x = (P^T qdd_b, qdd_r) and f = (f_b, Gamma) = A_a x + h_a
+// with an actuated base (base_actuation.hpp; A_a = A* when free floating). The variables are the
+// metric coordinates z = U x with A_a = U^T U (U upper triangular, the system's own Cholesky
+// factor): ||dz||^2 = dx^T A_a dx = df^T A_a^-1 df is the dynamically consistent metric, in which
+// the analytic controller measures its levels too, and f = U^T z + h_a (a bijection). For thrusters
+// with more thrusters than directions the internal thrusts nu (u = M f_b + N nu, ActuatedBase)
+// follow z; they move nothing, so no level sees them. Every level is a least squares
+// A_k U^-1 z ~ b_k (task_level.hpp) and every joint limit a row  lo <= G U^-1 z <= hi
+// (joint_limits.hpp). The hierarchical solver (hierarchical_solver.hpp) solves
 //
 //   level 0:  the least violation of the relaxable limits (torque limits are never relaxed)
 //   level k:  min ||A_k x - b_k||^2 with every higher level at its optimum, within the limits, damped
 //             in the band of singularity_robust.hpp
-//   final:    min Gamma^T A*^-1 Gamma = ||z - z_0||^2  (Gauss's principle; z_0 = U x_0 and
-//             x_0 = -A*^-1 h* the joint accelerations at zero torque), or ||Gamma||^2 = ||U^T z + h*||^2
+//   final:    min f^T A_a^-1 f = ||z - z_0||^2  (Gauss's principle; z_0 = U x_0, x_0 the start below),
+//             or ||f||^2 = ||U^T z + h_a||^2; then, with internal thrusts, min ||nu||^2 (= ||u||^2 less
+//             what f_b fixes), which picks the allocation
 //
-// starting from z_0 (Gamma = 0 is inside every torque box). With no limit active the result is
-// the analytic controller's (analytic_controller.hpp), damping included. A relaxable row left empty
-// by a state past a limit (lo > hi) is held at its midpoint, where its least violation lies.
+// starting from z_0: Gamma = 0 (inside every torque box) with the base at its start wrench
+// (ActuatedBase::start: zero, clamped into a box, or u = u_min), a point every hard row holds and
+// the zero-torque fallback. The base's rows are hard, never relaxed: a box w_lo <= f_b <= w_hi, or
+// u_min <= u <= u_max. With no limit active the result is the analytic controller's
+// (analytic_controller.hpp), damping included. A relaxable row left empty by a state past a limit
+// (lo > hi) is held at its midpoint, where its least violation lies.
 #pragma once
 
 #include <memory>
 #include <vector>
 
+#include "base_actuation.hpp"
 #include "command.hpp"
 #include "hierarchical_solver.hpp"
 #include "joint_limits.hpp"
@@ -38,8 +47,10 @@ struct CascadeSettings {
 
 class CascadeController {
  public:
+  /// For n joints, the base actuation `base` (null: free floating), `levels` and `limits`.
   CascadeController(int n, std::vector<std::shared_ptr<TaskLevel>> levels,
-                    std::vector<std::shared_ptr<JointLimit>> limits, CascadeSettings settings);
+                    std::vector<std::shared_ptr<JointLimit>> limits, CascadeSettings settings,
+                    std::shared_ptr<const BaseActuation> base = nullptr);
 
   /// Torques for `sample`: levels and limits are assembled at `sample`, then solved.
   const Command& solve(const RobotSample& sample);
@@ -52,11 +63,12 @@ class CascadeController {
   CascadeSettings& settings() { return settings_; }
 
  private:
-  void assemble(const RobotSample& sample);
-  /// Whether z satisfies every non-relaxable row (the torque limits) to the solver's feasibility tolerance.
+  void assemble(const RobotSample& sample, const ControlledSystem& system);
+  /// Whether z satisfies every non-relaxable row (torque and base limits) to the solver's feasibility tolerance.
   bool holds_hard_rows(const VectorXd& z) const;
 
-  int n_;
+  ActuatedBase base_;
+  int n_;  // the solver's variables: n free floating, r + n (+ k - r internal thrusts) with an actuated base
   std::vector<std::shared_ptr<TaskLevel>> levels_;
   std::vector<std::shared_ptr<JointLimit>> limits_;
   CascadeSettings settings_;
@@ -66,15 +78,17 @@ class CascadeController {
   std::vector<LevelMonitor> monitors_;
   // per-step workspaces
   MatrixXd factor_inverse_;                  // U^-1 (upper triangular)
-  RowMatrixXd joint_rows_;                   // the limits' G, on x
-  RowMatrixXd G_;                            // G U^-1, on z
-  std::vector<RowMatrixXd> metric_levels_;   // A_k U^-1
+  RowMatrixXd joint_rows_;                   // the limits' and the base's rows on x
+  RowMatrixXd G_;                            // [G U^-1, G_nu], on (z, nu)
+  std::vector<RowMatrixXd> metric_levels_;   // [A_k U^-1, 0]
   VectorXd lo_, hi_;
   Eigen::Array<bool, Eigen::Dynamic, 1> relaxable_;
   RowMatrixXd final_matrix_;
   VectorXd final_target_;
-  VectorXd start_;                           // z_0
-  VectorXd joint_acceleration_;
+  VectorXd start_;                           // (z_0, nu_0): the start point, and the zero-torque fallback
+  VectorXd system_variables_;                // x_0, then x = U^-1 z
+  RowMatrixXd internal_matrix_;              // [0 I]: min ||nu||^2 (thrusters with k > r)
+  VectorXd internal_target_;
   std::vector<Level> views_;
 };
 

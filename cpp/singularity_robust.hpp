@@ -3,7 +3,8 @@
 // A level k with r controlled directions has, in the dynamically consistent metric, the r x r
 // matrix  S = Q^T (J_k|p A*^-1 J_k|p^T) Q  (analytic: Q a basis of the level's range) or S = T^T T
 // with T the triangular factor of the level's matrix A_k U^-1 Z in the cascade's metric
-// coordinates z = U qdd_r (A* = U^T U). The two are orthogonally similar: same eigenvalues s_i,
+// coordinates z = U qdd_r (A* = U^T U; with an actuated base z = U_a x and A_a = U_a^T U_a, and
+// A_a^-1 in place of A*^-1). The two are orthogonally similar: same eigenvalues s_i,
 // the squared singular values of the level. From any triangular factor R of S (S = R^T R):
 //
 //   a = tr S / r = ||R||_F^2 / r                   the arithmetic mean of the s_i (scale)

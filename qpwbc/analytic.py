@@ -5,6 +5,7 @@ import math
 import time
 
 from . import _core
+from .base import checked_base
 from .command import Command, level_reports
 from .errors import require_between
 from .schedule import Switcher
@@ -29,20 +30,30 @@ class AnalyticController:
     The recursion runs in the compiled core (``qpwbc._core.AnalyticController``), one per stack
     configuration met; while a task change ramps, the torques are the blend of the old and the new
     configuration's (:mod:`qpwbc.schedule`).
+
+    ``base`` (:mod:`qpwbc.base`, default free floating): with an actuated base the same recursion
+    runs on the controlled system (docs/theory.md section 10): ``x = (P^T qdd_b, qdd_r)``, the
+    generalized forces ``f = (f_b, Gamma) = A_a x + h_a`` in place of ``Gamma`` and ``A_a`` in place
+    of ``A*`` (its metric ``A_a^-1`` in the damping too); for a six-axis base the full system (``J``,
+    ``A``, ``h``). Box and thrust bounds are reported (``cmd.base_active``, ``cmd.base_violation``),
+    not imposed; thrusters get the minimum-norm allocation ``u = B^+ w``.
     """
 
     name = "analytic"
 
     def __init__(self, robot, stack: Stack, constraints=(), eps: float = 1e-7, floor: float = 1e-12,
-                 band: float = DEFAULT_BAND):
+                 band: float = DEFAULT_BAND, base=None):
         self.robot, self.stack, self.constraints = robot, checked_stack(stack), list(constraints)
+        self.base = checked_base(base)
         self.eps, self.floor = require_between(eps, "eps", 0.0, 1.0), require_between(floor, "floor", 0.0, math.inf)
         settings = _core.AnalyticSettings()
         settings.eps, settings.floor = self.eps, self.floor
         self.band = band
         settings.robustness = robustness(band)
+        core_base = self.base.core
         self._switch = Switcher(self.stack, self.constraints,
-                                lambda fixed: _core.AnalyticController(robot.n, fixed.bind(robot), settings), self._solve_on)
+                                lambda fixed: _core.AnalyticController(robot.n, fixed.bind(robot), settings, core_base),
+                                self._solve_on, self.base)
 
     def reset(self) -> None:
         """Forget the level monitors' history (the hysteresis of ``cmd.levels[k].status``)."""
@@ -65,4 +76,4 @@ class AnalyticController:
         # the core's output stage, plus copying its results out to Python
         timings["output"] = times.output + (time.perf_counter_ns() - solved) / 1e3
         return Command(tau, qdd, lambda: level_reports(reports), timings,
-                       lambda: [c.report(state, tau, qdd) for c in self.constraints])
+                       lambda: [c.report(state, tau, qdd) for c in self.constraints], base=result.base)

@@ -3,7 +3,8 @@
 Level ``k`` minimises ``|| W^1/2 (J*_k qdd_r + c_r - a_k) ||^2`` with every higher level held at
 its optimum and every hard constraint ``lo <= G qdd_r <= hi`` satisfied; a final level minimises
 ``Gamma^T A*^-1 Gamma`` (Gauss's principle). The base wrench is zero by construction: the
-variables are the joint accelerations ``qdd_r``, and ``Gamma = A* qdd_r + h*``. When the hard
+variables are the joint accelerations ``qdd_r``, and ``Gamma = A* qdd_r + h*`` (an actuated base,
+``base=``, replaces them by its controlled system's, docs/theory.md section 10). When the hard
 constraints cannot all hold, a least-violation level above the tasks relaxes the relaxable ones
 (never the torque limits) by as little as possible.
 
@@ -18,6 +19,7 @@ keeps every hard constraint (:mod:`qpwbc.schedule`).
 from __future__ import annotations
 
 from . import _core
+from .base import checked_base
 from .command import Command, ConstraintReport, level_reports
 from .errors import QpwbcError, require_between
 from .level_cascade import REGULARISERS, LevelByLevelCascade
@@ -59,15 +61,26 @@ class QPController:
     says so); ``always_qp``: level-by-level backends only, call the backend at every level;
     ``band``: the hierarchical solver damps a level whose ``rho`` falls below it, exactly as the
     analytic controller does (docs/theory.md, section 9; 0 turns the damping off).
+
+    ``base`` (:mod:`qpwbc.base`, default free floating): with an actuated base the variables are
+    the metric coordinates ``z = U x`` of the controlled system's ``x = (P^T qdd_b, qdd_r)``
+    (``A_a = U^T U``, docs/theory.md section 10) and, for more thrusters than wrench directions,
+    the internal thrusts that produce no wrench; a box ``lower <= w <= upper`` and
+    ``u_min <= u <= u_max`` are hard rows, never relaxed; the final level is
+    ``[w; Gamma]^T A^-1 [w; Gamma]`` over what the base produces, then ``min ||u||^2``. Only the
+    core's solver (``"hierarchical"``) takes an actuated base.
     """
 
     name = "qp"
 
     def __init__(self, robot, stack: Stack, constraints=(), solver: str = HIERARCHICAL, eps: float = 1e-7,
                  regulariser: str = "inertia", always_qp: bool = False, tol: float = 1e-9, warm_start: bool = True,
-                 max_iterations: int = 400, band: float = DEFAULT_BAND):
+                 max_iterations: int = 400, band: float = DEFAULT_BAND, base=None):
         self.robot, self.stack, self.constraints = robot, checked_stack(stack), list(constraints)
-        self.solver = solver
+        self.solver, self.base = solver, checked_base(base)
+        if solver != HIERARCHICAL and self.base.kind != "free_floating":
+            raise QpwbcError(f"a {self.base.kind} base needs the core's solver ('{HIERARCHICAL}'); the level-by-level "
+                             f"backends solve the free-floating cascade only", "solver")
         if solver != HIERARCHICAL:
             def build(fixed):
                 return LevelByLevelCascade(robot, fixed, constraints, solver, eps, regulariser, always_qp, tol, warm_start)
@@ -90,10 +103,11 @@ class QPController:
         settings.robustness = robustness(band)
         self.band = band
         self.eps, self.regulariser, self.tol, self.warm_start = eps, regulariser, tol, warm_start
-        limits = [c.core for c in self.constraints]
+        limits, core_base = [c.core for c in self.constraints], self.base.core
         self._switch = Switcher(self.stack, self.constraints,
-                                lambda fixed: _core.CascadeController(robot.n, fixed.bind(robot), limits, settings),
-                                self._solve_on)
+                                lambda fixed: _core.CascadeController(robot.n, fixed.bind(robot), limits, settings,
+                                                                      core_base),
+                                self._solve_on, self.base)
 
     def reset(self) -> None:
         """Forget the warm-start memory of every configuration's solver: the next step starts cold."""
@@ -126,4 +140,4 @@ class QPController:
         timings["fallback_solves"] = int(result.fallback != 0)   # the solver's point broke a torque limit
         return Command(tau, qdd, lambda: level_reports(reports, "QR pivot"), timings,
                        lambda: [ConstraintReport(r.name, r.active, r.violated, r.violation, [names[i] for i in r.joints])
-                                for r in limit_reports])
+                                for r in limit_reports], base=result.base)

@@ -89,8 +89,28 @@ def level_reports(core_reports, spectrum: str = "eigenvalue") -> list[LevelRepor
     return reports
 
 
+#: the base wrench and thrusts of a free-floating command (read-only)
+NO_WRENCH, NO_THRUST = np.zeros(6), np.zeros(0)
+NO_WRENCH.setflags(write=False)
+NO_THRUST.setflags(write=False)
+
+
+@dataclass
+class BaseOutput:
+    """What a command asks of the base, as the core's ``BaseCommand`` holds it: ``wrench`` (6) in the
+    base frame [N, N m], ``thrust`` (k) [N], a base bound ``active`` (within 1e-6), ``violation``."""
+
+    wrench: np.ndarray
+    thrust: np.ndarray
+    active: bool = False
+    violation: float = 0.0
+
+
 class Command:
-    """``tau`` (n) joint torques [N m], ``qdd`` (6+n) the accelerations they produce [m/s^2, rad/s^2],
+    """``tau`` (n) joint torques [N m], ``qdd`` (6+n) the accelerations they produce [m/s^2, rad/s^2]
+    (``rnea(q, v, qdd) = [base_wrench; tau]``), ``base_wrench`` (6) the base wrench in the base frame
+    [N, N m] (zero when free floating), ``thrust`` (k) the thrusts [N] with ``base_wrench = B thrust``,
+    ``base_active`` / ``base_violation``: a box or thrust bound active (within 1e-6) / exceeded by,
     ``levels`` one :class:`LevelReport` per declared priority level, ``constraints`` one
     :class:`ConstraintReport` per hard constraint, ``timings`` per stage [us], ``blend`` the
     fraction ``s`` of the new configuration during a task change's ramp (1 outside one;
@@ -101,8 +121,14 @@ class Command:
     """
 
     def __init__(self, tau: np.ndarray, qdd: np.ndarray, levels: Callable[[], list[LevelReport]],
-                 timings: dict[str, float], report: Callable[[], list[ConstraintReport]] = list, blend: float = 1.0):
+                 timings: dict[str, float], report: Callable[[], list[ConstraintReport]] = list, blend: float = 1.0,
+                 base=None):
         self.tau, self.qdd, self.timings, self.blend = tau, qdd, timings, blend
+        if base is None:   # free floating: shared read-only zeros (no allocation per step)
+            self.base_wrench, self.thrust, self.base_active, self.base_violation = NO_WRENCH, NO_THRUST, False, 0.0
+        else:   # the core's BaseCommand, or a BaseOutput
+            self.base_wrench, self.thrust = base.wrench, base.thrust
+            self.base_active, self.base_violation = base.active, base.violation
         self._level_reports, self._levels = levels, None
         self._report, self._constraints = report, None
 

@@ -101,13 +101,13 @@ def _states(scenario, count: int | None, seed: int, progress: bool):
             q = pin.integrate(robot.model, scenario.q0, rng.normal(scale=0.3, size=robot.nv))
             states.append((q, rng.normal(scale=0.5, size=robot.nv), k * scenario.dt))
         return states
-    controller = QPController(robot, scenario.stack, scenario.constraints)
+    controller = QPController(robot, scenario.stack, scenario.constraints, base=getattr(scenario, "base", None))
     q, v, states = scenario.q0.copy(), scenario.v0.copy(), []
     for k in tqdm(range(scenario.steps), desc="trajectory", disable=not progress, leave=False, unit="step"):
         states.append((q.copy(), v.copy(), k * scenario.dt))
         cmd = controller.solve(robot.state(q, v, k * scenario.dt))
         for _ in range(scenario.substeps):
-            q, v = integrate(robot, q, v, cmd.tau, scenario.dt / scenario.substeps)
+            q, v = integrate(robot, q, v, cmd.tau, scenario.dt / scenario.substeps, wrench=cmd.base_wrench)
     return states
 
 
@@ -125,15 +125,20 @@ def profile_controller(controller, robot, states, progress: bool = True, desc: s
 def profile_scenario(scenario, solvers, states: int | None = None, seed: int = 0, progress: bool = True) -> dict:
     """Per backend (and the analytic controller): stage statistics on the same states."""
     from .analytic import AnalyticController
+    from .base import checked_base
     from .cascade import QPController
 
     trajectory = _states(scenario, states, seed, progress)
     result = {"scenario": str(scenario.path), "robot": scenario.robot.name, "nv": scenario.robot.nv,
               "levels": len(scenario.stack.levels), "states": len(trajectory),
               "source": "random" if states else "closed loop", "controllers": {}}
-    controllers = [("analytic", AnalyticController(scenario.robot, scenario.stack, scenario.constraints))]
-    controllers += [(f"qp/{name}", QPController(scenario.robot, scenario.stack, scenario.constraints, solver=name))
-                    for name in solvers]
+    controllers = [("analytic", AnalyticController(scenario.robot, scenario.stack, scenario.constraints,
+                                                   base=getattr(scenario, "base", None)))]
+    if checked_base(getattr(scenario, "base", None)).kind != "free_floating":   # the level-by-level backends solve the free-floating cascade only
+        solvers = [name for name in solvers if name == "hierarchical"]
+        result["skipped_solvers"] = "an actuated base runs on the hierarchical solver only"
+    controllers += [(f"qp/{name}", QPController(scenario.robot, scenario.stack, scenario.constraints, solver=name,
+                                                base=getattr(scenario, "base", None))) for name in solvers]
     for label, controller in controllers:
         profiler = profile_controller(controller, scenario.robot, trajectory, progress, desc=label)
         result["controllers"][label] = profiler.stats()

@@ -8,10 +8,12 @@ at the same state and sends their convex blend (docs/theory.md section 8)
     Gamma = (1 - s) Gamma_old + s Gamma_new,   qdd = (1 - s) qdd_old + s qdd_new,
     s = 3 u^2 - 2 u^3,   u = clip((t - t0) / T, 0, 1),
 
+and likewise the base wrench and thrusts of an actuated base (docs/theory.md section 10),
 ``C^1`` in time with exact ends (``s = 0``: the old command to the bit, ``s = 1``: the new one).
 Why the blend keeps the hard constraints: both commands satisfy them at the same state, and the
-cascade's hard constraints are convex in ``(Gamma, qdd)`` (the torque box, linear rows
-``lo <= G qdd_r <= hi``, and the dynamics ``Gamma = A* qdd_r + h*``, affine), so any convex
+cascade's hard constraints are convex in ``(Gamma, qdd, w, u)`` (the torque box, linear rows
+``lo <= G qdd_r <= hi``, a wrench box or thrust bounds, and the dynamics
+``A qdd + h = [w; Gamma]`` with ``w = 0`` or ``w = B u``, affine), so any convex
 combination satisfies them; the least-violation relaxation, when the bounds cannot all hold,
 does not depend on the tasks and is the same in both solves. The torque jump per step is bounded
 by the smooth change of each command plus the ramp's share (``max ds/dt = 1.5 / T``, at ``u = 1/2``):
@@ -30,7 +32,8 @@ from dataclasses import dataclass
 from functools import cached_property
 from typing import Callable
 
-from .command import Command, LevelReport
+from .base import FREE_FLOATING
+from .command import BaseOutput, Command, LevelReport
 from .errors import QpwbcError, require_between
 from .robot import suggest
 
@@ -256,11 +259,13 @@ class Switcher:
     ``build(stack)`` makes an engine over a fixed stack (the configuration's active levels, see
     :meth:`qpwbc.stack.Stack.fixed`); ``solve(engine, state)`` returns its :class:`Command` at a
     state whose tasks are prepared. Engines of the configurations the stack's timeline already
-    knows are built here, others when first needed, never per step.
+    knows are built here, others when first needed, never per step. ``base`` (:mod:`qpwbc.base`)
+    reports the bounds of a blended base command.
     """
 
-    def __init__(self, stack, constraints, build: Callable, solve: Callable[[object, object], Command]):
-        self.stack, self.constraints, self._build, self._solve = stack, constraints, build, solve
+    def __init__(self, stack, constraints, build: Callable, solve: Callable[[object, object], Command],
+                 base=FREE_FLOATING):
+        self.stack, self.constraints, self._build, self._solve, self.base = stack, constraints, build, solve, base
         self._engines: dict[Configuration, object] = {}
         self._last: tuple = (None, None)    # the configuration of the last step and its engine
         for config in stack.timeline.configurations():
@@ -281,7 +286,7 @@ class Switcher:
 
     def solve(self, state) -> Command:
         """The command at ``state``: the current configuration's, or during a ramp the blend
-        ``(1 - s) cmd_old + s cmd_new`` (torques and accelerations) with the new configuration's level
+        ``(1 - s) cmd_old + s cmd_new`` (torques, accelerations, base wrench and thrusts) with the new configuration's level
         reports; ``cmd.levels`` has one report per declared level, ``cmd.blend`` is ``s``."""
         start = time.perf_counter_ns()
         phase = self.stack.phase(state.t)
@@ -303,15 +308,20 @@ class Switcher:
         indices; during a ramp the stage times add up both solves and the constraints are reported for
         the blended command."""
         tau, qdd, timings = new.tau, new.qdd, self._declared_timings(new.timings, phase.new)
+        base = BaseOutput(new.base_wrench, new.thrust, new.base_active, new.base_violation)
         report = lambda: new.constraints   # noqa: E731
         if old is not None:
             s = phase.s
             tau, qdd = (1.0 - s) * old.tau + s * new.tau, (1.0 - s) * old.qdd + s * new.qdd
+            if self.base.kind != "free_floating":   # both inside the (convex) base bounds, and so the blend
+                base = BaseOutput((1.0 - s) * old.base_wrench + s * new.base_wrench, (1.0 - s) * old.thrust + s * new.thrust)
+                base.active, base.violation = self.base.core.assess(base.wrench, base.thrust)
             for stage, value in self._declared_timings(old.timings, phase.old).items():
                 if stage not in state.timings:
                     timings[stage] = timings.get(stage, 0) + value
             report = lambda: [c.report(state, tau, qdd) for c in self.constraints]   # noqa: E731
-        return Command(tau, qdd, lambda: self._declared_levels(new.levels, phase.new), timings, report, phase.s)
+        return Command(tau, qdd, lambda: self._declared_levels(new.levels, phase.new), timings, report, phase.s,
+                       base=base)
 
     def _declared_levels(self, reports: list[LevelReport], config: Configuration) -> list[LevelReport]:
         """One report per declared level, in declared order: ``reports`` (of the active levels) in place."""

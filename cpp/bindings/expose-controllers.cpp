@@ -40,7 +40,13 @@ void expose_controllers(nb::module_& m) {
       .def_ro("least_violation", &StageTimes::least_violation)
       .def_ro("levels", &StageTimes::levels)
       .def_ro("output", &StageTimes::output);
+  nb::class_<BaseCommand>(m, "BaseCommand")
+      .def_ro("wrench", &BaseCommand::wrench, nb::rv_policy::copy)
+      .def_ro("thrust", &BaseCommand::thrust, nb::rv_policy::copy)
+      .def_ro("active", &BaseCommand::active)
+      .def_ro("violation", &BaseCommand::violation);
   nb::class_<Command>(m, "Command")
+      .def_ro("base", &Command::base)
       .def_ro("torque", &Command::torque, nb::rv_policy::copy)
       .def_ro("acceleration", &Command::acceleration, nb::rv_policy::copy)
       .def_ro("levels", &Command::levels)
@@ -53,8 +59,8 @@ void expose_controllers(nb::module_& m) {
       .def_rw("floor", &AnalyticSettings::floor)
       .def_rw("robustness", &AnalyticSettings::robustness);
   nb::class_<AnalyticController>(m, "AnalyticController", "nested dynamically consistent null-space torques")
-      .def(nb::init<int, std::vector<std::shared_ptr<TaskLevel>>, AnalyticSettings>(), "n"_a, "levels"_a,
-           "settings"_a)
+      .def(nb::init<int, std::vector<std::shared_ptr<TaskLevel>>, AnalyticSettings, std::shared_ptr<const BaseActuation>>(),
+           "n"_a, "levels"_a, "settings"_a, "base"_a.none() = nb::none())
       .def("solve", &AnalyticController::solve, "sample"_a, nb::rv_policy::reference_internal)
       .def("reset", &AnalyticController::reset);
 
@@ -64,10 +70,10 @@ void expose_controllers(nb::module_& m) {
       .def_rw("solver", &CascadeSettings::solver)
       .def_rw("final_level", &CascadeSettings::final_level)
       .def_rw("robustness", &CascadeSettings::robustness);
-  nb::class_<CascadeController>(m, "CascadeController", "strict-priority cascade over z = U qdd_r with the hierarchical solver")
+  nb::class_<CascadeController>(m, "CascadeController", "strict-priority cascade over the metric coordinates z = U x (A_a = U^T U; x = qdd_r when free floating) with the hierarchical solver")
       .def(nb::init<int, std::vector<std::shared_ptr<TaskLevel>>, std::vector<std::shared_ptr<JointLimit>>,
-                    CascadeSettings>(),
-           "n"_a, "levels"_a, "limits"_a, "settings"_a)
+                    CascadeSettings, std::shared_ptr<const BaseActuation>>(),
+           "n"_a, "levels"_a, "limits"_a, "settings"_a, "base"_a.none() = nb::none())
       .def("solve", &CascadeController::solve, "sample"_a, nb::rv_policy::reference_internal)
       .def_prop_ro("limit_reports", &CascadeController::limit_reports)
       .def_prop_ro("solution", &CascadeController::solution, nb::rv_policy::reference_internal)
