@@ -244,3 +244,151 @@ def test_bad_base_sections_are_located_errors(tmp_path, section, field, reason):
         load_scenario(path)
     message = str(err.value)
     assert message.startswith(f"{path}: {field}") and reason in message, message
+
+
+# --- the metric coordinates of the actuated system (docs/theory.md section 10) ----------------------
+
+def rho_of(L: np.ndarray) -> float:
+    """rho = r / sqrt(tr L tr L^-1) (docs/theory.md section 9), from numpy."""
+    return len(L) / np.sqrt(np.trace(L) * np.trace(np.linalg.inv(L)))
+
+
+def actuated_metric(robot, q, J, base) -> np.ndarray:
+    """L = J_a A_a^-1 J_a^T of task rows J (m x nv) on the controlled system, from pinocchio's CRBA
+    alone: S_a = blockdiag(P, I_n) with P an orthonormal basis of the wrenches the base produces
+    (numpy's SVD of B; I for a box; none free floating), A_a = (S_a^T A^-1 S_a)^-1 and
+    J_a = J A^-1 S_a A_a, so L = J A^-1 S_a A_a S_a^T A^-1 J^T."""
+    A = pin.crba(robot.model, robot.model.createData(), q)
+    A = np.triu(A) + np.triu(A, 1).T
+    if base.kind == "free_floating":
+        P = np.zeros((6, 0))
+    elif base.kind == "wrench_box":
+        P = np.eye(6)
+    else:
+        W, s, _ = np.linalg.svd(allocation(base))
+        P = W[:, : int(np.sum(s > 1e-9 * s[0]))]
+    n = robot.nv - 6
+    S_a = np.zeros((robot.nv, P.shape[1] + n))
+    S_a[:6, : P.shape[1]], S_a[6:, P.shape[1]:] = P, np.eye(n)
+    Ainv_S = np.linalg.solve(A, S_a)
+    A_a = np.linalg.inv(S_a.T @ Ainv_S)
+    JAS = J @ Ainv_S
+    return JAS @ A_a @ JAS.T
+
+
+def metric_cases(robots, flyers):
+    space = Robot.load("space_manipulator")
+    return [*cases(robots, flyers), (space, load_scenario("space_grasp").base)]
+
+
+def test_both_controllers_measure_a_level_in_the_actuated_metric(robots, flyers):
+    """rho of the top level (a hand position task) is that of J_a A_a^-1 J_a^T, computed here from
+    pinocchio alone, in both controllers and in every mode: the cascade solves in z = U_a x with
+    A_a = U_a^T U_a, the controlled system's own Cholesky factor (also with twelve thrusters of rank
+    6, whose internal thrusts must not enter the level's metric)."""
+    rng = np.random.default_rng(29)
+    worst = 0.0
+    for robot, base in metric_cases(robots, flyers):
+        data = robot.model.createData()
+        for _ in range(3):
+            q, v = random_state(robot, rng, base_speed=0.5)
+            state = robot.state(q, v)
+            frame = EE[robot.name]
+            hand = PositionTask.from_state(state, frame, offset=rng.normal(scale=0.1, size=3), kp=30)
+            stack = Stack([[hand], [PostureTask(random_posture(robot, rng), kp=5)]])
+            pin.computeJointJacobians(robot.model, data, q)
+            pin.updateFramePlacements(robot.model, data)
+            J = pin.getFrameJacobian(robot.model, data, robot.model.getFrameId(frame),
+                                     pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:3]
+            expected = rho_of(actuated_metric(robot, q, J, base))
+            for cls in (QPController, AnalyticController):
+                level = cls(robot, stack, base=base).solve(state).levels[0]
+                assert level.rank == 3
+                worst = max(worst, abs(level.ratio - expected) / expected)
+    print(f"\nrho of the top level vs J_a A_a^-1 J_a^T (numpy), every mode: worst {worst:.2e} relative")
+    assert worst < 1e-6, worst
+
+
+@pytest.mark.parametrize("name", ["talos", "hextilt"])
+def test_unbounded_box_agrees_with_analytic_inside_the_damping_band(robots, flyers, name):
+    """A band of 0.5 (the largest allowed) puts most levels inside it (damped): with an unbounded six-axis base the cascade,
+    damped in the full system's metric coordinates, still equals the analytic reference, damped in
+    the metric A^-1, to 1e-6 relative, on random states with momentum."""
+    robot = robots[name] if name in robots else flyers[name]
+    rng = np.random.default_rng(31)
+    box = WrenchBox()
+    worst, damped = 0.0, 0
+    for _ in range(6):
+        q, v = random_state(robot, rng)
+        stack = reach_stack(robot, q, v, rng)
+        qp = QPController(robot, stack, base=box, band=0.5).solve(robot.state(q, v))
+        an = AnalyticController(robot, stack, base=box, band=0.5).solve(robot.state(q, v))
+        damped += sum(level.damping > 0 for level in an.levels)
+        for a, c in zip(an.levels, qp.levels):
+            assert c.ratio == pytest.approx(a.ratio, rel=1e-6) and c.damping == pytest.approx(a.damping, rel=1e-6, abs=1e-12)
+        worst = max(worst, rel(np.concatenate([qp.base_wrench, qp.tau]), np.concatenate([an.base_wrench, an.tau])))
+    print(f"\n{name}, band 0.5: {damped} damped levels, cascade vs analytic {worst:.2e} relative")
+    assert damped >= 6 and worst < 1e-6, (damped, worst)
+
+
+def test_redundant_thrusters_take_the_least_norm_allocation_within_bounds():
+    """Twelve thrusters of rank 6 (space_grasp): the cascade's thrusts are, for the wrench it sends,
+    the solution of  min ||u||^2  s.t.  B u = w,  u_min <= u <= u_max  (solved here by an independent
+    QP, B from the thruster list), to 1e-6 relative; the bounds hold to 1e-12 and the command's
+    RNEA is [B u; Gamma]."""
+    import qpsolvers
+
+    scenario = load_scenario("space_grasp")
+    robot, base = scenario.robot, scenario.base
+    B = allocation(base)
+    data = robot.model.createData()
+    rng = np.random.default_rng(37)
+    worst, active = 0.0, 0
+    for k in range(5):
+        q, v = random_state(robot, rng, base_speed=0.2, joint_speed=0.5)
+        stack = reach_stack(robot, q, v, rng)
+        cmd = QPController(robot, stack, base=base).solve(robot.state(q, v))
+        u = cmd.thrust
+        assert np.all(u >= base.min_thrust - 1e-12) and np.all(u <= base.max_thrust + 1e-12)
+        generalized = np.concatenate([cmd.base_wrench, cmd.tau])
+        assert rel(pin.rnea(robot.model, data, q, v, cmd.qdd), generalized) < 1e-9
+        # DAQP, an exact dual active-set method (a dependency of qpwbc's level-by-level backends, not of the core)
+        oracle = qpsolvers.solve_qp(np.eye(len(u)), np.zeros(len(u)), A=B, b=cmd.base_wrench, lb=base.min_thrust,
+                                    ub=base.max_thrust, solver="daqp")
+        worst = max(worst, rel(u, oracle))
+        active += cmd.base_active
+    print(f"\nspace_grasp thrusters: {active} of 5 states on a bound, thrust vs least-norm QP {worst:.2e} relative")
+    assert active >= 1 and worst < 1e-6, (active, worst)
+
+
+def test_a_task_change_blends_the_base_command_within_its_bounds(flyers):
+    """Hextilt with thrusters, the attitude level switched off over a 0.1 s ramp: during the ramp
+    (0 < cmd.blend < 1) the sent thrusts stay inside their bounds (QP), the base wrench is B thrust,
+    and rnea(q, v, qdd) is [w; Gamma] (the blend is convex and the dynamics affine), for both
+    controllers."""
+    from qpwbc.sim import integrate
+
+    robot = flyers["hextilt"]
+    base = hex_thrusters()
+    B = allocation(base)
+    data = robot.model.createData()
+    dt = 0.005
+    for cls in (QPController, AnalyticController):
+        rng = np.random.default_rng(41)
+        q, v = robot.neutral(), np.zeros(robot.nv)
+        stack = reach_stack(robot, q, v, rng)
+        stack.deactivate("attitude", ramp=0.1, at=0.02)
+        controller = cls(robot, stack, base=base)
+        blended = 0
+        for k in range(40):
+            cmd = controller.solve(robot.state(q, v, k * dt))
+            u, w = cmd.thrust, cmd.base_wrench
+            blended += 0.0 < cmd.blend < 1.0
+            if cls is QPController:
+                assert np.all(u >= base.min_thrust - 1e-12) and np.all(u <= base.max_thrust + 1e-12)
+            assert np.abs(w - B @ u).max() <= 1e-12 * (1 + np.abs(B) @ np.abs(u)).max()
+            generalized = np.concatenate([w, cmd.tau])
+            scale = max(np.linalg.norm(generalized), np.linalg.norm(pin.rnea(robot.model, data, q, v, 0 * v)))
+            assert np.linalg.norm(pin.rnea(robot.model, data, q, v, cmd.qdd) - generalized) < 1e-9 * scale
+            q, v = integrate(robot, q, v, cmd.tau, dt, wrench=w)
+        assert blended >= 15, blended
