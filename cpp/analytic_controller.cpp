@@ -13,7 +13,7 @@ AnalyticController::AnalyticController(int n, std::vector<std::shared_ptr<TaskLe
                                        AnalyticSettings settings)
     : n_(n), levels_(std::move(levels)), settings_(settings) {
   command_ = command_for(n, levels_);
-  monitors_.resize(levels_.size());
+  for (const auto& level : levels_) monitors_.emplace_back(settings.robustness.for_level(level->band()));
   nullspace_.resize(n, n);
   controlled_.resize(n, n);
   joint_acceleration_.resize(n);
@@ -23,11 +23,10 @@ void AnalyticController::reset() {
   for (LevelMonitor& monitor : monitors_) monitor.reset();
 }
 
-LevelSpectrum AnalyticController::invert(bool restricted, LevelReport& report) {
+LevelSpectrum AnalyticController::invert(bool restricted, double band, LevelReport& report) {
   const MatrixXd& S = report.decomposed;
   const int size = int(S.rows());
   const double nan = std::numeric_limits<double>::quiet_NaN();
-  const double band = settings_.robustness.band;
   LevelSpectrum spectrum;
   double lambda2 = 0.0;
   decomposed_llt_.compute(S);
@@ -135,8 +134,8 @@ const Command& AnalyticController::solve(const RobotSample& sample) {
         report.decomposed.noalias() = basis_.transpose() * (projected_ * inertia_inv_jt_) * basis_;
       }
     }
-    const LevelSpectrum spectrum = invert(restricted, report);
-    report.status = monitors_[k].update(spectrum, report.rank < std::min(m, d), settings_.robustness);
+    const LevelSpectrum spectrum = invert(restricted, monitors_[k].band(), report);
+    report.status = monitors_[k].update(spectrum, report.rank < std::min(m, d));
     // F_k = Ldamp (b - A qdd_r(Gamma_{k-1})); Gamma_k = Gamma_{k-1} + J|p^T F_k, and qdd_r follows
     residual_ = level.target();
     residual_.noalias() -= A * joint_acceleration_;

@@ -57,7 +57,7 @@ class AnalyticController {
   /// The inverses of S = Q^T L_k Q (Q = I, Y or a basis of range(A_k Y)) as factors: kept_ with
   /// Lhat_k = kept_ kept_^T, and the damped one, Ldamp_k = factor() factor()^T; fills the level's
   /// rank, spectrum and damping. Returns the spectrum of the kept directions.
-  LevelSpectrum invert(bool restricted, LevelReport& report);
+  LevelSpectrum invert(bool restricted, double band, LevelReport& report);
   /// Ldamp_k's factor: kept_ outside the band.
   const MatrixXd& damped_factor() const { return damped_ ? damped_factor_ : kept_; }
 

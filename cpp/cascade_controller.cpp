@@ -29,7 +29,7 @@ CascadeController::CascadeController(int n, std::vector<std::shared_ptr<TaskLeve
   G_.setZero(rows, n);
   factor_inverse_.setZero(n, n);
   start_.resize(n);
-  monitors_.resize(levels_.size());
+  for (const auto& level : levels_) monitors_.emplace_back(settings.robustness.for_level(level->band()));
   metric_levels_.resize(levels_.size());
   for (std::size_t k = 0; k < levels_.size(); ++k) metric_levels_[k].resize(levels_[k]->rows(), n);
   lo_.resize(rows);
@@ -82,9 +82,8 @@ void CascadeController::assemble(const RobotSample& sample) {
   }
   start_.noalias() = U * dynamics.zero_torque_acceleration();
   views_.clear();
-  const double band = settings_.robustness.band;
   for (std::size_t k = 0; k < levels_.size(); ++k)
-    views_.push_back(Level{metric_levels_[k], levels_[k]->target(), false, band});
+    views_.push_back(Level{metric_levels_[k], levels_[k]->target(), false, monitors_[k].band()});
   if (settings_.final_level == FinalLevel::inertia) {  // Gamma^T A*^-1 Gamma = ||z - z_0||^2
     views_.push_back(Level{final_matrix_, start_, true});
   } else {  // ||Gamma||^2 = ||U^T z + h*||^2
@@ -151,9 +150,7 @@ const Command& CascadeController::solve(const RobotSample& sample) {
     report.residual = levels_[k]->residual(command_.acceleration);
     report.ratio = outcome.spectrum.ratio();
     report.damping = outcome.spectrum.rank ? std::sqrt(outcome.damping / outcome.spectrum.mean()) : 0.0;
-    report.status = monitors_[k].update(outcome.spectrum,
-                                        outcome.rank < std::min(report.rows, outcome.available),
-                                        settings_.robustness);
+    report.status = monitors_[k].update(outcome.spectrum, outcome.rank < std::min(report.rows, outcome.available));
     report.limited = outcome.limited;
     report.bounded = !outcome.active.empty();
     times.levels[k] = outcome.time_us;

@@ -15,8 +15,8 @@ double LevelSpectrum::damping(double band) const {
   return std::max(0.0, band * band * mean() - harmonic_mean());
 }
 
-LevelStatus LevelMonitor::update(const LevelSpectrum& spectrum, bool lost_direction,
-                                 const SingularityRobustness& settings) {
+LevelStatus LevelMonitor::update(const LevelSpectrum& spectrum, bool lost_direction) {
+  const SingularityRobustness& settings = settings_;
   const double rho = spectrum.ratio();
   if (lost_direction) {
     status_ = LevelStatus::singular;

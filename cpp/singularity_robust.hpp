@@ -24,6 +24,8 @@
 // same number in both metrics.
 #pragma once
 
+#include <optional>
+
 namespace qpwbc {
 
 struct SingularityRobustness {
@@ -31,6 +33,13 @@ struct SingularityRobustness {
   double band = 1e-2;
   /// a near-singular level is reported ok again only once rho > band (1 + hysteresis)
   double hysteresis = 0.25;
+
+  /// These settings with a level's own band, where it has one.
+  SingularityRobustness for_level(const std::optional<double>& level_band) const {
+    SingularityRobustness settings = *this;
+    if (level_band) settings.band = *level_band;
+    return settings;
+  }
 };
 
 /// What the damping needs to know of a level: the traces of S and S^-1 over its r kept directions.
@@ -48,16 +57,21 @@ struct LevelSpectrum {
 
 enum class LevelStatus { ok, near_singular, singular };
 
-/// One level's status over successive steps: singular when it lost a direction it could control
-/// (rank below min(rows, free dimensions)), near-singular while rho < band, ok again once
-/// rho > band (1 + hysteresis): the report does not chatter at the band's edge.
+/// One level's singularity settings and its status over successive steps: singular when it lost a
+/// direction it could control (rank below min(rows, free dimensions)), near-singular while
+/// rho < band, ok again once rho > band (1 + hysteresis): the report does not chatter at the band's edge.
 class LevelMonitor {
  public:
-  LevelStatus update(const LevelSpectrum& spectrum, bool lost_direction, const SingularityRobustness& settings);
+  LevelMonitor() = default;
+  explicit LevelMonitor(const SingularityRobustness& settings) : settings_(settings) {}
+
+  double band() const { return settings_.band; }
+  LevelStatus update(const LevelSpectrum& spectrum, bool lost_direction);
   LevelStatus status() const { return status_; }
   void reset() { status_ = LevelStatus::ok; }
 
  private:
+  SingularityRobustness settings_;
   LevelStatus status_ = LevelStatus::ok;
 };
 

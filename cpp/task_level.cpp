@@ -6,9 +6,10 @@
 
 namespace qpwbc {
 
-TaskLevel::TaskLevel(std::string name, std::vector<std::shared_ptr<Task>> tasks)
-    : name_(std::move(name)), tasks_(std::move(tasks)), task_rows_(tasks_.size()) {
+TaskLevel::TaskLevel(std::string name, std::vector<std::shared_ptr<Task>> tasks, std::optional<double> band)
+    : name_(std::move(name)), tasks_(std::move(tasks)), band_(band), task_rows_(tasks_.size()) {
   if (tasks_.empty()) throw std::invalid_argument(name_ + ": a level needs at least one task");
+  if (band_ && !(*band_ >= 0.0 && *band_ < 1.0)) throw std::invalid_argument(name_ + ": band must lie in [0, 1)");
   for (const auto& task : tasks_) rows_ += task->rows();
 }
 

@@ -7,6 +7,7 @@
 #pragma once
 
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -17,10 +18,12 @@ namespace qpwbc {
 
 class TaskLevel {
  public:
-  TaskLevel(std::string name, std::vector<std::shared_ptr<Task>> tasks);
+  /// `band`: this level's own damping band (singularity_robust.hpp); none: the controller's.
+  TaskLevel(std::string name, std::vector<std::shared_ptr<Task>> tasks, std::optional<double> band = std::nullopt);
 
   const std::string& name() const { return name_; }
   int rows() const { return rows_; }
+  const std::optional<double>& band() const { return band_; }
   const std::vector<std::shared_ptr<Task>>& tasks() const { return tasks_; }
   /// Whether A = I_n: one task of weight 1 whose J* is the identity (a posture).
   bool identity(int n) const;
@@ -36,6 +39,7 @@ class TaskLevel {
  private:
   std::string name_;
   std::vector<std::shared_ptr<Task>> tasks_;
+  std::optional<double> band_;
   int rows_ = 0;
   std::vector<TaskRows> task_rows_;
   RowMatrixXd matrix_;

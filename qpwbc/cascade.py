@@ -57,8 +57,9 @@ class QPController:
     ``max_iterations``: the hierarchical solver's cap on active-set iterations per step (a capped
     step still satisfies the hard constraints and every level it finished; ``cmd.timings["capped"]``
     says so); ``always_qp``: level-by-level backends only, call the backend at every level;
-    ``band``: the hierarchical solver damps a level whose ``rho`` falls below it, exactly as the
-    analytic controller does (docs/theory.md, section 9; 0 turns the damping off).
+    ``band``: every solver damps a level whose ``rho`` falls below it (or below the level's own
+    ``band``), exactly as the analytic controller does (docs/theory.md, section 9; 0 turns the
+    damping off).
     """
 
     name = "qp"
@@ -70,7 +71,8 @@ class QPController:
         self.solver = solver
         if solver != HIERARCHICAL:
             def build(fixed):
-                return LevelByLevelCascade(robot, fixed, constraints, solver, eps, regulariser, always_qp, tol, warm_start)
+                return LevelByLevelCascade(robot, fixed, constraints, solver, eps, regulariser, always_qp, tol, warm_start,
+                                           band)
             self._switch = Switcher(self.stack, self.constraints, build, LevelByLevelCascade.solve)
             return
         if regulariser not in REGULARISERS:

@@ -12,6 +12,7 @@ from pydantic_core import PydanticCustomError
 
 from .errors import QpwbcError
 from .schedule import ACTIONS, Configuration, Request, Timeline
+from .singularity import MAX_BAND
 
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
 Vec6 = Annotated[list[float], Field(min_length=6, max_length=6)]
@@ -100,6 +101,9 @@ TaskSpec = Annotated[Union[FrameTaskSpec, PositionTaskSpec, OrientationTaskSpec,
 class LevelSpec(Strict):
     name: str | None = None
     tasks: list[TaskSpec] = Field(min_length=1)
+    band: float | None = Field(None, ge=0.0, le=MAX_BAND, description=(
+        "this level's damping band: damped least squares while rho = r / (||R|| ||R^-1||) < band "
+        "(docs/theory.md section 9); default: the controller's, 0.01"))
 
 
 class InitialSpec(Strict):

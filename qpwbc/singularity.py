@@ -13,10 +13,12 @@ from .errors import require_between
 #: rho below which a level is damped: every level of the shipped scenarios stays above 0.06 on
 #: random states, a near-singular one falls through it (docs/theory.md, section 9)
 DEFAULT_BAND = 1e-2
+#: the widest band accepted: beyond it a generic level is damped (rho of a posture level is 0.15)
+MAX_BAND = 0.5
 
 
 def robustness(band: float) -> _core.SingularityRobustness:
     """The core's settings for ``band`` (in [0, 1); 0: never damped)."""
     settings = _core.SingularityRobustness()
-    settings.band = require_between(band, "band", 0.0, 0.5)
+    settings.band = require_between(band, "band", 0.0, MAX_BAND)
     return settings

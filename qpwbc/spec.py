@@ -321,7 +321,7 @@ def load_scenario(path=DEFAULT_SCENARIO) -> Scenario:
                 raise QpwbcError(unstable, f"{where}.kp", source)
             names.add(task.name)
             tasks.append(task)
-        levels.append(Level(tasks, level.name))
+        levels.append(Level(tasks, level.name, level.band))
     files = [spec.constraints] if isinstance(spec.constraints, str) else (spec.constraints or [])
     constraints = []
     for k, name in enumerate(files):

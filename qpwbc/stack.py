@@ -3,8 +3,9 @@ switched on and off, or moved between levels, during a run (:mod:`qpwbc.schedule
 from __future__ import annotations
 
 from . import _core
-from .errors import QpwbcError
+from .errors import QpwbcError, require_between
 from .schedule import Configuration, Phase, Request, Timeline
+from .singularity import MAX_BAND
 from .tasks import Task
 
 
@@ -13,9 +14,11 @@ class Level:
 
     At each state the core stacks the rows into ``A qdd_r ~ b`` with ``A = W^1/2 J*`` and
     ``b = W^1/2 (acc - c_r)``, ``c_r = c - J_b A_bb^-1 h_b`` (``qpwbc._core.TaskLevel``).
+    ``band``: this level's own damping band (docs/theory.md section 9), for a level that is meant
+    to approach a singularity; ``None`` takes the controller's ``band``.
     """
 
-    def __init__(self, tasks: list[Task], name: str | None = None):
+    def __init__(self, tasks: list[Task], name: str | None = None, band: float | None = None):
         if not isinstance(tasks, (list, tuple)):
             raise QpwbcError(f"expected a list of tasks, got {type(tasks).__name__}", "tasks")
         if not tasks:
@@ -26,6 +29,7 @@ class Level:
                                  f"{task!r}", f"tasks[{i}]")
         self.tasks = list(tasks)
         self.name = name or "+".join(t.name for t in self.tasks)
+        self.band = None if band is None else require_between(band, "band", 0.0, MAX_BAND)
         self._core, self._robot = None, None
 
     def bind(self, robot) -> _core.TaskLevel:
@@ -34,7 +38,8 @@ class Level:
             for task in self.tasks:
                 if task._robot is not robot:
                     task.bind(robot)
-            self._core, self._robot = _core.TaskLevel(self.name, [task.core for task in self.tasks]), robot
+            self._core = _core.TaskLevel(self.name, [task.core for task in self.tasks], self.band)
+            self._robot = robot
         return self._core
 
     def __repr__(self) -> str:
@@ -109,7 +114,8 @@ class Stack:
                 if (k, tasks) not in self._levels:
                     declared = self.levels[k]
                     same = tasks == tuple(i for i, d in enumerate(config.declared) if d == k)
-                    self._levels[k, tasks] = declared if same else Level([self.tasks[i] for i in tasks], declared.name)
+                    self._levels[k, tasks] = declared if same else Level([self.tasks[i] for i in tasks], declared.name,
+                                                                             declared.band)
                 levels.append(self._levels[k, tasks])
             self._fixed[config] = Stack(levels)
         return self._fixed[config]

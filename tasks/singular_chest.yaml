@@ -6,11 +6,12 @@ description: >
 robot: sample_humanoid
 gravity: false
 dt: 0.001
-duration: 1.0
+duration: 1.5
 levels:
   - tasks:
       - {type: frame, name: right_effector, frame: rarm_effector_body, target: {offset: [0.2, -0.05, 0.15], rpy_offset: [0, 0, 0.3]}, kp: 25}
   - tasks:
       - {type: position, name: left_effector, frame: larm_effector_body, target: {offset: [0.1, 0.1, 0.1]}, kp: 25}
-  - tasks:
+  - band: 0.1
+    tasks:
       - {type: orientation, name: chest, frame: chest2_body, kp: 16}

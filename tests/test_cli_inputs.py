@@ -25,11 +25,14 @@ LOADED = "loaded"
 
 
 def _reach_with(**changes) -> str:
-    """The reach's YAML with top-level ``changes`` and ``levels[0].tasks[0]`` edits (``task_*`` keys)."""
+    """The reach's YAML with top-level ``changes``, ``levels[0]`` edits (``level_*`` keys) and
+    ``levels[0].tasks[0]`` edits (``task_*`` keys)."""
     spec = yaml.safe_load(REACH.read_text())
     for key, value in changes.items():
         if key.startswith("task_"):
             spec["levels"][0]["tasks"][0][key[5:]] = value
+        elif key.startswith("level_"):
+            spec["levels"][0][key[6:]] = value
         elif key == "joint":
             spec["initial"]["joints"].update(value)
         else:
@@ -52,6 +55,7 @@ FILES = {
     "position_and_offset": _reach_with(task_target={"position": [0.1, 0.2, 0.3], "offset": [0.0, 0.0, 0.1]}).encode(),
     "rpy_on_position": _reach_with(task_target={"rpy": [0.0, 0.0, 0.1]}).encode(),
     "shorter_than_dt": _reach_with(duration=0.001).encode(),
+    "wide_band": _reach_with(level_band=0.9).encode(),
     "regular_file": b"not a folder\n",
 }
 
@@ -134,6 +138,7 @@ ROWS = [
     ("validate {position_and_offset}", "{position_and_offset}: levels[0].tasks[0].target:", ["not both"], LOADED),
     ("validate {rpy_on_position}", "{rpy_on_position}: levels[0].tasks[0].target.rpy:", ["unknown key"], LOADED),
     ("validate {shorter_than_dt}", "{shorter_than_dt}: duration:", ["shorter than one control period"], LOADED),
+    ("validate {wide_band}", "{wide_band}: levels[0].band:", ["0.5", "0.9"], LOADED),
 ]
 
 

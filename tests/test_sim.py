@@ -297,7 +297,7 @@ def test_divergence_near_a_singular_level_is_reported(tmp_path):
     """At its neutral pose the sample humanoid's chest orientation has rank 2 of 3; one step later it
     is rank 3 at condition ~5e5. Without damping (``band=0``) the exact inverse drives the state to
     inf within ~10 steps, and ``simulate`` says so, naming the level, instead of failing on a NaN
-    ``q``. (With the default band the same run stays bounded: tests/test_singularity.py.)"""
+    ``q``. (Damped, the same run stays bounded: tests/test_singularity.py, with the chest level's band.)"""
     path = tmp_path / "singular.yaml"
     path.write_text(SINGULAR_CHEST)
     scenario = load_scenario(path)

@@ -73,24 +73,26 @@ def test_warm_start_matches_the_backend_on_bounded_steps(bench, bounded_states):
 
 
 def test_a_stale_active_set_is_rejected(bench, bounded_states):
-    """After a step at the torso's upper bound, a state pushing it into its lower bound: the guess is
-    wrong (primal or multiplier sign) and the backend decides; the torques equal the cold cascade's."""
+    """After a step with the torso held at its lower bound (the benchmark's state, 0.05 rad above it),
+    a state pushing it into its upper bound: the guess is wrong (primal or multiplier sign) and the
+    backend decides; the torques equal the cold cascade's."""
     robot = bench.robot
     warm = QPController(robot, bench.stack, bench.constraints, solver="proxsuite")
     cold = QPController(robot, bench.stack, bench.constraints, solver="proxsuite", warm_start=False)
-    q_up, v_up, t = bounded_states[50]
+    q_low, v_low, t = bounded_states[50]
     i = robot.joint_index(TORSO)
-    q_low, v_low = q_up.copy(), v_up.copy()
-    q_low[robot.joint_q_index[i]] = robot.q_min[i] + 0.06
-    v_low[6 + i] = -1.0
-    for q, v in ((q_up, v_up), (q_low, v_low), (q_up, v_up)):
+    assert q_low[robot.joint_q_index[i]] < robot.q_min[i] + 0.06
+    q_up, v_up = q_low.copy(), v_low.copy()
+    q_up[robot.joint_q_index[i]] = robot.q_max[i] - 0.06
+    v_up[6 + i] = 1.0
+    for q, v in ((q_low, v_low), (q_up, v_up), (q_low, v_low)):
         state = robot.state(q, v, t)
         a, b = warm.solve(state), cold.solve(state)
         assert rel(a.tau, b.tau) < TAU_RTOL
         assert not any(c.violated for c in a.constraints)
-    lower = robot.state(q_low, v_low, t)
-    warm.solve(robot.state(q_up, v_up, t))
-    cmd = warm.solve(lower)
+    upper = robot.state(q_up, v_up, t)
+    warm.solve(robot.state(q_low, v_low, t))
+    cmd = warm.solve(upper)
     assert cmd.timings["qp_solves"] >= 1       # somewhere the guess failed its check
 
 

@@ -1,4 +1,5 @@
 #include <nanobind/eigen/dense.h>
+#include <nanobind/stl/optional.h>
 #include <nanobind/stl/shared_ptr.h>
 #include <nanobind/stl/string.h>
 #include <nanobind/stl/vector.h>
@@ -16,11 +17,29 @@ void expose_controllers(nb::module_& m) {
   nb::class_<SingularityRobustness>(m, "SingularityRobustness", "the band of the singularity-robust inverse")
       .def(nb::init<>())
       .def_rw("band", &SingularityRobustness::band)
-      .def_rw("hysteresis", &SingularityRobustness::hysteresis);
+      .def_rw("hysteresis", &SingularityRobustness::hysteresis)
+      .def("for_level", &SingularityRobustness::for_level, "level_band"_a.none());
   nb::enum_<LevelStatus>(m, "LevelStatus")
       .value("ok", LevelStatus::ok)
       .value("near_singular", LevelStatus::near_singular)
       .value("singular", LevelStatus::singular);
+  nb::class_<LevelSpectrum>(m, "LevelSpectrum", "traces of S and S^-1 over a level's r kept directions")
+      .def(
+          "__init__",
+          [](LevelSpectrum* spectrum, int rank, double trace, double inverse_trace) {
+            new (spectrum) LevelSpectrum{rank, trace, inverse_trace};
+          },
+          "rank"_a, "trace"_a, "inverse_trace"_a)
+      .def_ro("rank", &LevelSpectrum::rank)
+      .def("ratio", &LevelSpectrum::ratio)
+      .def("mean", &LevelSpectrum::mean)
+      .def("damping", &LevelSpectrum::damping, "band"_a);
+  nb::class_<LevelMonitor>(m, "LevelMonitor", "a level's band and its status with hysteresis")
+      .def(nb::init<const SingularityRobustness&>(), "settings"_a)
+      .def_prop_ro("band", &LevelMonitor::band)
+      .def_prop_ro("status", &LevelMonitor::status)
+      .def("update", &LevelMonitor::update, "spectrum"_a, "lost_direction"_a)
+      .def("reset", &LevelMonitor::reset);
   nb::class_<LevelReport>(m, "LevelReport")
       .def_ro("name", &LevelReport::name)
       .def_ro("rows", &LevelReport::rows)

@@ -1,4 +1,5 @@
 #include <nanobind/eigen/dense.h>
+#include <nanobind/stl/optional.h>
 #include <nanobind/stl/shared_ptr.h>
 #include <nanobind/stl/string.h>
 #include <nanobind/stl/vector.h>
@@ -94,8 +95,10 @@ void expose_tasks(nb::module_& m) {
       .def("set_target", &ComTask::set_target, "target"_a);
 
   nb::class_<TaskLevel>(m, "TaskLevel", "A qdd_r ~ b with A = W^1/2 J*, b = W^1/2 (acc - c_r)")
-      .def(nb::init<std::string, std::vector<std::shared_ptr<Task>>>(), "name"_a, "tasks"_a)
+      .def(nb::init<std::string, std::vector<std::shared_ptr<Task>>, std::optional<double>>(), "name"_a, "tasks"_a,
+           "band"_a = nb::none())
       .def_prop_ro("name", &TaskLevel::name)
+      .def_prop_ro("band", &TaskLevel::band, "this level's own damping band, or None (the controller's)")
       .def_prop_ro("rows", &TaskLevel::rows)
       .def("identity", &TaskLevel::identity, "n"_a)
       .def("assemble", &TaskLevel::assemble, "sample"_a)
