@@ -35,21 +35,26 @@ def plot_profile(result: dict, path) -> None:
 
 
 def run_figure(log, scenario):
-    """``(pyplot, figure)``: task errors, torques over their limits, momentum and CoM drift against time."""
+    """``(pyplot, figure)``: against time, the task errors; the torque norm; each torque over its
+    limit; each level's singularity ratio rho with its damping band (docs/theory.md section 9);
+    the momentum and CoM drift."""
     from .constraints import TorqueLimits
 
-    plt, fig, (ax_err, ax_tau, ax_mom) = _figure(3)
+    plt, fig, (ax_err, ax_norm, ax_tau, ax_rho, ax_mom) = _figure(5, 2.3)
     t = log.arrays("t")
     for name, errors in log.task_errors.items():
         ax_err.semilogy(t, np.maximum(errors, 1e-12), label=name)
     ax_err.set_ylabel("task error |e|")
     ax_err.legend(fontsize=7, loc="upper right")
     ax_err.set_title(f"{scenario.name}: {scenario.robot.name}")
+    tau = log.arrays("tau")
+    ax_norm.plot(t, np.linalg.norm(tau, axis=1), lw=0.9)
+    ax_norm.set_ylabel("||tau|| [N m]")
     limits = next((c.tau_max for c in scenario.constraints if isinstance(c, TorqueLimits)), scenario.robot.tau_max)
-    ratio = np.abs(log.arrays("tau")) / limits
-    ax_tau.plot(t, ratio, lw=0.7)
+    ax_tau.plot(t, np.abs(tau) / limits, lw=0.7)
     ax_tau.axhline(1.0, color="k", ls="--", lw=1)
     ax_tau.set_ylabel("|tau| / tau_max")
+    _level_ratios(ax_rho, t, log, scenario)
     momentum, com = log.arrays("momentum"), log.arrays("com")
     ax_mom.semilogy(t, np.maximum(np.linalg.norm(momentum[:, :3] - momentum[0, :3], axis=1), 1e-16), label="linear momentum drift [kg m/s]")
     ax_mom.semilogy(t, np.maximum(np.linalg.norm(momentum[:, 3:] - momentum[0, 3:], axis=1), 1e-16), label="angular momentum drift [kg m^2/s]")
@@ -58,6 +63,24 @@ def run_figure(log, scenario):
     ax_mom.set_ylabel("drift from t = 0\n[kg m/s, kg m^2/s, m]")
     ax_mom.legend(fontsize=7)
     return plt, fig
+
+
+def _level_ratios(ax, t, log, scenario) -> None:
+    """Each level's rho (while it has a task active) and, dashed in its colour, the band under
+    which it is damped: its own, else the default; steps where it was reported near-singular or
+    singular are marked."""
+    from .singularity import DEFAULT_BAND
+
+    for k, level in enumerate(scenario.stack.levels):
+        reports = [levels[k] for levels in log.levels]
+        rho = np.array([r.ratio if r.rank else np.nan for r in reports])
+        line, = ax.semilogy(t, rho, lw=0.9, label=level.name)
+        ax.axhline(level.band if level.band is not None else DEFAULT_BAND, color=line.get_color(), ls="--", lw=0.8)
+        flagged = np.array([r.status != "ok" for r in reports])
+        if flagged.any():
+            ax.plot(t[flagged], rho[flagged], ".", ms=2, color=line.get_color())
+    ax.set_ylabel("rho per level\n(dashed: band)")
+    ax.legend(fontsize=7, loc="lower right", title="dots: near-singular or singular", title_fontsize=7)
 
 
 def compare_figure(result: dict):

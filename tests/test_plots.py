@@ -52,3 +52,21 @@ def test_profile_figure_is_on_a_log_scale(tight, tmp_path):
     plt.close(fig)
     plot_profile(result, tmp_path / "profile.png")
     assert (tmp_path / "profile.png").read_bytes()[:8] == PNG
+
+
+def test_run_figure_shows_each_level_ratio_against_its_band(tmp_path):
+    """The rho panel: one curve per level, the rho the controller reported, and a dashed line at each
+    level's band (singular_chest: the chest level's own 0.1, the default 0.01 for the hands)."""
+    scenario = load_scenario(ROOT / "tasks" / "singular_chest.yaml")
+    scenario.duration = 0.05
+    log = simulate(scenario.robot, QPController(scenario.robot, scenario.stack), scenario.q0, scenario.v0,
+                   scenario.dt, scenario.duration, progress=False)
+    plt, fig = run_figure(log, scenario)
+    ax = next(ax for ax in fig.axes if "rho" in ax.get_ylabel())
+    curves = [line for line in ax.get_lines() if line.get_linestyle() == "-"]
+    bands = sorted({line.get_ydata()[0] for line in ax.get_lines() if line.get_linestyle() == "--"})
+    plt.close(fig)
+    assert [line.get_label() for line in curves] == [level.name for level in scenario.stack.levels]
+    assert bands == [0.01, 0.1]
+    chest = [levels[2].ratio for levels in log.levels]
+    assert list(curves[2].get_ydata()) == pytest.approx(chest)
