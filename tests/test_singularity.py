@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 
 from conftest import decomposed_matrices
+from test_schedule import largest_step, ramp_steps
 from qpwbc import AnalyticController, QPController
 from qpwbc.errors import QpwbcError
 from qpwbc.stack import Level, Stack
@@ -281,3 +282,29 @@ def test_a_level_by_level_backend_leaves_the_singular_chest_like_the_core(chest_
     worst = max(rel(a, b) for a, b in zip(log.arrays("tau"), reference))
     print(f"\nsingular_chest, proxsuite level by level vs hierarchical: worst step {worst:.2e}")
     assert worst < 1e-6
+
+
+def test_the_return_ramp_keeps_the_stated_switch_bound(stretch_runs):
+    """Across the ramp that swaps the stretch target for the way back (the hand leaving its band
+    inside it), the largest per-step change stays under section 8's bound: each configuration's own
+    largest step plus 1.5 dt / T max |Gamma_back - Gamma_stretch|, both solved on the run's states."""
+    scenario, runs = stretch_runs
+    stretch, back, posture = scenario.stack.tasks
+    hand = scenario.stack.levels[0]
+    statics = {name: Stack([Level([task], hand.name, hand.band), posture]) for name, task in
+               (("stretch", stretch), ("back", back))}
+    (at, ramp), = ((change.start, change.ramp) for change in scenario.stack.timeline.changes)
+    for name, log in runs.items():
+        t, tau = log.arrays("t"), log.arrays("tau")
+        steps = ramp_steps(t, at, ramp)
+        window = range(steps.start, steps.stop + 1)
+        make = QPController if name == "qp" else AnalyticController
+        commands = {key: np.array([controller.solve(scenario.robot.state(log.q[k], log.v[k], t[k])).tau for k in window])
+                    for key, controller in ((key, make(scenario.robot, stack)) for key, stack in statics.items())}
+        smooth = max(np.abs(np.diff(c, axis=0)).max() for c in commands.values())
+        gap = float(np.abs(commands["back"] - commands["stretch"]).max())
+        bound = smooth + 1.5 * scenario.dt / ramp * gap
+        jump = largest_step(tau, steps)
+        print(f"\n{name}: ramp at {at:g} s over {ramp:g} s: largest step {jump:.3g} N m, bound {bound:.3g} "
+              f"(own steps {smooth:.3g}, gap {gap:.3g} N m)")
+        assert jump <= bound * (1 + 1e-9) + 1e-9
