@@ -25,7 +25,6 @@ CascadeController::CascadeController(int n, std::vector<std::shared_ptr<TaskLeve
       solver_(n, total_rows(limits_), settings.solver),
       limit_reports_(limits_.size()) {
   const int rows = total_rows(limits_);
-  joint_rows_.setZero(rows, n);
   G_.setZero(rows, n);
   factor_inverse_.setZero(n, n);
   start_.resize(n);
@@ -70,10 +69,9 @@ void CascadeController::assemble(const RobotSample& sample) {
   int at = 0;
   for (const auto& limit : limits_) {
     const int m = limit->rows();
-    limit->bounds(sample, joint_rows_.middleRows(at, m), lo_.segment(at, m), hi_.segment(at, m));
+    limit->metric_bounds(sample, factor_inverse_, G_.middleRows(at, m), lo_.segment(at, m), hi_.segment(at, m));
     at += m;
   }
-  G_.noalias() = joint_rows_ * U_inverse;
   // A joint past a limit can make a row empty (lo > hi: its two viability sides disagree). Its least
   // violation, min s with lo - s <= G x <= hi + s, is at the midpoint: the row becomes that equality,
   // which level 0 then relaxes by as little as possible.

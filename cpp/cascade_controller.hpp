@@ -66,7 +66,6 @@ class CascadeController {
   std::vector<LevelMonitor> monitors_;
   // per-step workspaces
   MatrixXd factor_inverse_;                  // U^-1 (upper triangular)
-  RowMatrixXd joint_rows_;                   // the limits' G, on x
   RowMatrixXd G_;                            // G U^-1, on z
   std::vector<RowMatrixXd> metric_levels_;   // A_k U^-1
   VectorXd lo_, hi_;

@@ -49,14 +49,29 @@ TorqueLimit::TorqueLimit(std::string name, std::vector<int> joints, VectorXd tau
   if (tau_max_.size() != rows()) throw std::invalid_argument("one torque limit per joint");
 }
 
+void TorqueLimit::torque_bounds(const RobotSample& sample, VectorRef lo, VectorRef hi) const {
+  const VectorXd& bias = sample.dynamics().joint_bias();
+  for (int i = 0; i < rows(); ++i) {
+    lo(i) = -tau_max_(i) - bias(joints()[i]);
+    hi(i) = tau_max_(i) - bias(joints()[i]);
+  }
+}
+
 void TorqueLimit::bounds(const RobotSample& sample, Eigen::Ref<RowMatrixXd> G, VectorRef lo, VectorRef hi) const {
-  const auto& dynamics = sample.dynamics();
+  const MatrixXd& inertia = sample.dynamics().joint_inertia();
+  for (int i = 0; i < rows(); ++i) G.row(i) = inertia.row(joints()[i]);
+  torque_bounds(sample, lo, hi);
+}
+
+void TorqueLimit::metric_bounds(const RobotSample& sample, const MatrixXd&, Eigen::Ref<RowMatrixXd> G, VectorRef lo,
+                                VectorRef hi) const {
+  const MatrixXd& factor = sample.dynamics().joint_inertia_llt().matrixLLT();  // L in its lower triangle
   for (int i = 0; i < rows(); ++i) {
     const int j = joints()[i];
-    G.row(i) = dynamics.joint_inertia().row(j);
-    lo(i) = -tau_max_(i) - dynamics.joint_bias()(j);
-    hi(i) = tau_max_(i) - dynamics.joint_bias()(j);
+    G.row(i).head(j + 1) = factor.row(j).head(j + 1);
+    G.row(i).tail(G.cols() - j - 1).setZero();
   }
+  torque_bounds(sample, lo, hi);
 }
 
 void TorqueLimit::bounded_value(const RobotSample&, const ConstVectorRef& torque, const ConstVectorRef&,
@@ -80,6 +95,12 @@ void AccelerationLimit::bounds(const RobotSample& sample, Eigen::Ref<RowMatrixXd
                                VectorRef hi) const {
   G.setZero();
   for (int i = 0; i < rows(); ++i) G(i, joints()[i]) = 1.0;
+  acceleration_bounds(sample, lo, hi);
+}
+
+void AccelerationLimit::metric_bounds(const RobotSample& sample, const MatrixXd& U_inverse, Eigen::Ref<RowMatrixXd> G,
+                                      VectorRef lo, VectorRef hi) const {
+  for (int i = 0; i < rows(); ++i) G.row(i) = U_inverse.row(joints()[i]);
   acceleration_bounds(sample, lo, hi);
 }
 

@@ -39,6 +39,10 @@ class JointLimit {
 
   /// The rows lo <= G qdd_r <= hi at `sample` (G: rows() x n).
   virtual void bounds(const RobotSample& sample, Eigen::Ref<RowMatrixXd> G, VectorRef lo, VectorRef hi) const = 0;
+  /// The same rows in the metric coordinates z = U qdd_r (A* = U^T U, `U_inverse` = U^-1): the
+  /// bounds are unchanged, a row becomes G U^-1, read off the factor with no product.
+  virtual void metric_bounds(const RobotSample& sample, const MatrixXd& U_inverse, Eigen::Ref<RowMatrixXd> G,
+                             VectorRef lo, VectorRef hi) const = 0;
   /// Per row, the value the rows bound directly under the command (Gamma, qdd), with its bounds:
   /// the torque, or the joint acceleration.
   virtual void bounded_value(const RobotSample& sample, const ConstVectorRef& torque,
@@ -64,12 +68,17 @@ class TorqueLimit : public JointLimit {
  public:
   TorqueLimit(std::string name, std::vector<int> joints, VectorXd tau_max);
   void bounds(const RobotSample& sample, Eigen::Ref<RowMatrixXd> G, VectorRef lo, VectorRef hi) const override;
+  /// Gamma_j = (U^T z)_j + h*_j: the row is row j of U^T, i.e. row j of the Cholesky factor L = U^T.
+  void metric_bounds(const RobotSample& sample, const MatrixXd& U_inverse, Eigen::Ref<RowMatrixXd> G, VectorRef lo,
+                     VectorRef hi) const override;
   void bounded_value(const RobotSample& sample, const ConstVectorRef& torque, const ConstVectorRef& acceleration,
                      VectorRef value, VectorRef lo, VectorRef hi) const override;
   void quantity(const RobotSample& sample, const ConstVectorRef& torque, const ConstVectorRef& acceleration,
                 VectorRef value, VectorRef lo, VectorRef hi) const override;
 
  private:
+  /// -tau_max - h*_j <= (A* qdd_r)_j <= tau_max - h*_j
+  void torque_bounds(const RobotSample& sample, VectorRef lo, VectorRef hi) const;
   VectorXd tau_max_;  // per row
 };
 
@@ -78,6 +87,9 @@ class AccelerationLimit : public JointLimit {
  public:
   AccelerationLimit(std::string name, std::vector<int> joints, double dt);
   void bounds(const RobotSample& sample, Eigen::Ref<RowMatrixXd> G, VectorRef lo, VectorRef hi) const override;
+  /// qdd_j = (U^-1 z)_j: the row is row j of U^-1.
+  void metric_bounds(const RobotSample& sample, const MatrixXd& U_inverse, Eigen::Ref<RowMatrixXd> G, VectorRef lo,
+                     VectorRef hi) const override;
   void bounded_value(const RobotSample& sample, const ConstVectorRef& torque, const ConstVectorRef& acceleration,
                      VectorRef value, VectorRef lo, VectorRef hi) const override;
 
