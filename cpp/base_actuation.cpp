@@ -232,17 +232,21 @@ void ActuatedBase::start(const ControlledSystem& system, VectorRef x, VectorRef 
   system.actuated_inertia_llt().solveInPlace(x);
 }
 
-void ActuatedBase::bounds(const ControlledSystem& system, Eigen::Ref<RowMatrixXd> G_x, Eigen::Ref<RowMatrixXd> G_nu,
-                          VectorRef lo, VectorRef hi) const {
+void ActuatedBase::metric_bounds(const ControlledSystem& system, Eigen::Ref<RowMatrixXd> G_z,
+                                 Eigen::Ref<RowMatrixXd> G_nu, VectorRef lo, VectorRef hi) const {
   const int r = base_->actuated();
-  const MatrixXd& A_a = system.actuated_inertia();
+  const MatrixXd& factor = system.actuated_inertia_llt().matrixLLT();  // L in its lower triangle
   const VectorXd& h_a = system.actuated_bias();
   if (base_->kind() == BaseKind::wrench_box) {
-    G_x = A_a.topRows(6);
+    for (int i = 0; i < 6; ++i) {
+      G_z.row(i).head(i + 1) = factor.row(i).head(i + 1);
+      G_z.row(i).tail(G_z.cols() - i - 1).setZero();
+    }
     lo = base_->wrench_lower() - h_a.head<6>();
     hi = base_->wrench_upper() - h_a.head<6>();
   } else if (base_->kind() == BaseKind::thrusters) {
-    G_x.noalias() = thrust_map_ * A_a.topRows(r);
+    G_z.rightCols(G_z.cols() - r).setZero();
+    G_z.leftCols(r).noalias() = thrust_map_ * factor.topLeftCorner(r, r).triangularView<Eigen::Lower>();
     G_nu = internal_directions_;
     lo.noalias() = -thrust_map_ * h_a.head(r);
     hi = lo;

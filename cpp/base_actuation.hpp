@@ -156,12 +156,14 @@ class ActuatedBase {
   /// u = u_min (thrusters): x = A_a^-1 (f_0 - h_a) (system_size()) and nu = N^T u_min (internal()).
   /// It satisfies every hard base row.
   void start(const ControlledSystem& system, VectorRef x, VectorRef nu) const;
-  /// The cascade's base rows lo <= G_x x + G_nu nu <= hi (rows() of them; G_x: rows() x
-  /// system_size(), G_nu: rows() x internal()), never relaxed:
-  ///   box:        w_lo - h_a,b <= A_a,b x <= w_hi - h_a,b                    (f_b = w, P = I)
-  ///   thrusters:  u_min - M h_a,b <= M A_a,b x + N nu <= u_max - M h_a,b     (u = M f_b + N nu)
-  void bounds(const ControlledSystem& system, Eigen::Ref<RowMatrixXd> G_x, Eigen::Ref<RowMatrixXd> G_nu,
-              VectorRef lo, VectorRef hi) const;
+  /// The cascade's base rows lo <= G_z z + G_nu nu <= hi in the metric coordinates z = U x of
+  /// `system` (A_a = U^T U = L L^T, f = L z + h_a; rows() of them; G_z: rows() x system_size(),
+  /// G_nu: rows() x internal()), never relaxed, read off the factor L:
+  ///   box:        w_lo - h_a,b <= L_b z <= w_hi - h_a,b                      (f_b = w, P = I)
+  ///   thrusters:  u_min - M h_a,b <= M L_b z + N nu <= u_max - M h_a,b       (u = M f_b + N nu)
+  /// with L_b the first r rows of L, lower triangular: nonzero in its first r columns only.
+  void metric_bounds(const ControlledSystem& system, Eigen::Ref<RowMatrixXd> G_z, Eigen::Ref<RowMatrixXd> G_nu,
+                     VectorRef lo, VectorRef hi) const;
   /// The command from the generalized forces f (system_size()): Gamma = f_r, w = P f_b; thrusters get
   /// the minimum-norm allocation u = B^+ w (analytic: bounds reported, not imposed).
   void output_force(const ControlledSystem& system, const ConstVectorRef& force, Command& command);

@@ -27,12 +27,11 @@ CascadeController::CascadeController(int n, std::vector<std::shared_ptr<TaskLeve
       solver_(n_, total_rows(limits_) + base_.rows(), settings.solver),
       limit_reports_(limits_.size()) {
   const int rows = total_rows(limits_) + base_.rows(), na = base_.system_size(), internal = base_.internal();
-  joint_rows_.setZero(rows, na);
   G_.setZero(rows, n_);  // the limits' columns on nu stay zero
   factor_inverse_.setZero(na, na);
   system_variables_.setZero(na);
   start_.setZero(n_);
-  monitors_.resize(levels_.size());
+  for (const auto& level : levels_) monitors_.emplace_back(settings.robustness.for_level(level->band()));
   metric_levels_.resize(levels_.size());
   for (std::size_t k = 0; k < levels_.size(); ++k) metric_levels_[k].setZero(levels_[k]->rows(), n_);
   lo_.resize(rows);
@@ -75,12 +74,12 @@ void CascadeController::assemble(const RobotSample& sample, const ControlledSyst
   int at = 0;
   for (const auto& limit : limits_) {
     const int m = limit->rows();
-    limit->bounds(sample, system, joint_rows_.middleRows(at, m), lo_.segment(at, m), hi_.segment(at, m));
+    limit->metric_bounds(sample, system, factor_inverse_, G_.middleRows(at, m).leftCols(na), lo_.segment(at, m),
+                         hi_.segment(at, m));
     at += m;
   }
-  base_.bounds(system, joint_rows_.bottomRows(base_rows), G_.bottomRightCorner(base_rows, internal),
-               lo_.tail(base_rows), hi_.tail(base_rows));
-  G_.leftCols(na).noalias() = joint_rows_ * U_inverse;
+  base_.metric_bounds(system, G_.bottomRows(base_rows).leftCols(na), G_.bottomRightCorner(base_rows, internal),
+                      lo_.tail(base_rows), hi_.tail(base_rows));
   // A joint past a limit can make a row empty (lo > hi: its two viability sides disagree). Its least
   // violation, min s with lo - s <= G x <= hi + s, is at the midpoint: the row becomes that equality,
   // which level 0 then relaxes by as little as possible.
@@ -90,9 +89,8 @@ void CascadeController::assemble(const RobotSample& sample, const ControlledSyst
   base_.start(system, system_variables_, start_.tail(internal));
   start_.head(na).noalias() = U * system_variables_;  // z_0 = U x_0
   views_.clear();
-  const double band = settings_.robustness.band;
   for (std::size_t k = 0; k < levels_.size(); ++k)
-    views_.push_back(Level{metric_levels_[k], levels_[k]->target(), false, band});
+    views_.push_back(Level{metric_levels_[k], levels_[k]->target(), false, monitors_[k].band()});
   if (settings_.final_level == FinalLevel::inertia) {  // f^T A_a^-1 f = ||z - z_0||^2
     if (internal == 0) {
       views_.push_back(Level{final_matrix_, start_, true});
@@ -166,9 +164,7 @@ const Command& CascadeController::solve(const RobotSample& sample) {
     report.residual = levels_[k]->residual(command_.acceleration);
     report.ratio = outcome.spectrum.ratio();
     report.damping = outcome.spectrum.rank ? std::sqrt(outcome.damping / outcome.spectrum.mean()) : 0.0;
-    report.status = monitors_[k].update(outcome.spectrum,
-                                        outcome.rank < std::min(report.rows, outcome.available),
-                                        settings_.robustness);
+    report.status = monitors_[k].update(outcome.spectrum, outcome.rank < std::min(report.rows, outcome.available));
     report.limited = outcome.limited;
     report.bounded = !outcome.active.empty();
     times.levels[k] = outcome.time_us;

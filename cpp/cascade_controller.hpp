@@ -78,7 +78,6 @@ class CascadeController {
   std::vector<LevelMonitor> monitors_;
   // per-step workspaces
   MatrixXd factor_inverse_;                  // U^-1 (upper triangular)
-  RowMatrixXd joint_rows_;                   // the limits' and the base's rows on x
   RowMatrixXd G_;                            // [G U^-1, G_nu], on (z, nu)
   std::vector<RowMatrixXd> metric_levels_;   // [A_k U^-1, 0]
   VectorXd lo_, hi_;

@@ -49,15 +49,33 @@ TorqueLimit::TorqueLimit(std::string name, std::vector<int> joints, VectorXd tau
   if (tau_max_.size() != rows()) throw std::invalid_argument("one torque limit per joint");
 }
 
+void TorqueLimit::torque_bounds(const ControlledSystem& system, VectorRef lo, VectorRef hi) const {
+  const VectorXd& bias = system.actuated_bias();
+  const int r = system.base_size();
+  for (int i = 0; i < rows(); ++i) {
+    lo(i) = -tau_max_(i) - bias(r + joints()[i]);
+    hi(i) = tau_max_(i) - bias(r + joints()[i]);
+  }
+}
+
 void TorqueLimit::bounds(const RobotSample&, const ControlledSystem& system, Eigen::Ref<RowMatrixXd> G, VectorRef lo,
                          VectorRef hi) const {
+  const MatrixXd& inertia = system.actuated_inertia();
+  const int r = system.base_size();
+  for (int i = 0; i < rows(); ++i) G.row(i) = inertia.row(r + joints()[i]);
+  torque_bounds(system, lo, hi);
+}
+
+void TorqueLimit::metric_bounds(const RobotSample&, const ControlledSystem& system, const MatrixXd&,
+                                Eigen::Ref<RowMatrixXd> G, VectorRef lo, VectorRef hi) const {
+  const MatrixXd& factor = system.actuated_inertia_llt().matrixLLT();  // L in its lower triangle
   const int r = system.base_size();
   for (int i = 0; i < rows(); ++i) {
     const int j = r + joints()[i];
-    G.row(i) = system.actuated_inertia().row(j);
-    lo(i) = -tau_max_(i) - system.actuated_bias()(j);
-    hi(i) = tau_max_(i) - system.actuated_bias()(j);
+    G.row(i).head(j + 1) = factor.row(j).head(j + 1);
+    G.row(i).tail(G.cols() - j - 1).setZero();
   }
+  torque_bounds(system, lo, hi);
 }
 
 void TorqueLimit::bounded_value(const RobotSample&, const ConstVectorRef& torque, const ConstVectorRef&,
@@ -81,6 +99,13 @@ void AccelerationLimit::bounds(const RobotSample& sample, const ControlledSystem
                                VectorRef lo, VectorRef hi) const {
   G.setZero();
   for (int i = 0; i < rows(); ++i) G(i, system.base_size() + joints()[i]) = 1.0;
+  acceleration_bounds(sample, lo, hi);
+}
+
+void AccelerationLimit::metric_bounds(const RobotSample& sample, const ControlledSystem& system,
+                                      const MatrixXd& U_inverse, Eigen::Ref<RowMatrixXd> G, VectorRef lo,
+                                      VectorRef hi) const {
+  for (int i = 0; i < rows(); ++i) G.row(i) = U_inverse.row(system.base_size() + joints()[i]);
   acceleration_bounds(sample, lo, hi);
 }
 

@@ -7,6 +7,9 @@
 //   position:  q_min + margin <= q + dt qd + dt^2 qdd / 2 <= q_max - margin, plus viability: the
 //              next state can still stop before the limit with deceleration qdd_max
 //              (viable_acceleration below); G = rows r + j of I.
+//
+// In the cascade's metric coordinates z = U x (A_a = U^T U) a row becomes G U^-1, read off the
+// factor: row r + j of L = U^T (torque), row r + j of U^-1 (velocity, position).
 #pragma once
 
 #include <string>
@@ -42,6 +45,11 @@ class JointLimit {
   /// The rows lo <= G x <= hi at `sample` over `system`'s variables (G: rows() x system.size()).
   virtual void bounds(const RobotSample& sample, const ControlledSystem& system, Eigen::Ref<RowMatrixXd> G,
                       VectorRef lo, VectorRef hi) const = 0;
+  /// The same rows in `system`'s metric coordinates z = U x (A_a = U^T U, `U_inverse` = U^-1; free
+  /// floating: A* and x = qdd_r): the bounds are unchanged, a row becomes G U^-1, read off the
+  /// factor with no product.
+  virtual void metric_bounds(const RobotSample& sample, const ControlledSystem& system, const MatrixXd& U_inverse,
+                             Eigen::Ref<RowMatrixXd> G, VectorRef lo, VectorRef hi) const = 0;
   /// Per row, the value the rows bound directly under the command (Gamma, qdd), with its bounds:
   /// the torque, or the joint acceleration.
   virtual void bounded_value(const RobotSample& sample, const ConstVectorRef& torque,
@@ -68,12 +76,17 @@ class TorqueLimit : public JointLimit {
   TorqueLimit(std::string name, std::vector<int> joints, VectorXd tau_max);
   void bounds(const RobotSample& sample, const ControlledSystem& system, Eigen::Ref<RowMatrixXd> G, VectorRef lo,
               VectorRef hi) const override;
+  /// Gamma_j = (U^T z)_{r+j} + h_a,r+j: the row is row r + j of U^T, i.e. of the Cholesky factor L = U^T.
+  void metric_bounds(const RobotSample& sample, const ControlledSystem& system, const MatrixXd& U_inverse,
+                     Eigen::Ref<RowMatrixXd> G, VectorRef lo, VectorRef hi) const override;
   void bounded_value(const RobotSample& sample, const ConstVectorRef& torque, const ConstVectorRef& acceleration,
                      VectorRef value, VectorRef lo, VectorRef hi) const override;
   void quantity(const RobotSample& sample, const ConstVectorRef& torque, const ConstVectorRef& acceleration,
                 VectorRef value, VectorRef lo, VectorRef hi) const override;
 
  private:
+  /// -tau_max - h_a,r+j <= (A_a x)_{r+j} <= tau_max - h_a,r+j  (free floating: h*_j, A* qdd_r)
+  void torque_bounds(const ControlledSystem& system, VectorRef lo, VectorRef hi) const;
   VectorXd tau_max_;  // per row
 };
 
@@ -83,6 +96,9 @@ class AccelerationLimit : public JointLimit {
   AccelerationLimit(std::string name, std::vector<int> joints, double dt);
   void bounds(const RobotSample& sample, const ControlledSystem& system, Eigen::Ref<RowMatrixXd> G, VectorRef lo,
               VectorRef hi) const override;
+  /// qdd_j = (U^-1 z)_{r+j}: the row is row r + j of U^-1.
+  void metric_bounds(const RobotSample& sample, const ControlledSystem& system, const MatrixXd& U_inverse,
+                     Eigen::Ref<RowMatrixXd> G, VectorRef lo, VectorRef hi) const override;
   void bounded_value(const RobotSample& sample, const ConstVectorRef& torque, const ConstVectorRef& acceleration,
                      VectorRef value, VectorRef lo, VectorRef hi) const override;
 

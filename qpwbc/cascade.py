@@ -59,8 +59,9 @@ class QPController:
     ``max_iterations``: the hierarchical solver's cap on active-set iterations per step (a capped
     step still satisfies the hard constraints and every level it finished; ``cmd.timings["capped"]``
     says so); ``always_qp``: level-by-level backends only, call the backend at every level;
-    ``band``: the hierarchical solver damps a level whose ``rho`` falls below it, exactly as the
-    analytic controller does (docs/theory.md, section 9; 0 turns the damping off).
+    ``band``: every solver damps a level whose ``rho`` falls below it (or below the level's own
+    ``band``), exactly as the analytic controller does (docs/theory.md, section 9; 0 turns the
+    damping off).
 
     ``base`` (:mod:`qpwbc.base`, default free floating): with an actuated base the variables are
     the metric coordinates ``z = U x`` of the controlled system's ``x = (P^T qdd_b, qdd_r)``
@@ -83,7 +84,8 @@ class QPController:
                              f"backends solve the free-floating cascade only", "solver")
         if solver != HIERARCHICAL:
             def build(fixed):
-                return LevelByLevelCascade(robot, fixed, constraints, solver, eps, regulariser, always_qp, tol, warm_start)
+                return LevelByLevelCascade(robot, fixed, constraints, solver, eps, regulariser, always_qp, tol, warm_start,
+                                           band)
             self._switch = Switcher(self.stack, self.constraints, build, LevelByLevelCascade.solve)
             return
         if regulariser not in REGULARISERS:

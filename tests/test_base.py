@@ -365,7 +365,8 @@ def test_a_task_change_blends_the_base_command_within_its_bounds(flyers):
     """Hextilt with thrusters, the attitude level switched off over a 0.1 s ramp: during the ramp
     (0 < cmd.blend < 1) the sent thrusts stay inside their bounds (QP), the base wrench is B thrust,
     and rnea(q, v, qdd) is [w; Gamma] (the blend is convex and the dynamics affine), for both
-    controllers."""
+    controllers, on the states of the analytic controller's closed loop through the ramp (the
+    states need not be the QP's own: the claim holds at any state)."""
     from qpwbc.sim import integrate
 
     robot = flyers["hextilt"]
@@ -373,15 +374,23 @@ def test_a_task_change_blends_the_base_command_within_its_bounds(flyers):
     B = allocation(base)
     data = robot.model.createData()
     dt = 0.005
-    for cls in (QPController, AnalyticController):
-        rng = np.random.default_rng(41)
-        q, v = robot.neutral(), np.zeros(robot.nv)
-        stack = reach_stack(robot, q, v, rng)
+
+    def scheduled_stack():
+        stack = reach_stack(robot, robot.neutral(), np.zeros(robot.nv), np.random.default_rng(41))
         stack.deactivate("attitude", ramp=0.1, at=0.02)
-        controller = cls(robot, stack, base=base)
+        return stack
+
+    driver = AnalyticController(robot, scheduled_stack(), base=base)
+    q, v, states = robot.neutral(), np.zeros(robot.nv), []
+    for k in range(40):
+        states.append((q, v, k * dt))
+        cmd = driver.solve(robot.state(q, v, k * dt))
+        q, v = integrate(robot, q, v, cmd.tau, dt, wrench=cmd.base_wrench)
+    for cls in (QPController, AnalyticController):
+        controller = cls(robot, scheduled_stack(), base=base)
         blended = 0
-        for k in range(40):
-            cmd = controller.solve(robot.state(q, v, k * dt))
+        for q, v, t in states:
+            cmd = controller.solve(robot.state(q, v, t))
             u, w = cmd.thrust, cmd.base_wrench
             blended += 0.0 < cmd.blend < 1.0
             if cls is QPController:
@@ -390,5 +399,4 @@ def test_a_task_change_blends_the_base_command_within_its_bounds(flyers):
             generalized = np.concatenate([w, cmd.tau])
             scale = max(np.linalg.norm(generalized), np.linalg.norm(pin.rnea(robot.model, data, q, v, 0 * v)))
             assert np.linalg.norm(pin.rnea(robot.model, data, q, v, cmd.qdd) - generalized) < 1e-9 * scale
-            q, v = integrate(robot, q, v, cmd.tau, dt, wrench=w)
         assert blended >= 15, blended

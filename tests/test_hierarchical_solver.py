@@ -417,3 +417,18 @@ def test_hard_state_keeps_the_torque_rows():
     value, hard = G @ solution.x, ~relaxable
     excess = np.maximum(lo[hard] - value[hard], value[hard] - hi[hard]) / (1 + np.abs(hi[hard]))
     assert excess.max() <= 1e-9
+
+
+@pytest.mark.xfail(strict=True, reason="open defect: on this thrust-bounded state (hextilt, six tilted rotors at "
+                   "their bounds) the active-set loop of the gripper level cycles: 393 of the 400 iterations, 19993 "
+                   "of 20000 with a larger cap; the capped step keeps the hard rows but the levels below are lost")
+def test_thrust_bounded_state_does_not_cycle():
+    """The cascade the controller hands the solver at a state of tests/test_base.py's hextilt ramp
+    (attitude, gripper, Gauss level over z = U x, the six thrust rows M L_b z of u_min <= u <= u_max):
+    every level must finish within the iteration cap."""
+    data = np.load(ROOT / "tests" / "data" / "thrust_bounds_cycling.npz")
+    count = data["identity"].size
+    levels = [(data[f"A{k}"], data[f"b{k}"], bool(data["identity"][k])) for k in range(count)]
+    G, lo, hi, relaxable = data["G"], data["lo"], data["hi"], data["relaxable"]
+    solution = HierarchicalSolver(G.shape[1]).solve(levels, Bounds(G, lo, hi, relaxable), data["x0"])
+    assert solution.capped_level < 0 and all(level.finished for level in solution.levels)
