@@ -16,8 +16,9 @@ def compare(scenario, solver: str = "proxsuite", progress: bool = True, plant=No
     ``same_states``: along the QP's closed-loop trajectory, both commands at every state:
     ``|tau_qp - tau_analytic|`` split by whether a QP constraint was active, and which limits
     the analytic command breaks (it imposes none). ``closed_loop``: each controller's own run
-    from the same initial state (its task errors and constraint violations). ``plant`` moves
-    both (default: the pinocchio plant).
+    from the same initial state (its task errors and constraint violations; a run that diverges
+    stops there and says why in ``closed_loop[name]["diverged"]``). ``plant`` moves both (default:
+    the pinocchio plant).
     """
     return compare_runs(scenario, solver, progress, plant)[0]
 
@@ -49,7 +50,8 @@ def compare_runs(scenario, solver: str = "proxsuite", progress: bool = True, pla
     runs, logs = {}, {}
     for ctrl in (qp, analytic):
         logs[ctrl.name] = simulate(robot, ctrl, scenario.q0, scenario.v0, scenario.dt, scenario.duration,
-                                   scenario.substeps, progress=progress, desc=f"closed loop {ctrl.name}", plant=plant)
+                                   scenario.substeps, progress=progress, desc=f"closed loop {ctrl.name}", plant=plant,
+                                   on_divergence="stop")
         runs[ctrl.name] = summarize_run(logs[ctrl.name], scenario, ctrl)
     inactive = diff[~active]
     return {
@@ -104,4 +106,8 @@ def format_compare(result: dict) -> str:
                      f"{an['tasks'][name]['final_error']:>16.3e}")
     lines.append(f"  {'':<41}{'max limit violation':<22}{qp['max_constraint_violation']:>11.3e}"
                  f"{an['max_constraint_violation']:>16.3e}")
+    for name, run in result["closed_loop"].items():
+        if run["diverged"]:
+            lines.append(f"  the {name} closed loop stopped after {run['steps']} steps (its final errors are there): "
+                         f"{run['diverged']}")
     return "\n".join(lines)

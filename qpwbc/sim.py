@@ -45,6 +45,7 @@ class Log:
     - ``base_active``: a box or thrust bound was active in the command
     - ``step_time_us``: ``cmd.timings["total"]``, the controller's time for the step [us]
     - ``fallbacks``: QP solves the backend failed (or hit its iteration cap) that the fallback took over
+    - ``diverged``: why the loop stopped early (``simulate(..., on_divergence="stop")``), else ``None``
     """
 
     t: list = field(default_factory=list)
@@ -62,6 +63,7 @@ class Log:
     base_active: list = field(default_factory=list)
     step_time_us: list = field(default_factory=list)
     fallbacks: list = field(default_factory=list)
+    diverged: str | None = None
 
     def arrays(self, name: str) -> np.ndarray:
         """A logged list as a numpy array."""
@@ -165,6 +167,10 @@ def unstable_gain(task, dt: float, steps: int) -> str | None:
             f"stay below 1/dt^2 = {1 / dt ** 2:.3g})")
 
 
+#: what :func:`simulate` does when the state stops being finite
+ON_DIVERGENCE = ("raise", "stop")
+
+
 def check_loop(dt: float, duration: float, substeps: int, integrator: str) -> int:
     """The number of control steps of a closed loop, after checking its arguments (located errors)."""
     if integrator not in INTEGRATORS:
@@ -177,14 +183,19 @@ def check_loop(dt: float, duration: float, substeps: int, integrator: str) -> in
 
 
 def simulate(robot, controller, q0, v0, dt: float, duration: float, substeps: int = 1,
-             integrator: str = "rk4", progress: bool = True, desc: str = "simulating", plant=None) -> Log:
+             integrator: str = "rk4", progress: bool = True, desc: str = "simulating", plant=None,
+             on_divergence: str = "raise") -> Log:
     """Run ``controller`` in closed loop for ``duration`` [s] at period ``dt`` [s]; returns the :class:`Log`.
 
     ``plant`` integrates each of the ``substeps`` steps of a period (default: ``PinocchioPlant(robot,
     integrator)``); the controller always sees pinocchio states. A loop that diverges raises a
     :class:`QpwbcError` naming the likely cause: a task whose gains are unstable at ``dt``
-    (:func:`unstable_gain`), else the worst-conditioned level.
+    (:func:`unstable_gain`), else the worst-conditioned level; with ``on_divergence="stop"`` it
+    returns the steps it recorded instead, the reason in ``log.diverged`` (a comparison of two
+    controllers reports one that diverges).
     """
+    if on_divergence not in ON_DIVERGENCE:
+        raise QpwbcError(f"expected one of {ON_DIVERGENCE}, got {on_divergence!r}", "on_divergence")
     steps = check_loop(dt, duration, substeps, integrator)
     plant = plant or PinocchioPlant(robot, integrator)
     actuated = getattr(controller, "base", None) is not None and controller.base.kind != "free_floating"
@@ -211,7 +222,11 @@ def simulate(robot, controller, q0, v0, dt: float, duration: float, substeps: in
             q, v = (plant.step(q, v, cmd.tau, dt / substeps, cmd.base_wrench) if actuated
                     else plant.step(q, v, cmd.tau, dt / substeps))
         if not (np.isfinite(q).all() and np.isfinite(v).all()):
-            raise QpwbcError(divergence(controller, dt, steps, k, state.t, cmd.tau, worst), "simulate")
+            reason = divergence(controller, dt, steps, k, state.t, cmd.tau, worst)
+            if on_divergence == "raise":
+                raise QpwbcError(reason, "simulate")
+            log.diverged = reason
+            break
     return log
 
 

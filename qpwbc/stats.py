@@ -25,6 +25,7 @@ def summarize_run(log, scenario, controller) -> dict:
         "scenario": str(scenario.path),
         "robot": scenario.robot.name,
         "steps": len(log.t),
+        "diverged": log.diverged,
         "dt": scenario.dt,
         "controller": controller.name,
         "solver": getattr(controller, "solver", None),

@@ -27,6 +27,7 @@ Euler (order 1).
 """
 from __future__ import annotations
 
+import re
 from functools import lru_cache
 from pathlib import Path
 
@@ -37,6 +38,7 @@ import yaml
 
 from conftest import random_state
 from qpwbc import QPController, QpwbcError, Robot
+from qpwbc.compare import compare, format_compare
 from qpwbc.sim import plant_acceleration, simulate
 from qpwbc.spec import load_scenario
 
@@ -305,3 +307,32 @@ def test_divergence_near_a_singular_level_is_reported(tmp_path):
     assert controller.solve(scenario.robot.state(scenario.q0, scenario.v0)).levels[2].rank == 2
     with pytest.raises(QpwbcError, match=r"diverged at step \d+ .* level 'chest' reached condition"):
         simulate(scenario.robot, controller, scenario.q0, scenario.v0, scenario.dt, scenario.duration, progress=False)
+
+
+def test_a_diverging_loop_can_stop_and_say_why(tmp_path):
+    """``on_divergence="stop"``: the undamped singular chest returns the steps it recorded, every one
+    finite, with the same reason the default raises; an unknown choice is a located error."""
+    path = tmp_path / "singular.yaml"
+    path.write_text(SINGULAR_CHEST)
+    scenario = load_scenario(path)
+    controller = QPController(scenario.robot, scenario.stack, band=0.0)
+    log = simulate(scenario.robot, controller, scenario.q0, scenario.v0, scenario.dt, scenario.duration,
+                   progress=False, on_divergence="stop")
+    assert 0 < len(log.t) < scenario.steps and np.isfinite(log.arrays("q")).all()
+    assert re.search(r"diverged at step \d+ .* level 'chest' reached condition", log.diverged)
+    assert int(re.search(r"step (\d+)", log.diverged).group(1)) == len(log.t) - 1
+    with pytest.raises(QpwbcError, match="on_divergence: expected one of"):
+        simulate(scenario.robot, controller, scenario.q0, scenario.v0, scenario.dt, scenario.duration,
+                 progress=False, on_divergence="ignore")
+
+
+def test_compare_reports_a_closed_loop_that_diverges():
+    """aerial_reach: the analytic controller imposes no thrust or joint bound and its closed loop
+    diverges; the comparison still runs, the QP's loop complete, the analytic one's stopped with
+    its reason, and the summary says so."""
+    scenario = load_scenario("aerial_reach")
+    result = compare(scenario, "hierarchical", progress=False)
+    qp, analytic = result["closed_loop"]["qp"], result["closed_loop"]["analytic"]
+    assert qp["diverged"] is None and qp["steps"] == scenario.steps
+    assert analytic["diverged"].startswith("the closed loop diverged at step") and analytic["steps"] < scenario.steps
+    assert "the analytic closed loop stopped after" in format_compare(result)
