@@ -14,6 +14,7 @@ AnalyticController::AnalyticController(int n, std::vector<std::shared_ptr<TaskLe
     : base_(n, std::move(base)), n_(base_.system_size()), levels_(std::move(levels)), settings_(settings) {
   command_ = command_for(n, levels_, base_.actuation());
   for (const auto& level : levels_) monitors_.emplace_back(settings.robustness.for_level(level->band()));
+  work_.resize(levels_.size());
   generalized_force_.resize(n_);
   nullspace_.resize(n_, n_);
   controlled_.resize(n_, n_);
@@ -24,18 +25,19 @@ void AnalyticController::reset() {
   for (LevelMonitor& monitor : monitors_) monitor.reset();
 }
 
-LevelSpectrum AnalyticController::invert(bool restricted, double band, LevelReport& report) {
+LevelSpectrum AnalyticController::invert(const MatrixXd* basis, double band, LevelWork& work,
+                                         LevelReport& report) const {
   const MatrixXd& S = report.decomposed;
   const int size = int(S.rows());
   const double nan = std::numeric_limits<double>::quiet_NaN();
   LevelSpectrum spectrum;
   double lambda2 = 0.0;
-  decomposed_llt_.compute(S);
+  work.decomposed_llt.compute(S);
   bool every_kept = false;
-  if (size && decomposed_llt_.info() == Eigen::Success) {
-    inverse_factor_.setIdentity(size, size);
-    decomposed_llt_.matrixU().solveInPlace(inverse_factor_);  // R^-1, with S^-1 = R^-1 R^-T
-    spectrum = LevelSpectrum{size, S.trace(), inverse_factor_.squaredNorm()};
+  if (size && work.decomposed_llt.info() == Eigen::Success) {
+    work.inverse_factor.setIdentity(size, size);
+    work.decomposed_llt.matrixU().solveInPlace(work.inverse_factor);  // R^-1, with S^-1 = R^-1 R^-T
+    spectrum = LevelSpectrum{size, S.trace(), work.inverse_factor.squaredNorm()};
     // s_min >= 1 / tr S^-1 and s_max <= tr S
     every_kept = 1.0 / spectrum.inverse_trace >
                  std::max(settings_.eps * settings_.eps * spectrum.trace, settings_.floor * settings_.floor);
@@ -43,27 +45,27 @@ LevelSpectrum AnalyticController::invert(bool restricted, double band, LevelRepo
   if (every_kept) {
     report.rank = size;
     report.smallest = report.condition = nan;
-    if (restricted) {
-      kept_.noalias() = basis_ * inverse_factor_;
+    if (basis) {
+      work.kept.noalias() = *basis * work.inverse_factor;
     } else {
-      kept_ = inverse_factor_;
+      work.kept = work.inverse_factor;
     }
     lambda2 = spectrum.damping(band);
     if (lambda2 > 0.0) {  // Ldamp = Q (S + lambda^2 I)^-1 Q^T from its Cholesky factor
-      damped_matrix_ = S;
-      damped_matrix_.diagonal().array() += lambda2;
-      decomposed_llt_.compute(damped_matrix_);
-      inverse_factor_.setIdentity(size, size);
-      decomposed_llt_.matrixU().solveInPlace(inverse_factor_);
-      if (restricted) {
-        damped_factor_.noalias() = basis_ * inverse_factor_;
+      work.damped_matrix = S;
+      work.damped_matrix.diagonal().array() += lambda2;
+      work.decomposed_llt.compute(work.damped_matrix);
+      work.inverse_factor.setIdentity(size, size);
+      work.decomposed_llt.matrixU().solveInPlace(work.inverse_factor);
+      if (basis) {
+        work.damped_factor.noalias() = *basis * work.inverse_factor;
       } else {
-        damped_factor_ = inverse_factor_;
+        work.damped_factor = work.inverse_factor;
       }
     }
   } else {
-    eigen_.compute(S);
-    const auto& s = eigen_.eigenvalues();  // ascending
+    work.eigen.compute(S);
+    const auto& s = work.eigen.eigenvalues();  // ascending
     const double s_max = size ? std::max(s(size - 1), 0.0) : 0.0;
     const double threshold = std::max(settings_.eps * settings_.eps * s_max, settings_.floor * settings_.floor);
     int first = size;
@@ -75,16 +77,19 @@ LevelSpectrum AnalyticController::invert(bool restricted, double band, LevelRepo
     const auto kept = s.tail(rank);
     spectrum = LevelSpectrum{rank, kept.sum(), kept.cwiseInverse().sum()};
     const auto scale = kept.cwiseSqrt().cwiseInverse().asDiagonal();
-    if (restricted) {
-      kept_.noalias() = basis_ * (eigen_.eigenvectors().rightCols(rank) * scale);
+    // U_r diag(s^-1/2) in inverse_factor, then Q times it
+    work.inverse_factor.noalias() = work.eigen.eigenvectors().rightCols(rank) * scale;
+    if (basis) {
+      work.kept.noalias() = *basis * work.inverse_factor;
     } else {
-      kept_.noalias() = eigen_.eigenvectors().rightCols(rank) * scale;
+      work.kept = work.inverse_factor;
     }
     lambda2 = spectrum.damping(band);
-    // Q U_r diag((s + lambda^2)^-1/2) = kept_ diag((s / (s + lambda^2))^1/2)
-    if (lambda2 > 0.0) damped_factor_.noalias() = kept_ * (kept.array() / (kept.array() + lambda2)).sqrt().matrix().asDiagonal();
+    // Q U_r diag((s + lambda^2)^-1/2) = kept diag((s / (s + lambda^2))^1/2)
+    if (lambda2 > 0.0)
+      work.damped_factor.noalias() = work.kept * (kept.array() / (kept.array() + lambda2)).sqrt().matrix().asDiagonal();
   }
-  damped_ = lambda2 > 0.0;
+  work.damped = lambda2 > 0.0;
   report.ratio = spectrum.ratio();
   report.damping = spectrum.rank ? std::sqrt(lambda2 / spectrum.mean()) : 0.0;
   return spectrum;
@@ -107,52 +112,67 @@ const Command& AnalyticController::solve(const RobotSample& sample) {
     level.assemble(sample, system);
     times.tasks += watch.lap();
     LevelReport& report = command_.levels[k];
-    const MatrixXd& A = level.matrix();
+    LevelWork& w = work_[k];
+    const RowMatrixXd& A = level.matrix();
     const int m = level.rows(), d = n_ - controlled;
     const bool identity = level.identity(n_), restricted = m > d && d > 0;
     if (k == 0) {
-      projected_ = A;
+      w.projected = A;
     } else if (identity) {
-      projected_ = nullspace_;
+      w.projected = nullspace_;
     } else {
-      projected_.noalias() = A * nullspace_;
+      w.projected.noalias() = A * nullspace_;
     }
     const bool needs_inverse = k < last || !(restricted && identity);
-    if (needs_inverse) inertia_inv_jt_ = llt.solve(projected_.transpose());
+    if (needs_inverse) w.inertia_inv_jt = llt.solve(w.projected.transpose());
+    const MatrixXd* basis = nullptr;
     if (!restricted) {
-      report.decomposed.noalias() = projected_ * inertia_inv_jt_;
+      report.decomposed.noalias() = w.projected * w.inertia_inv_jt;
     } else {
-      // Y: null space of the kept rows above, from the QR of their transpose (n x controlled)
-      qr_.compute(controlled_.leftCols(controlled));
-      basis_.noalias() = qr_.householderQ() * MatrixXd::Identity(n_, n_).rightCols(d);
+      // Y: null space of the kept rows above, the last d columns of the Q of their transpose's QR
+      w.controlled_qr.compute(controlled_.leftCols(controlled));
+      w.null_basis.setZero(n_, d);
+      w.null_basis.bottomRows(d).setIdentity();
+      w.controlled_qr.householderQ().applyThisOnTheLeft(w.null_basis, w.householder);
       if (identity) {  // Q = Y and Q^T L Q = (L^-1 G)^T (L^-1 G), G = N^T Y, A* = L L^T
-        gram_factor_.noalias() = nullspace_.transpose() * basis_;
-        llt.matrixL().solveInPlace(gram_factor_);
-        report.decomposed.noalias() = gram_factor_.transpose() * gram_factor_;
+        w.gram_factor.noalias() = nullspace_.transpose() * w.null_basis;
+        llt.matrixL().solveInPlace(w.gram_factor);
+        report.decomposed.noalias() = w.gram_factor.transpose() * w.gram_factor;
+        basis = &w.null_basis;
       } else {  // Q: orthonormal basis of range(A Y)
-        qr_.compute(A * basis_);
-        basis_.noalias() = qr_.householderQ() * MatrixXd::Identity(m, d);
-        report.decomposed.noalias() = basis_.transpose() * (projected_ * inertia_inv_jt_) * basis_;
+        w.range_rows.noalias() = A * w.null_basis;
+        w.range_qr.compute(w.range_rows);
+        w.range_basis.setZero(m, d);
+        w.range_basis.topRows(d).setIdentity();
+        w.range_qr.householderQ().applyThisOnTheLeft(w.range_basis, w.householder);
+        w.task_inertia.noalias() = w.projected * w.inertia_inv_jt;
+        w.range_projection.noalias() = w.range_basis.transpose() * w.task_inertia;
+        report.decomposed.noalias() = w.range_projection * w.range_basis;
+        basis = &w.range_basis;
       }
     }
-    const LevelSpectrum spectrum = invert(restricted, monitors_[k].band(), report);
+    const LevelSpectrum spectrum = invert(basis, monitors_[k].band(), w, report);
     report.status = monitors_[k].update(spectrum, report.rank < std::min(m, d));
     // F_k = Ldamp (b - A qdd_r(Gamma_{k-1})); Gamma_k = Gamma_{k-1} + J|p^T F_k, and qdd_r follows
-    residual_ = level.target();
-    residual_.noalias() -= A * joint_acceleration_;
-    const MatrixXd& factor = damped_factor();
-    weights_.noalias() = factor.transpose() * residual_;
-    force_.noalias() = factor * weights_;
-    tau.noalias() += projected_.transpose() * force_;
+    w.residual = level.target();
+    w.residual.noalias() -= A * joint_acceleration_;
+    const MatrixXd& factor = w.factor();
+    w.weights.noalias() = factor.transpose() * w.residual;
+    w.force.noalias() = factor * w.weights;
+    tau.noalias() += w.projected.transpose() * w.force;
     if (needs_inverse) {
-      joint_acceleration_.noalias() += inertia_inv_jt_ * force_;
+      joint_acceleration_.noalias() += w.inertia_inv_jt * w.force;
     } else {
-      joint_acceleration_.noalias() += llt.solve(projected_.transpose() * force_);
+      w.step.noalias() = w.projected.transpose() * w.force;
+      llt.solveInPlace(w.step);
+      joint_acceleration_ += w.step;
     }
     if (k < last && report.rank > 0) {
-      nullspace_.noalias() -= (inertia_inv_jt_ * kept_) * (kept_.transpose() * projected_);
-      // the rows this level controls, U_r^T A_k (up to the scale of kept_), for the basis Y
-      controlled_.middleCols(controlled, report.rank).noalias() = A.transpose() * kept_;
+      w.lock_left.noalias() = w.inertia_inv_jt * w.kept;
+      w.lock_right.noalias() = w.kept.transpose() * w.projected;
+      nullspace_.noalias() -= w.lock_left * w.lock_right;
+      // the rows this level controls, U_r^T A_k (up to the scale of kept), for the basis Y
+      controlled_.middleCols(controlled, report.rank).noalias() = A.transpose() * w.kept;
       controlled += report.rank;
     }
     times.levels[k] = watch.lap();

@@ -61,12 +61,43 @@ class AnalyticController {
   void reset();
 
  private:
-  /// The inverses of S = Q^T L_k Q (Q = I, Y or a basis of range(A_k Y)) as factors: kept_ with
-  /// Lhat_k = kept_ kept_^T, and the damped one, Ldamp_k = factor() factor()^T; fills the level's
-  /// rank, spectrum and damping. Returns the spectrum of the kept directions.
-  LevelSpectrum invert(bool restricted, double band, LevelReport& report);
-  /// Ldamp_k's factor: kept_ outside the band.
-  const MatrixXd& damped_factor() const { return damped_ ? damped_factor_ : kept_; }
+  /// One level's workspaces. Each level keeps its own, so their sizes settle after the first step
+  /// and a step allocates nothing; a level reallocates only when its rank or restriction changes.
+  struct LevelWork {
+    MatrixXd projected;          // J_k|p (m x n)
+    MatrixXd inertia_inv_jt;     // A*^-1 J_k|p^T (n x m)
+    MatrixXd task_inertia;       // L_k = J_k|p A*^-1 J_k|p^T (m x m), restricted tasks
+    MatrixXd null_basis;         // Y (n x d), restricted levels
+    MatrixXd range_rows;         // A_k Y (m x d)
+    MatrixXd range_basis;        // Q (m x d), restricted tasks
+    MatrixXd range_projection;   // Q^T L_k (d x m)
+    MatrixXd gram_factor;        // L^-1 G for the posture's restricted matrix (n x d)
+    MatrixXd inverse_factor;     // R^-1 of S = R^T R
+    MatrixXd kept;               // Q U_r diag(s^-1/2) (m x r)
+    MatrixXd damped_factor;      // Q U_r diag((s + lambda^2)^-1/2), or Q R_lambda^-1 (m x r)
+    MatrixXd damped_matrix;      // S + lambda^2 I
+    MatrixXd lock_left;          // A*^-1 J_k|p^T kept (n x r)
+    MatrixXd lock_right;         // kept^T J_k|p (r x n)
+    VectorXd residual;           // b_k - A_k qdd_r(Gamma_{k-1})
+    VectorXd weights;            // factor^T residual
+    VectorXd force;              // F_k
+    VectorXd step;               // J_k|p^T F_k, solved in place into its acceleration
+    VectorXd householder;        // workspace applying Y's reflectors
+    bool damped = false;         // lambda_k > 0 at this level
+    Eigen::SelfAdjointEigenSolver<MatrixXd> eigen;
+    Eigen::LLT<MatrixXd> decomposed_llt;
+    Eigen::HouseholderQR<MatrixXd> controlled_qr;  // of the kept rows above, for Y
+    Eigen::HouseholderQR<MatrixXd> range_qr;       // of A_k Y, for Q
+
+    /// Ldamp_k's factor: kept outside the band.
+    const MatrixXd& factor() const { return damped ? damped_factor : kept; }
+  };
+
+  /// The inverses of S = Q^T L_k Q (Q = I, Y or a basis of range(A_k Y)) as factors: work.kept with
+  /// Lhat_k = kept kept^T, and the damped one, Ldamp_k = factor() factor()^T; fills the level's
+  /// rank, spectrum and damping. `basis` is Q when the level is restricted. Returns the spectrum of
+  /// the kept directions.
+  LevelSpectrum invert(const MatrixXd* basis, double band, LevelWork& work, LevelReport& report) const;
 
   ActuatedBase base_;
   int n_;  // the controlled system's size: n free floating, r + n with an actuated base
@@ -74,26 +105,11 @@ class AnalyticController {
   AnalyticSettings settings_;
   Command command_;
   VectorXd generalized_force_;  // Gamma_k (f_k with an actuated base)
-  // per-step workspaces
-  MatrixXd nullspace_;          // N_{k-1} (n x n)
-  MatrixXd projected_;          // J_k|p (m x n)
-  MatrixXd inertia_inv_jt_;     // A*^-1 J_k|p^T (n x m)
   std::vector<LevelMonitor> monitors_;
-  MatrixXd kept_;               // Q U_r diag(s^-1/2) (m x r)
-  bool damped_ = false;         // lambda_k > 0 at this level
-  MatrixXd damped_factor_;      // Q U_r diag((s + lambda^2)^-1/2), or Q R_lambda^-1 (m x r)
-  MatrixXd damped_matrix_;      // S + lambda^2 I
+  std::vector<LevelWork> work_;
+  MatrixXd nullspace_;          // N_{k-1} (n x n)
   MatrixXd controlled_;         // rows U_r^T A_j of the levels above, transposed (n x sum r)
-  MatrixXd basis_;              // Q (m x d)
-  MatrixXd gram_factor_;        // L^-1 G for the posture's restricted matrix (n x d)
-  MatrixXd inverse_factor_;     // R^-1 of S = R^T R
   VectorXd joint_acceleration_; // qdd_r(Gamma_{k-1})
-  VectorXd residual_;           // b_k - A_k qdd_r(Gamma_{k-1})
-  VectorXd force_;              // F_k
-  VectorXd weights_;            // kept_^T residual
-  Eigen::SelfAdjointEigenSolver<MatrixXd> eigen_;
-  Eigen::LLT<MatrixXd> decomposed_llt_;
-  Eigen::HouseholderQR<MatrixXd> qr_;
 };
 
 }  // namespace qpwbc

@@ -23,6 +23,7 @@ void TaskLevel::assemble(const RobotSample& sample, const ControlledSystem& syst
     matrix_.resize(rows_, n);
     target_.resize(rows_);
     reduced_drift_.resize(rows_);
+    residual_rows_.resize(rows_);
   }
   int at = 0;
   for (std::size_t i = 0; i < tasks_.size(); ++i) {
@@ -45,12 +46,15 @@ void TaskLevel::assemble(const RobotSample& sample, const ControlledSystem& syst
 }
 
 double TaskLevel::residual(const ConstVectorRef& acceleration) const {
-  double sum = 0.0;
+  int at = 0;
   for (const TaskRows& rows : task_rows_) {
     const int m = rows.rows;
-    sum += (rows.jacobian.topRows(m) * acceleration + rows.drift.head(m) - rows.acc.head(m)).squaredNorm();
+    auto e = residual_rows_.segment(at, m);
+    e.noalias() = rows.jacobian.topRows(m) * acceleration;
+    e += rows.drift.head(m) - rows.acc.head(m);
+    at += m;
   }
-  return std::sqrt(sum);
+  return residual_rows_.head(at).norm();
 }
 
 Command command_for(int n, const std::vector<std::shared_ptr<TaskLevel>>& levels, const BaseActuation& base) {

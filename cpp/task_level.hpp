@@ -47,6 +47,7 @@ class TaskLevel {
   RowMatrixXd matrix_;
   VectorXd target_;
   VectorXd reduced_drift_;
+  mutable VectorXd residual_rows_;  // J qdd + drift - acc, residual()'s workspace
 };
 
 /// A command sized for n joints, `levels` and the base's thrusters, each level's report named: what a

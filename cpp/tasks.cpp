@@ -105,15 +105,15 @@ void FrameTask::kinematics(const RobotSample& sample, TaskRows& rows) const {
     drift.tail<3>() = Rt * (f.drift.tail<3>() - r.drift.tail<3>() - S_w * dw);
     velocity.head<3>() = Rt * u;
     velocity.tail<3>() = Rt * dw;
-    for (int k = 0; k < row_count_; ++k) {
-      const int row = first_row_ + k;
-      if (row < 3) {
-        rows.jacobian.row(k) = Rt.row(row) * (f.jacobian.topRows<3>() - r.jacobian.topRows<3>() +
-                                              S_D * r.jacobian.bottomRows<3>());
-      } else {
-        rows.jacobian.row(k) = Rt.row(row - 3) * (f.jacobian.bottomRows<3>() - r.jacobian.bottomRows<3>());
-      }
-    }
+    // J = R_r^T [J_f,lin - J_r,lin + [D]x J_r,ang; J_f,ang - J_r,ang], in workspaces (no temporaries)
+    relative_.resize(6, f.jacobian.cols());
+    rotated_.resize(6, f.jacobian.cols());
+    relative_.topRows<3>() = f.jacobian.topRows<3>() - r.jacobian.topRows<3>();
+    relative_.topRows<3>().noalias() += S_D * r.jacobian.bottomRows<3>();
+    relative_.bottomRows<3>() = f.jacobian.bottomRows<3>() - r.jacobian.bottomRows<3>();
+    rotated_.topRows<3>().noalias() = Rt * relative_.topRows<3>();
+    rotated_.bottomRows<3>().noalias() = Rt * relative_.bottomRows<3>();
+    rows.jacobian = rotated_.middleRows(first_row_, row_count_);
     copy_rows(drift, velocity, rows);
     rotation = Rt * f.rotation;
     translation = Rt * D;

@@ -87,6 +87,8 @@ class FrameTask : public Task {
   int frame_id_, reference_id_, first_row_, row_count_;
   Eigen::Matrix3d target_rotation_ = Eigen::Matrix3d::Identity();
   Eigen::Vector3d target_translation_ = Eigen::Vector3d::Zero();
+  // relative to a reference frame: the rows before (relative_) and after (rotated_) R_r^T
+  mutable Matrix6Xd relative_, rotated_;
 };
 
 /// Joint coordinates: J = [0 E] (E selects the columns), drift = 0, e = q_des - q.

@@ -1,0 +1,89 @@
+"""No heap allocation in a control step: both compiled controllers, whole steps (task assembly, the
+reduction, the levels, the reports), on the shipped scenarios' closed loops.
+
+tests/cpp/malloc_count.c is preloaded (LD_PRELOAD) into a child Python, where it counts every call
+of the malloc family between two markers; every C++ allocation (operator new, Eigen's aligned
+malloc) ends there. After 50 steps (the first solve of a level sizes its workspaces) each
+controller's core solves 250 more states of the QP's closed loop, counted. Measured: zero on every
+scenario below. Not zero, and not asserted: a step where the stack switches configuration (the new
+configuration's first solve sizes its workspaces; switch_reach: 10 QP, 26 analytic allocations in
+250 steps) and the cascade's steps after a fallback, where the solver's level list shrinks and
+grows again (tight_torque_reach, joint_limit_reach, aerial_reach: 3-6).
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+SCENARIOS = ["free_space_reach", "bench_talos", "base_reorientation", "g1_reach", "sample_humanoid_reach",
+             "singular_chest", "through_singularity", "jetpack_reach", "space_grasp"]
+
+CHILD = r"""
+import ctypes, sys
+from qpwbc import AnalyticController, QPController
+from qpwbc.sim import integrate
+from qpwbc.spec import load_scenario
+counter = ctypes.CDLL(None)
+counter.qpwbc_count_stop.restype = ctypes.c_long
+for name in sys.argv[1:]:
+    s = load_scenario(name)
+    controllers = {"qp": QPController(s.robot, s.stack, s.constraints, base=s.base),
+                   "analytic": AnalyticController(s.robot, s.stack, s.constraints, base=s.base)}
+    counts = dict.fromkeys(controllers, 0)
+    q, v = s.q0.copy(), s.v0.copy()
+    for k in range(300):
+        state = s.robot.state(q, v, k * s.dt)
+        phase = s.stack.phase(state.t)
+        s.stack.prepare(state)
+        for key, controller in controllers.items():
+            core = controller._switch.engine(phase.new)
+            counter.qpwbc_count_start()
+            core.solve(state.sample)
+            allocations = counter.qpwbc_count_stop()
+            counts[key] += allocations if k >= 50 else 0
+        cmd = controllers["qp"].solve(state)
+        q, v = integrate(s.robot, q, v, cmd.tau, s.dt, wrench=cmd.base_wrench)
+    print(name, counts["qp"], counts["analytic"])
+"""
+
+
+@pytest.fixture(scope="module")
+def counter(tmp_path_factory):
+    """The counting library, built here: run a Python snippet under it, return its output."""
+    compiler = shutil.which("gcc") or shutil.which("cc")
+    if compiler is None:
+        pytest.skip("needs a C compiler")
+    library = tmp_path_factory.mktemp("malloc") / "malloc_count.so"
+    subprocess.run([compiler, "-O2", "-shared", "-fPIC", str(ROOT / "tests" / "cpp" / "malloc_count.c"), "-o",
+                    str(library)], check=True, capture_output=True)
+
+    def run(code: str, *args: str) -> str:
+        return subprocess.run([sys.executable, "-c", code, *args], check=True, capture_output=True, text=True,
+                              cwd=ROOT, env={**os.environ, "LD_PRELOAD": str(library)}).stdout
+    return run
+
+
+@pytest.fixture(scope="module")
+def counts(counter):
+    out = counter(CHILD, *SCENARIOS)
+    return {name: (int(qp), int(analytic)) for name, qp, analytic in (line.split() for line in out.splitlines())}
+
+
+def test_the_counter_counts(counter):
+    """The preloaded counter sees an allocation made in the child (a NumPy array of 1 MB)."""
+    probe = ("import ctypes, numpy; c = ctypes.CDLL(None); c.qpwbc_count_stop.restype = ctypes.c_long; "
+             "c.qpwbc_count_start(); a = numpy.empty(1 << 17); print(c.qpwbc_count_stop())")
+    assert int(counter(probe)) >= 1
+
+
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_a_control_step_allocates_nothing(counts, name):
+    qp, analytic = counts[name]
+    print(f"\n{name}: allocations in 250 steps: qp {qp}, analytic {analytic}")
+    assert (qp, analytic) == (0, 0)
