@@ -1,13 +1,14 @@
 description: >
   Aerial manipulator with gravity on: the fully actuated tilted hexarotor of example-robot-data
-  (hextilt_flying_arm_5, 1.7 kg with its 5-DOF arm) hovers at rest (thrust = weight) and reaches
-  forward and down with the gripper while its base holds position and attitude. The reach asks
+  (hextilt_flying_arm_5, 1.7 kg with its 5-DOF arm) hovers at rest (thrust = weight) for 0.5 s, then
+  reaches forward and down with the gripper (the task ramped in over 0.3 s) while its base holds
+  position and attitude. The reach asks
   for more than the rotors' 4.5 N on part of the run: the thrust bounds are active there, and the
   reach gives way, not the hover.
 robot: hextilt
 gravity: true
 dt: 0.002
-duration: 2.0
+duration: 2.5
 constraints: model_limits
 initial:
   joints: {flying_arm_5__j_link_1_link_2: 0.6, flying_arm_5__j_link_2_link_3: 0.4}
@@ -29,7 +30,11 @@ levels:
   - name: hover
     tasks:
       - {type: frame, name: base, frame: hextilt__base_link, kp: 36}
-  - tasks:
-      - {type: position, name: gripper, frame: flying_arm_5__gripper, target: {offset: [0.08, 0.0, -0.05]}, kp: 16}
+  - name: reach
+    tasks:
+      - {type: position, name: gripper, frame: flying_arm_5__gripper, target: {offset: [0.08, 0.0, -0.05]}, kp: 16,
+         active: false}
   - tasks:
       - {type: posture, kp: 1}
+schedule:
+  - {at: 0.5, activate: gripper, ramp: 0.3}   # hover first, then reach
