@@ -4,8 +4,8 @@ The benchmark's stack (right hand pose / left hand position / torso orientation 
 ``tasks/bench_talos.yaml``) is built on several robots, truncated to its first 1, 2, 3 and 4
 levels, with no hard constraint (the cost of the controllers themselves; the benchmark covers
 the limits). Robots: Talos (nv 38) and the same model with joints locked by pinocchio's
-``buildReducedModel`` (legs: nv 26; legs, head and grippers: nv 22), G1 (nv 35) and pinocchio's
-sample humanoid (nv 34). For each, a closed loop of ``--steps`` control steps at 1 kHz under
+``buildReducedModel`` (legs: nv 26; legs, head and grippers: nv 22), Talos with four more arms
+(copies of its left arm and gripper in its URDF, 8 joints each, on the torso: nv 70), G1 (nv 35) and pinocchio's sample humanoid (nv 34). For each, a closed loop of ``--steps`` control steps at 1 kHz under
 the 4-level QP cascade gives the states, and ``qpwbc.profiling`` times ``robot.state`` +
 ``solve`` of both controllers on them (one BLAS thread).
 
@@ -42,15 +42,59 @@ INITIAL = {"talos": {"arm_right_2_joint": -0.3, "arm_right_4_joint": -1.2, "arm_
            "sample_humanoid": {"rarm_elbow_joint": 0.5, "larm_elbow_joint": 0.5, "chest1_joint": 0.3,
                                "chest2_joint": 0.3, "rleg_elbow_joint": 0.3, "lleg_elbow_joint": 0.3}}
 LOCKED = {"talos_no_legs": ("leg_",), "talos_arms_torso": ("leg_", "head_", "gripper_")}
+#: where the extra arms of ``talos_extra_arms`` are mounted on torso_2_link [m]
+EXTRA_ARMS = ((0.0, 0.3, 0.25), (0.0, -0.3, 0.25), (0.0, 0.45, 0.25), (0.0, -0.45, 0.25))
 
 
 def robot_variant(name: str) -> tuple[Robot, str]:
-    """The robot and its frame family: a built-in, or Talos with the joints whose names start as in ``LOCKED``."""
+    """The robot and its frame family: a built-in, Talos with the joints whose names start as in
+    ``LOCKED``, or Talos with the extra arms of ``EXTRA_ARMS`` (``talos_extra_arms``)."""
+    if name == "talos_extra_arms":
+        return Robot(talos_with_extra_arms(), name), "talos"
     if name not in LOCKED:
         return Robot.load(name), name
     talos = Robot.load("talos").model
     lock = [talos.getJointId(j) for j in talos.names[2:] if j.startswith(LOCKED[name])]
     return Robot(pin.buildReducedModel(talos, lock, pin.neutral(talos)), name), "talos"
+
+
+def talos_with_extra_arms() -> pin.Model:
+    """Talos with a copy of its whole left arm (the URDF subtree below arm_left_1_joint: 7 joints, the
+    gripper's and the fixed links, renamed ``extra<k>_...``) on torso_2_link at each ``EXTRA_ARMS``
+    mount, parsed by pinocchio (which lumps the fixed links as for the original arm)."""
+    import tempfile
+    import xml.etree.ElementTree as ET
+
+    from qpwbc.robot import BUILTIN_URDFS, example_robot_data_dir
+
+    tree = ET.parse(example_robot_data_dir() / BUILTIN_URDFS["talos"])
+    root = tree.getroot()
+    # the subtree below arm_left_1_joint: its joints and the links they carry, whatever their names
+    joints = {j.find("parent").get("link"): [] for j in root.findall("joint")}
+    for joint in root.findall("joint"):
+        joints[joint.find("parent").get("link")].append(joint)
+    first = next(j for j in root.findall("joint") if j.get("name") == "arm_left_1_joint")
+    arm, frontier, names = [], [first], set()
+    while frontier:
+        joint = frontier.pop()
+        child = joint.find("child").get("link")
+        arm += [joint, next(link for link in root.findall("link") if link.get("name") == child)]
+        names.add(child)
+        frontier += joints.get(child, [])
+    for k, mount in enumerate(EXTRA_ARMS):
+        for element in arm:
+            clone = ET.fromstring(ET.tostring(element))
+            clone.set("name", f"extra{k}_{clone.get('name')}")
+            for end in clone.iter():
+                if end.tag in ("parent", "child") and end.get("link") in names:
+                    end.set("link", f"extra{k}_{end.get('link')}")
+            if clone.tag == "joint" and clone.get("name") == f"extra{k}_arm_left_1_joint":
+                clone.find("origin").set("xyz", " ".join(str(x) for x in mount))
+            root.append(clone)
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "talos_extra_arms.urdf"
+        path.write_text(ET.tostring(root, encoding="unicode"))
+        return Robot.load(str(path)).model
 
 
 def initial_state(robot: Robot, family: str) -> tuple[np.ndarray, np.ndarray]:
@@ -95,7 +139,7 @@ def measure(name: str, steps: int, progress: bool) -> list[dict]:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--steps", type=int, default=300, help="closed-loop states per configuration (default 300)")
-    p.add_argument("--robots", default="talos,talos_no_legs,talos_arms_torso,g1,sample_humanoid")
+    p.add_argument("--robots", default="talos,talos_no_legs,talos_arms_torso,g1,sample_humanoid,talos_extra_arms")
     p.add_argument("--json", metavar="PATH", help="write the rows here")
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)

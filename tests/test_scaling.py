@@ -33,3 +33,23 @@ def test_rows(scaling, tmp_path):
         assert len(r["qp_levels_us"]) == len(r["analytic_levels_us"]) == r["levels"]
         values = [r["qp_median_us"], r["analytic_median_us"], *r["qp_levels_us"], *r["analytic_levels_us"]]
         assert all(math.isfinite(x) and x > 0 for x in values)
+
+
+def test_talos_with_extra_arms(scaling, talos):
+    """Four copies of Talos's left arm and gripper (8 joints each) on its torso: nv 38 + 32 = 70, the
+    added mass four times the arm's own (the bodies of the original's arm joints), a positive definite
+    mass matrix, and the benchmark's frames kept."""
+    import numpy as np
+    import pinocchio as pin
+
+    robot, family = scaling.robot_variant("talos_extra_arms")
+    model = talos.model
+    arm = list(model.subtrees[model.getJointId("arm_left_1_joint")])
+    assert family == "talos" and robot.nv == talos.nv + 4 * len(arm) == 70
+    arm_mass = sum(talos.model.inertias[j].mass for j in arm)
+    assert pin.computeTotalMass(robot.model) == pytest.approx(pin.computeTotalMass(talos.model) + 4 * arm_mass,
+                                                             rel=1e-12)
+    state = robot.state(robot.neutral(), np.zeros(robot.nv))
+    assert np.linalg.eigvalsh(state.A_star).min() > 0
+    for frame in scaling.FRAMES["talos"]:
+        robot.frame_id(frame)
