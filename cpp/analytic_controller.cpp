@@ -25,6 +25,17 @@ void AnalyticController::reset() {
   for (LevelMonitor& monitor : monitors_) monitor.reset();
 }
 
+namespace {
+/// Q F (`basis` = Q), or F itself when the level is not restricted (`basis` null).
+void in_basis(const MatrixXd* basis, const MatrixXd& factor, MatrixXd& out) {
+  if (basis) {
+    out.noalias() = *basis * factor;
+  } else {
+    out = factor;
+  }
+}
+}  // namespace
+
 LevelSpectrum AnalyticController::invert(const MatrixXd* basis, double band, LevelWork& work,
                                          LevelReport& report) const {
   const MatrixXd& S = report.decomposed;
@@ -45,11 +56,7 @@ LevelSpectrum AnalyticController::invert(const MatrixXd* basis, double band, Lev
   if (every_kept) {
     report.rank = size;
     report.smallest = report.condition = nan;
-    if (basis) {
-      work.kept.noalias() = *basis * work.inverse_factor;
-    } else {
-      work.kept = work.inverse_factor;
-    }
+    in_basis(basis, work.inverse_factor, work.kept);
     lambda2 = spectrum.damping(band);
     if (lambda2 > 0.0) {  // Ldamp = Q (S + lambda^2 I)^-1 Q^T from its Cholesky factor
       work.damped_matrix = S;
@@ -57,11 +64,7 @@ LevelSpectrum AnalyticController::invert(const MatrixXd* basis, double band, Lev
       work.decomposed_llt.compute(work.damped_matrix);
       work.inverse_factor.setIdentity(size, size);
       work.decomposed_llt.matrixU().solveInPlace(work.inverse_factor);
-      if (basis) {
-        work.damped_factor.noalias() = *basis * work.inverse_factor;
-      } else {
-        work.damped_factor = work.inverse_factor;
-      }
+      in_basis(basis, work.inverse_factor, work.damped_factor);
     }
   } else {
     work.eigen.compute(S);
@@ -79,11 +82,7 @@ LevelSpectrum AnalyticController::invert(const MatrixXd* basis, double band, Lev
     const auto scale = kept.cwiseSqrt().cwiseInverse().asDiagonal();
     // U_r diag(s^-1/2) in inverse_factor, then Q times it
     work.inverse_factor.noalias() = work.eigen.eigenvectors().rightCols(rank) * scale;
-    if (basis) {
-      work.kept.noalias() = *basis * work.inverse_factor;
-    } else {
-      work.kept = work.inverse_factor;
-    }
+    in_basis(basis, work.inverse_factor, work.kept);
     lambda2 = spectrum.damping(band);
     // Q U_r diag((s + lambda^2)^-1/2) = kept diag((s / (s + lambda^2))^1/2)
     if (lambda2 > 0.0)

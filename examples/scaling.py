@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections import defaultdict
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -70,17 +71,17 @@ def talos_with_extra_arms() -> pin.Model:
     tree = ET.parse(example_robot_data_dir() / BUILTIN_URDFS["talos"])
     root = tree.getroot()
     # the subtree below arm_left_1_joint: its joints and the links they carry, whatever their names
-    joints = {j.find("parent").get("link"): [] for j in root.findall("joint")}
+    links = {link.get("name"): link for link in root.findall("link")}
+    children = defaultdict(list)
     for joint in root.findall("joint"):
-        joints[joint.find("parent").get("link")].append(joint)
-    first = next(j for j in root.findall("joint") if j.get("name") == "arm_left_1_joint")
-    arm, frontier, names = [], [first], set()
+        children[joint.find("parent").get("link")].append(joint)
+    arm, frontier, names = [], [j for j in root.findall("joint") if j.get("name") == "arm_left_1_joint"], set()
     while frontier:
         joint = frontier.pop()
         child = joint.find("child").get("link")
-        arm += [joint, next(link for link in root.findall("link") if link.get("name") == child)]
+        arm += [joint, links[child]]
         names.add(child)
-        frontier += joints.get(child, [])
+        frontier += children[child]
     for k, mount in enumerate(EXTRA_ARMS):
         for element in arm:
             clone = ET.fromstring(ET.tostring(element))

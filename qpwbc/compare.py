@@ -6,7 +6,7 @@ from tqdm import tqdm
 
 from .analytic import AnalyticController
 from .cascade import QPController
-from .sim import PinocchioPlant, simulate
+from .sim import PinocchioPlant, apply_command, base_is_actuated, simulate
 from .stats import summarize_run
 
 
@@ -30,7 +30,7 @@ def compare_runs(scenario, solver: str = "proxsuite", progress: bool = True, pla
     qp = QPController(robot, scenario.stack, scenario.constraints, solver=solver, base=scenario.base)
     analytic = AnalyticController(robot, scenario.stack, scenario.constraints, base=scenario.base)
     q, v = scenario.q0.copy(), scenario.v0.copy()
-    actuated = scenario.base.kind != "free_floating"
+    actuated = base_is_actuated(plant, scenario.base)
     diff, active, broken, violation, wrenches = [], [], {}, 0.0, []
     for k in tqdm(range(scenario.steps), desc="same states", disable=not progress, leave=False, unit="step"):
         state = robot.state(q, v, k * scenario.dt)
@@ -44,8 +44,7 @@ def compare_runs(scenario, solver: str = "proxsuite", progress: bool = True, pla
                 broken[c.name] = broken.get(c.name, 0) + 1
                 violation = max(violation, c.violation)
         for _ in range(scenario.substeps):
-            q, v = (plant.step(q, v, cmd_qp.tau, scenario.dt / scenario.substeps, cmd_qp.base_wrench) if actuated
-                    else plant.step(q, v, cmd_qp.tau, scenario.dt / scenario.substeps))
+            q, v = apply_command(plant, q, v, cmd_qp, scenario.dt / scenario.substeps, actuated)
     diff, active, wrenches = np.array(diff), np.array(active), np.array(wrenches)
     runs, logs = {}, {}
     for ctrl in (qp, analytic):

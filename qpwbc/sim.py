@@ -198,10 +198,7 @@ def simulate(robot, controller, q0, v0, dt: float, duration: float, substeps: in
         raise QpwbcError(f"expected one of {ON_DIVERGENCE}, got {on_divergence!r}", "on_divergence")
     steps = check_loop(dt, duration, substeps, integrator)
     plant = plant or PinocchioPlant(robot, integrator)
-    actuated = getattr(controller, "base", None) is not None and controller.base.kind != "free_floating"
-    if actuated and not getattr(plant, "base_wrench", False):
-        raise QpwbcError(f"the {plant.name} plant takes no base wrench: a {controller.base.kind} base runs on the "
-                         "pinocchio plant", "plant")
+    actuated = base_is_actuated(plant, getattr(controller, "base", None))
     q, v = robot.check_configuration(q0, v0)
     log = Log()
     worst = ("", 0.0, 0)   # the worst-conditioned level so far: (name, condition, step)
@@ -219,8 +216,7 @@ def simulate(robot, controller, q0, v0, dt: float, duration: float, substeps: in
             if np.isfinite(level.condition) and level.condition > worst[1]:
                 worst = (level.name, level.condition, k)
         for _ in range(substeps):
-            q, v = (plant.step(q, v, cmd.tau, dt / substeps, cmd.base_wrench) if actuated
-                    else plant.step(q, v, cmd.tau, dt / substeps))
+            q, v = apply_command(plant, q, v, cmd, dt / substeps, actuated)
         if not (np.isfinite(q).all() and np.isfinite(v).all()):
             reason = divergence(controller, dt, steps, k, state.t, cmd.tau, worst)
             if on_divergence == "raise":
@@ -228,6 +224,21 @@ def simulate(robot, controller, q0, v0, dt: float, duration: float, substeps: in
             log.diverged = reason
             break
     return log
+
+
+def base_is_actuated(plant, base) -> bool:
+    """Whether the controller's ``base`` (``None``: free floating) commands a wrench; a located error if
+    ``plant`` cannot take one."""
+    actuated = base is not None and base.kind != "free_floating"
+    if actuated and not getattr(plant, "base_wrench", False):
+        raise QpwbcError(f"the {plant.name} plant takes no base wrench: a {base.kind} base runs on the "
+                         "pinocchio plant", "plant")
+    return actuated
+
+
+def apply_command(plant, q, v, cmd, h: float, actuated: bool):
+    """``(q, v)`` after ``h`` [s] of ``plant`` under ``cmd``'s torques and, with an actuated base, its base wrench."""
+    return plant.step(q, v, cmd.tau, h, cmd.base_wrench) if actuated else plant.step(q, v, cmd.tau, h)
 
 
 def unstable_task(controller, dt: float, steps: int) -> str | None:
