@@ -1,10 +1,10 @@
 description: >
   Aerial manipulator with gravity on: the fully actuated tilted hexarotor of example-robot-data
   (hextilt_flying_arm_5, 1.7 kg with its 5-DOF arm) hovers at rest (thrust = weight) for 0.5 s, then
-  reaches forward and down with the gripper (the task ramped in over 0.3 s) while its base holds
-  position and attitude. The reach asks
-  for more than the rotors' 4.5 N on part of the run: the thrust bounds are active there, and the
-  reach gives way, not the hover.
+  reaches 0.15 m forward and 0.15 m up with the gripper (the task ramped in over 0.1 s; the target is
+  inside the arm's joint limits) while its base holds position and attitude. The start of the reach
+  asks for more than the rotors' 4.5 N: the thrust bounds are active there, and the reach gives way,
+  not the hover, until the arm can follow within them.
 robot: hextilt
 gravity: true
 dt: 0.002
@@ -32,9 +32,9 @@ levels:
       - {type: frame, name: base, frame: hextilt__base_link, kp: 36}
   - name: reach
     tasks:
-      - {type: position, name: gripper, frame: flying_arm_5__gripper, target: {offset: [0.08, 0.0, -0.05]}, kp: 16,
+      - {type: position, name: gripper, frame: flying_arm_5__gripper, target: {offset: [0.15, 0.0, 0.15]}, kp: 100,
          active: false}
   - tasks:
       - {type: posture, kp: 1}
 schedule:
-  - {at: 0.5, activate: gripper, ramp: 0.3}   # hover first, then reach
+  - {at: 0.5, activate: gripper, ramp: 0.1}   # hover first, then reach

@@ -400,3 +400,29 @@ def test_a_task_change_blends_the_base_command_within_its_bounds(flyers):
             scale = max(np.linalg.norm(generalized), np.linalg.norm(pin.rnea(robot.model, data, q, v, 0 * v)))
             assert np.linalg.norm(pin.rnea(robot.model, data, q, v, cmd.qdd) - generalized) < 1e-9 * scale
         assert blended >= 15, blended
+
+
+def test_aerial_reach_hovers_then_reaches_with_the_thrust_bounds_active_on_part_of_the_run():
+    """tasks/aerial_reach.yaml closed loop (QP, RK4 plant): the gripper ends on its target (the pose
+    pinocchio's forward kinematics gives at the final state against the initial pose plus the offset),
+    the base holds its pose, every thrust stays in [u_min, u_max] to 1e-12 with w = B u (B written out
+    from the file's thruster list), and a thrust bound is active on part of the run only: none while
+    hovering, some at the start of the reach."""
+    scenario = load_scenario("aerial_reach")
+    robot, base = scenario.robot, scenario.base
+    controller = QPController(robot, scenario.stack, scenario.constraints, base=base)
+    log = simulate(robot, controller, scenario.q0, scenario.v0, scenario.dt, scenario.duration, progress=False,
+                   substeps=scenario.substeps)
+    model, data = robot.model, robot.model.createData()
+    frame, base_frame = model.getFrameId(EE["hextilt"]), model.getFrameId("hextilt__base_link")
+    pin.framesForwardKinematics(model, data, scenario.q0)
+    target = data.oMf[frame].translation + np.array([0.15, 0.0, 0.15])
+    base_start = data.oMf[base_frame].copy()
+    pin.framesForwardKinematics(model, data, log.q[-1])
+    assert np.linalg.norm(data.oMf[frame].translation - target) < 1e-4
+    assert np.linalg.norm(pin.log6(base_start.inverse() * data.oMf[base_frame]).vector) < 1e-4
+    thrust, wrench, active = log.arrays("thrust"), log.arrays("wrench"), np.asarray(log.base_active)
+    assert np.all(thrust >= base.min_thrust - 1e-12) and np.all(thrust <= base.max_thrust + 1e-12)
+    assert np.abs(wrench - thrust @ allocation(base).T).max() < 1e-12 * max(1.0, np.abs(wrench).max())
+    hover = np.asarray(log.t) < 0.5
+    assert not active[hover].any() and 0 < active[~hover].sum() < 0.2 * (~hover).sum(), active.sum()

@@ -326,11 +326,17 @@ def test_a_diverging_loop_can_stop_and_say_why(tmp_path):
                  progress=False, on_divergence="ignore")
 
 
-def test_compare_reports_a_closed_loop_that_diverges():
-    """aerial_reach: the analytic controller imposes no thrust or joint bound and its closed loop
-    diverges; the comparison still runs, the QP's loop complete, the analytic one's stopped with
-    its reason, and the summary says so."""
-    scenario = load_scenario("aerial_reach")
+def test_compare_reports_a_closed_loop_that_diverges(tmp_path):
+    """aerial_reach with its gripper target moved out of the arm's reach (forward and down, below
+    what the joint limits allow): the analytic controller imposes no thrust or joint bound and its
+    closed loop diverges; the comparison still runs, the QP's loop complete, the analytic one's
+    stopped with its reason, and the summary says so."""
+    spec = yaml.safe_load((ROOT / "tasks" / "aerial_reach.yaml").read_text())
+    gripper = spec["levels"][1]["tasks"][0]
+    gripper["target"], gripper["kp"] = {"offset": [0.08, 0.0, -0.05]}, 16
+    path = tmp_path / "aerial_out_of_reach.yaml"
+    path.write_text(yaml.safe_dump(spec))
+    scenario = load_scenario(path)
     result = compare(scenario, "hierarchical", progress=False)
     qp, analytic = result["closed_loop"]["qp"], result["closed_loop"]["analytic"]
     assert qp["diverged"] is None and qp["steps"] == scenario.steps
