@@ -91,13 +91,11 @@ struct Kinematics::Impl {
       : owner(std::move(owner)),
         model(this->owner->impl_->model),
         data(model),
-        zero(Eigen::VectorXd::Zero(model.nv)),
         frame_jacobian(Data::Matrix6x::Zero(6, model.nv)) {}
 
   std::shared_ptr<const RigidBodyModel> owner;  // keeps `model` alive
   const Model& model;
   Data data;
-  Eigen::VectorXd zero;             // a = 0 of the forward kinematics
   Data::Matrix6x frame_jacobian;    // the type the wheel's getFrameJacobian is instantiated for
 };
 
@@ -117,12 +115,20 @@ void Kinematics::compute(const double* q_in, const double* v_in) {
   Data& data = impl_->data;
   const Eigen::Map<const Eigen::VectorXd> q(q_in, model.nq), v(v_in, model.nv);
   Stopwatch watch;
-  pinocchio::crba(model, data, q);
+  // The world convention's forward pass also leaves the placements oMi and the joint Jacobians
+  // data.J (what forwardKinematics and computeJointJacobians would compute again).
+  pinocchio::crba(model, data, q, pinocchio::Convention::WORLD);
   times_.crba = watch.lap();
+  // Its forward pass leaves the twists data.v and a_gf_i = a_i(v, qdd = 0) + X_i a_gf_0, with
+  // a_gf_0 = -g a pure linear acceleration of the world: X_i a_gf_0 = (R_i^T a_gf_0, 0).
   pinocchio::nonLinearEffects(model, data, q, v);
   times_.nle = watch.lap();
-  pinocchio::forwardKinematics(model, data, q, v, impl_->zero);
-  pinocchio::computeJointJacobians(model, data);
+  const Eigen::Vector3d lift = data.a_gf[0].linear();
+  data.a[0].setZero();
+  for (pinocchio::JointIndex i = 1; i < pinocchio::JointIndex(model.njoints); ++i) {
+    data.a[i] = data.a_gf[i];  // the drift of joint i: the classical accelerations read it
+    data.a[i].linear().noalias() -= data.oMi[i].rotation().transpose() * lift;
+  }
   pinocchio::updateFramePlacements(model, data);
   times_.kinematics = watch.lap();
   computed_ = true;
