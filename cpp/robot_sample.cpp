@@ -1,5 +1,6 @@
 #include "robot_sample.hpp"
 
+#include <cmath>
 #include <stdexcept>
 #include <string>
 
@@ -39,6 +40,9 @@ bool RobotSample::update(const ConstVectorRef& q, const ConstVectorRef& v) {
     throw std::invalid_argument("expected q of size " + std::to_string(q_.size()) + " and v of size " +
                                 std::to_string(v_.size()) + ", got " + std::to_string(q.size()) + " and " +
                                 std::to_string(v.size()));
+  if (!q.allFinite() || !v.allFinite()) throw std::invalid_argument("q and v must be finite");
+  if (std::abs(q.segment<4>(3).squaredNorm() - 1.0) > 2e-6)  // |norm - 1| > 1e-6
+    throw std::invalid_argument("the base quaternion q[3:7] must have unit norm");
   q_ = q;
   v_ = v;
   for (int i = 0; i < used_slots_; ++i) slot_of_frame_[frame_of_slot_[i]] = -1;

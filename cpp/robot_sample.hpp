@@ -46,10 +46,12 @@ class RobotSample {
   /// (frames: once per frame slot, the first time that many frames are sampled in one state).
   explicit RobotSample(std::shared_ptr<const RigidBodyModel> model);
 
-  /// A new state (q, v): Kinematics::compute (M by CRBA, h by nonLinearEffects, forward
-  /// kinematics with a = 0, joint Jacobians, frame placements), then the free-floating reduction
-  /// (Cholesky factors of A_bb and A*). Forgets the frames and CoM of the previous state. Returns
-  /// false if A_bb or A* is not positive definite; throws std::invalid_argument on wrong sizes.
+  /// A new state (q, v): Kinematics::compute (M by CRBA with the placements and joint Jacobians of
+  /// its forward pass, h by nonLinearEffects with the drifts of its forward pass, frame placements),
+  /// then the free-floating reduction (Cholesky factors of A_bb and A*). Forgets the frames and CoM
+  /// of the previous state. Returns false if A_bb or A* is not positive definite; throws
+  /// std::invalid_argument on wrong sizes, a non-finite entry or a base quaternion q[3:7] whose
+  /// norm is not 1 within 1e-6 (the state is then left unchanged).
   bool update(const ConstVectorRef& q, const ConstVectorRef& v);
   /// Samples frame `frame_id` at this state (once; later calls return the same sample).
   /// Throws std::out_of_range if the model has no such frame, std::logic_error before update().

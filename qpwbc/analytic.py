@@ -51,6 +51,7 @@ class AnalyticController:
         self.band = band
         settings.robustness = robustness(band)
         core_base = self.base.core
+        self._actuated = self.base.kind != "free_floating"   # a free-floating command's base output is zero
         self._switch = Switcher(self.stack, self.constraints,
                                 lambda fixed: _core.AnalyticController(robot.n, fixed.bind(robot), settings, core_base),
                                 self._solve_on, self.base)
@@ -68,12 +69,19 @@ class AnalyticController:
         """One core controller's command at ``state`` (tasks prepared)."""
         result = core.solve(state.sample)
         solved = time.perf_counter_ns()
-        tau, qdd, reports, times = result.torque, result.acceleration, result.levels, result.times
-        timings = dict(state.timings)
-        timings["tasks"] = times.tasks
-        for k, level_time in enumerate(times.levels):
-            timings[f"level[{k}]"] = level_time
-        # the core's output stage, plus copying its results out to Python
-        timings["output"] = times.output + (time.perf_counter_ns() - solved) / 1e3
-        return Command(tau, qdd, lambda: level_reports(reports), timings,
-                       lambda: [c.report(state, tau, qdd) for c in self.constraints], base=result.base)
+        tau, qdd, reports, times = result.torque, result.acceleration, result.levels, result.times   # copies
+        base, dynamics = (result.base if self._actuated else None), state.timings
+        copied = (time.perf_counter_ns() - solved) / 1e3
+        return Command(tau, qdd, lambda: level_reports(reports), lambda: analytic_timings(dynamics, times, copied),
+                       lambda: [c.report(state, tau, qdd) for c in self.constraints], base=base)
+
+
+def analytic_timings(dynamics: dict, times, copied: float) -> dict:
+    """``cmd.timings`` of a core analytic step: the state's stages ``dynamics``, the core's ``times``
+    (its ``StageTimes``), and ``copied`` [us], the copy of its results out to Python."""
+    timings = dict(dynamics)
+    timings["tasks"] = times.tasks
+    for k, level_time in enumerate(times.levels):
+        timings[f"level[{k}]"] = level_time
+    timings["output"] = times.output + copied   # the core's output stage, plus copying its results out
+    return timings

@@ -18,6 +18,8 @@ keeps every hard constraint (:mod:`qpwbc.schedule`).
 """
 from __future__ import annotations
 
+from typing import NamedTuple
+
 from . import _core
 from .base import checked_base
 from .command import Command, ConstraintReport, level_reports
@@ -105,6 +107,7 @@ class QPController:
         settings.robustness = robustness(band)
         self.band = band
         self.eps, self.regulariser, self.tol, self.warm_start = eps, regulariser, tol, warm_start
+        self._actuated = self.base.kind != "free_floating"   # a free-floating command's base output is zero
         limits, core_base = [c.core for c in self.constraints], self.base.core
         self._switch = Switcher(self.stack, self.constraints,
                                 lambda fixed: _core.CascadeController(robot.n, fixed.bind(robot), limits, settings,
@@ -127,19 +130,38 @@ class QPController:
             result = core.solve(state.sample)
         except ValueError as err:   # the solver refuses non-finite rows (a gain or target overflowed)
             raise QpwbcError(str(err), "QPController.solve") from None
-        tau, qdd, reports, times = result.torque, result.acceleration, result.levels, result.times
+        tau, qdd, reports, times = result.torque, result.acceleration, result.levels, result.times   # copies
         solution = core.solution
-        limit_reports, names = core.limit_reports, self.robot.joint_names   # copies: the core reuses its own
-        timings = dict(state.timings)
-        timings["tasks"] = times.tasks
-        # level 0 prepares the bounds; it is a least-violation solve only when a bound had to give way
-        timings["least_violation" if solution.levels[0].limited else "constraints"] = times.least_violation
-        for k, level_time in enumerate(times.levels):
-            timings[f"level[{k}]"] = level_time
-        timings["regulariser"] = times.solver - times.least_violation - sum(times.levels)
-        timings["output"] = times.output
-        timings["iterations"], timings["capped"] = solution.iterations, int(solution.capped_level >= 0)
-        timings["fallback_solves"] = int(result.fallback != 0)   # the solver's point broke a torque limit
-        return Command(tau, qdd, lambda: level_reports(reports, "QR pivot"), timings,
+        outcome = SolveOutcome(solution.levels[0].limited, solution.iterations, solution.capped_level >= 0,
+                               result.fallback != 0)
+        limit_reports, names, dynamics = core.limit_reports, self.robot.joint_names, state.timings
+        return Command(tau, qdd, lambda: level_reports(reports, "QR pivot"), lambda: cascade_timings(dynamics, times, outcome),
                        lambda: [ConstraintReport(r.name, r.active, r.violated, r.violation, [names[i] for i in r.joints])
-                                for r in limit_reports], base=result.base)
+                                for r in limit_reports], base=result.base if self._actuated else None)
+
+
+class SolveOutcome(NamedTuple):
+    """What a core cascade step's solver did: the least-violation level relaxed a bound (``limited``),
+    its active-set ``iterations``, whether the cap stopped it (``capped``), and whether its point broke
+    a torque limit so that the step fell back (``fallback``)."""
+
+    limited: bool
+    iterations: int
+    capped: bool
+    fallback: bool
+
+
+def cascade_timings(dynamics: dict, times, outcome: SolveOutcome) -> dict:
+    """``cmd.timings`` of a core cascade step: the state's stages ``dynamics``, the core's ``times``
+    (its ``StageTimes``) and the solver's ``outcome``."""
+    timings = dict(dynamics)
+    timings["tasks"] = times.tasks
+    # level 0 prepares the bounds; it is a least-violation solve only when a bound had to give way
+    timings["least_violation" if outcome.limited else "constraints"] = times.least_violation
+    for k, level_time in enumerate(times.levels):
+        timings[f"level[{k}]"] = level_time
+    timings["regulariser"] = times.solver - times.least_violation - sum(times.levels)
+    timings["output"] = times.output
+    timings["iterations"], timings["capped"] = outcome.iterations, int(outcome.capped)
+    timings["fallback_solves"] = int(outcome.fallback)   # the solver's point broke a torque limit
+    return timings

@@ -116,14 +116,15 @@ class Command:
     fraction ``s`` of the new configuration during a task change's ramp (1 outside one;
     :mod:`qpwbc.schedule`).
 
-    The level and constraint reports are computed on first access (``levels`` and ``report``
-    are functions called once), so a loop that never reads them does not pay for them.
+    The level and constraint reports and the timings are computed on first access (``levels``,
+    ``report`` and, when it is not a dict, ``timings`` are functions called once), so a loop that
+    never reads them does not pay for them.
     """
 
     def __init__(self, tau: np.ndarray, qdd: np.ndarray, levels: Callable[[], list[LevelReport]],
-                 timings: dict[str, float], report: Callable[[], list[ConstraintReport]] = list, blend: float = 1.0,
-                 base=None):
-        self.tau, self.qdd, self.timings, self.blend = tau, qdd, timings, blend
+                 timings: dict[str, float] | Callable[[], dict[str, float]],
+                 report: Callable[[], list[ConstraintReport]] = list, blend: float = 1.0, base=None):
+        self.tau, self.qdd, self._timings, self.blend = tau, qdd, timings, blend
         if base is None:   # free floating: shared read-only zeros (no allocation per step)
             self.base_wrench, self.thrust, self.base_active, self.base_violation = NO_WRENCH, NO_THRUST, False, 0.0
         else:   # the core's BaseCommand, or a BaseOutput
@@ -131,6 +132,24 @@ class Command:
             self.base_active, self.base_violation = base.active, base.violation
         self._level_reports, self._levels = levels, None
         self._report, self._constraints = report, None
+
+    @property
+    def timings(self) -> dict[str, float]:
+        """Per stage [us], and the counts of :data:`qpwbc.profiling.COUNTS` (a dict, built on first read)."""
+        if callable(self._timings):
+            self._timings = self._timings()
+        return self._timings
+
+    def amend_timings(self, amend: Callable[[dict[str, float]], None]) -> None:
+        """Have ``amend`` update the timings in place when they are first read (a wrapper's own stages)."""
+        build = self._timings
+
+        def amended() -> dict[str, float]:
+            timings = build() if callable(build) else build
+            amend(timings)
+            return timings
+
+        self._timings = amended
 
     @property
     def levels(self) -> list[LevelReport]:

@@ -38,10 +38,12 @@ class State:
     - ``A* qdd_r + h* = Gamma`` and ``qdd_b = -A_bb^-1 (A_br qdd_r + h_b)``
 
     One call into the core computes, with pinocchio's C++ library on the state's own ``Data``:
-    ``crba`` (``A``), ``nonLinearEffects`` (``h``), ``forwardKinematics(q, v, 0)``,
-    ``computeJointJacobians`` and ``updateFramePlacements``, then factors ``A_bb`` and ``A*``
-    once (Cholesky; no inverse of ``A`` is formed). Because the joint acceleration is zero, frame
-    accelerations are the drifts ``Jdot v``. A frame's LOCAL_WORLD_ALIGNED Jacobian, drift, twist
+    ``crba`` (``A``; in the world convention, whose forward pass leaves the joint placements and
+    Jacobians that ``forwardKinematics`` and ``computeJointJacobians`` would compute again),
+    ``nonLinearEffects`` (``h``; its forward pass leaves the twists and, less the gravity field
+    ``R_i^T g``, the joint accelerations at ``qdd = 0``) and ``updateFramePlacements``, then factors
+    ``A_bb`` and ``A*`` once (Cholesky; no inverse of ``A`` is formed). Because the joint
+    acceleration is zero, frame accelerations are the drifts ``Jdot v``. A frame's LOCAL_WORLD_ALIGNED Jacobian, drift, twist
     and placement (:meth:`sample_frames`) and the centre-of-mass quantities (:meth:`sample_com`)
     are read from that state in the core on first use. The workspace (core sample) is borrowed
     from the robot's pool for the state's lifetime, so a later state does not change this one.
@@ -52,7 +54,7 @@ class State:
     def __init__(self, robot, q, v, t: float = 0.0):
         start = time.perf_counter_ns()
         self.robot = robot
-        self.q, self.v = q, v = robot.check_configuration(q, v)
+        self.q, self.v = q, v = robot.configuration_arrays(q, v)
         self.t = float(t)
         self._workspace = robot.acquire_workspace()
         self.sample = sample = self._workspace.sample
@@ -62,8 +64,12 @@ class State:
         self.cache = {}
 
         tick = time.perf_counter_ns()
-        timings["input"] = (tick - start) / 1e3       # the checks of q and v, a workspace from the pool
-        positive_definite = sample.update(q, v)
+        timings["input"] = (tick - start) / 1e3       # q and v as arrays, a workspace from the pool
+        try:
+            positive_definite = sample.update(q, v)   # checks their values too (finite, unit quaternion)
+        except ValueError:
+            robot.check_configuration(q, v)   # names the field and what was wrong
+            raise
         now = time.perf_counter_ns()
         stages = sample.times
         timings["crba"], timings["nle"] = stages.crba, stages.nle
@@ -104,8 +110,9 @@ class State:
 
     @cached_property
     def data(self) -> pin.Data:
-        """A Python pinocchio ``Data`` at this state, as the core's: ``crba``, ``nonLinearEffects``,
-        ``forwardKinematics(q, v, 0)``, ``computeJointJacobians``, ``updateFramePlacements``.
+        """A Python pinocchio ``Data`` at this state, with what the core's holds: ``crba``,
+        ``nonLinearEffects``, ``forwardKinematics(q, v, 0)``, ``computeJointJacobians``,
+        ``updateFramePlacements``.
 
         Computed by Python's pinocchio when first read (a control step never reads it), on a
         ``Data`` the state's workspace keeps.

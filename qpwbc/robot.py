@@ -228,9 +228,14 @@ class Robot:
         q[index] = np.clip(q[index], inner_lo, inner_hi)
         return q
 
+    def configuration_arrays(self, q, v) -> tuple[np.ndarray, np.ndarray]:
+        """``(q, v)`` as 1-D float arrays; error on another shape (values unchecked: see
+        :meth:`check_configuration`)."""
+        return self._vector(q, self.nq, "q"), self._vector(v, self.nv, "v")
+
     def check_configuration(self, q, v) -> tuple[np.ndarray, np.ndarray]:
         """``(q, v)`` as 1-D float arrays; error on another shape, non-finite or unnormalised quaternion."""
-        q, v = self._vector(q, self.nq, "q"), self._vector(v, self.nv, "v")
+        q, v = self.configuration_arrays(q, v)
         if not math.isfinite(q @ q + v @ v):   # one dot product per step; the checks below locate it
             require_finite(q, "q")
             require_finite(v, "v")

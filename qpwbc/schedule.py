@@ -296,11 +296,9 @@ class Switcher:
         old = None if phase.old is None else self._solve(self.engine(phase.old), state)
         solved = time.perf_counter_ns()
         cmd = new if old is None and phase.new.complete else self._declared(old, new, phase, state)
-        timings = cmd.timings
-        timings["tasks"] = timings.get("tasks", 0.0) + prepared
         end = time.perf_counter_ns()
-        timings["output"] = timings.get("output", 0.0) + (end - solved) / 1e3   # the blend and the bookkeeping
-        timings["total"] = (end - start) / 1e3 + state.timings["dynamics"]
+        own = (prepared, (end - solved) / 1e3, (end - start) / 1e3 + state.timings["dynamics"])
+        cmd.amend_timings(lambda timings: add_own_stages(timings, *own))
         return cmd
 
     def _declared(self, old: Command | None, new: Command, phase: Phase, state) -> Command:
@@ -335,3 +333,12 @@ class Switcher:
         levels = config.active_levels
         return {f"level[{levels[int(stage[6:-1])]}]" if stage.startswith("level[") else stage: value
                 for stage, value in timings.items() if stage != "total"}
+
+
+def add_own_stages(timings: dict, prepared: float, bookkeeping: float, total: float) -> None:
+    """Add a :class:`Switcher` step's own time [us] to ``timings``: ``prepared`` (the tasks' targets and
+    frames) to ``tasks``, ``bookkeeping`` (the blend, the reports' order) to ``output``; ``total`` is the
+    whole step, the state's dynamics included."""
+    timings["tasks"] = timings.get("tasks", 0.0) + prepared
+    timings["output"] = timings.get("output", 0.0) + bookkeeping
+    timings["total"] = total

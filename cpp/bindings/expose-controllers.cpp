@@ -69,7 +69,7 @@ void expose_controllers(nb::module_& m) {
       .def_ro("torque", &Command::torque, nb::rv_policy::copy)
       .def_ro("acceleration", &Command::acceleration, nb::rv_policy::copy)
       .def_ro("levels", &Command::levels)
-      .def_ro("times", &Command::times)
+      .def_ro("times", &Command::times, nb::rv_policy::copy)  // read after the next step
       .def_prop_ro("fallback", [](const Command& c) { return int(c.fallback); });
 
   nb::class_<AnalyticSettings>(m, "AnalyticSettings")

@@ -18,8 +18,9 @@ void expose_tasks(nb::module_& m) {
                           "reduction and the sampled frames of one state")
       .def(nb::init<std::shared_ptr<const RigidBodyModel>>(), "model"_a)
       .def("update", &RobotSample::update, "q"_a, "v"_a,
-           "crba, nonLinearEffects, forwardKinematics(q, v, 0), computeJointJacobians, "
-           "updateFramePlacements, then the reduction; False if A_bb or A* is not positive definite")
+           "crba (world convention: placements and joint Jacobians too), nonLinearEffects (drifts too), "
+           "updateFramePlacements, then the reduction; False if A_bb or A* is not positive definite; "
+           "ValueError on wrong sizes, non-finite entries or a quaternion of norm other than 1")
       .def("sample_frame", &RobotSample::sample_frame, "frame_id"_a, nb::rv_policy::reference_internal,
            "the frame's LOCAL_WORLD_ALIGNED Jacobian, drift, twist and placement at this state (sampled once)")
       .def("sample_com", &RobotSample::sample_com, nb::rv_policy::reference_internal,
