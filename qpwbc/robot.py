@@ -89,6 +89,9 @@ def space_manipulator_model() -> pin.Model:
     return pin.appendModel(model, arm, model.getFrameId("satellite"), mount)
 
 
+#: workspaces :meth:`Robot.acquire_workspace` makes when its pool is empty
+WORKSPACE_BATCH = 2
+
 class Robot:
     """A pinocchio model with a free-flyer root, its limits and the joint names of ``Gamma``.
 
@@ -191,14 +194,16 @@ class Robot:
         return self.joint_names.index(name)
 
     def acquire_workspace(self):
-        """A core sample (with its own C++ pinocchio ``Data``) no live :class:`State` uses (creating
-        one costs ~0.2 ms on Talos): a :class:`~qpwbc.dynamics.Workspace`."""
-        if self._workspaces:
-            return self._workspaces.pop()
-        from . import _core
-        from .dynamics import Workspace
+        """A core sample (with its own C++ pinocchio ``Data``) no live :class:`State` uses: a
+        :class:`~qpwbc.dynamics.Workspace`. Creating one costs ~0.2 ms on Talos, so an empty pool
+        makes :data:`WORKSPACE_BATCH` at once: a control loop holds the last step's state while it
+        computes the next, and its second step then finds one ready."""
+        if not self._workspaces:
+            from . import _core
+            from .dynamics import Workspace
 
-        return Workspace(_core.RobotSample(self.rigid_body))
+            self._workspaces.extend(Workspace(_core.RobotSample(self.rigid_body)) for _ in range(WORKSPACE_BATCH))
+        return self._workspaces.pop()
 
     def release_workspace(self, workspace) -> None:
         """Give back a workspace from :meth:`acquire_workspace` (a state does it when it is freed)."""
