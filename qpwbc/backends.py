@@ -56,9 +56,14 @@ def import_portable_proxsuite():
     return proxsuite.proxqp, loaded.endswith("proxsuite_pywrap")
 
 
+#: how far (relative to 1 + |bound|) a backend's point may leave a row's bounds before it is refused:
+#: the solvers stop at tolerances of 1e-9 on rows scaled to unit norm, and an ADMM stopped by
+#: its residuals can be off by far more (OSQP: 5e-4 relative on a saturated Talos torque row)
+ACCEPTED_EXCESS = 1e-8
+
 class Backend:
-    """What every backend shares: :meth:`solve` refuses inconsistent bounds, then calls ``_solve``
-    (which sets ``status`` and returns ``x`` or ``None``)."""
+    """What every backend shares: :meth:`solve` refuses inconsistent bounds, calls ``_solve``
+    (which sets ``status`` and returns ``x`` or ``None``), and checks the point it returns."""
 
     name = ""
     summary = ""
@@ -66,11 +71,20 @@ class Backend:
 
     def solve(self, H, g, C, lo, hi, key=None):
         """``argmin 1/2 x^T H x + g^T x`` s.t. ``lo <= C x <= hi``, or ``None`` (see ``status``); ``key``
-        names the problem for backends that warm-start per problem."""
+        names the problem for backends that warm-start per problem. A point that leaves a row's
+        bounds by more than :data:`ACCEPTED_EXCESS` ``(1 + |bound|)`` is not trusted: status
+        ``"inaccurate"``, ``None``."""
         if inconsistent_bounds(lo, hi):
             self.status = "inconsistent bounds"
             return None
-        return self._solve(H, g, C, lo, hi, key)
+        x = self._solve(H, g, C, lo, hi, key)
+        if x is not None and C.shape[0]:
+            value = C @ x
+            if (value < lo - ACCEPTED_EXCESS * (1 + np.abs(lo))).any() or \
+                    (value > hi + ACCEPTED_EXCESS * (1 + np.abs(hi))).any():
+                self.status = "inaccurate"
+                return None
+        return x
 
 
 #: chosen when qpwbc is imported, before qpsolvers (which imports proxsuite) can choose for it

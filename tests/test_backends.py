@@ -151,3 +151,24 @@ def test_two_fresh_controllers_give_bit_identical_torques(controller):
                               scenario.v0, scenario.dt, 1.0, progress=False).tau) for _ in range(2)]
     assert runs[0].shape == (500, scenario.robot.n)
     assert np.array_equal(runs[0], runs[1])
+
+
+def test_a_backend_point_outside_the_bounds_is_refused():
+    """A backend's point is checked against the rows, not trusted: one that leaves a bound by more
+    than ACCEPTED_EXCESS (1 + |bound|) is refused (status "inaccurate"), one inside it is returned."""
+    from qpwbc.backends import ACCEPTED_EXCESS, Backend
+
+    class Returns(Backend):
+        def __init__(self, x):
+            self.x = np.asarray(x, dtype=float)
+
+        def _solve(self, H, g, C, lo, hi, key):
+            self.status = "solved"
+            return self.x
+
+    H, g, C = np.eye(2), np.zeros(2), np.array([[1.0, 0.0], [0.0, 1.0]])
+    lo, hi = np.array([-1.0, -np.inf]), np.array([2.0, 3.0])
+    inside = Returns([2.0 + ACCEPTED_EXCESS, 0.0])   # 1e-8 past 2.0: within 1e-8 (1 + 2)
+    assert inside.solve(H, g, C, lo, hi) is not None and inside.status == "solved"
+    outside = Returns([0.0, 3.0 + 5 * ACCEPTED_EXCESS * (1 + 3.0)])
+    assert outside.solve(H, g, C, lo, hi) is None and outside.status == "inaccurate"
