@@ -115,20 +115,25 @@ void Kinematics::compute(const double* q_in, const double* v_in) {
   Data& data = impl_->data;
   const Eigen::Map<const Eigen::VectorXd> q(q_in, model.nq), v(v_in, model.nv);
   Stopwatch watch;
-  // The world convention's forward pass also leaves the placements oMi and the joint Jacobians
-  // data.J (what forwardKinematics and computeJointJacobians would compute again).
-  pinocchio::crba(model, data, q, pinocchio::Convention::WORLD);
+  // The local convention: M from the joints' relative placements only, so its rounding does not
+  // grow with the distance of the base from the world origin (the world convention's does, ~|p|^2).
+  pinocchio::crba(model, data, q);
   times_.crba = watch.lap();
   // Its forward pass leaves the twists data.v and a_gf_i = a_i(v, qdd = 0) + X_i a_gf_0, with
   // a_gf_0 = -g a pure linear acceleration of the world: X_i a_gf_0 = (R_i^T a_gf_0, 0).
   pinocchio::nonLinearEffects(model, data, q, v);
   times_.nle = watch.lap();
+  // What forwardKinematics(q, v, 0) would compute again: the placements oMi from the relative ones
+  // both passes left, the drift of each joint (the classical accelerations read it) from a_gf.
   const Eigen::Vector3d lift = data.a_gf[0].linear();
   data.a[0].setZero();
   for (pinocchio::JointIndex i = 1; i < pinocchio::JointIndex(model.njoints); ++i) {
-    data.a[i] = data.a_gf[i];  // the drift of joint i: the classical accelerations read it
+    const pinocchio::JointIndex parent = model.parents[i];
+    data.oMi[i] = parent > 0 ? data.oMi[parent] * data.liMi[i] : data.liMi[i];
+    data.a[i] = data.a_gf[i];
     data.a[i].linear().noalias() -= data.oMi[i].rotation().transpose() * lift;
   }
+  pinocchio::computeJointJacobians(model, data);  // from oMi and the joint data of the passes above
   pinocchio::updateFramePlacements(model, data);
   times_.kinematics = watch.lap();
   computed_ = true;

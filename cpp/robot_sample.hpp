@@ -46,8 +46,8 @@ class RobotSample {
   /// (frames: once per frame slot, the first time that many frames are sampled in one state).
   explicit RobotSample(std::shared_ptr<const RigidBodyModel> model);
 
-  /// A new state (q, v): Kinematics::compute (M by CRBA with the placements and joint Jacobians of
-  /// its forward pass, h by nonLinearEffects with the drifts of its forward pass, frame placements),
+  /// A new state (q, v): Kinematics::compute (M by CRBA, h by nonLinearEffects with the twists and
+  /// drifts of its forward pass, placements, joint Jacobians and frame placements),
   /// then the free-floating reduction (Cholesky factors of A_bb and A*). Forgets the frames and CoM
   /// of the previous state. Returns false if A_bb or A* is not positive definite; throws
   /// std::invalid_argument on wrong sizes, a non-finite entry or a base quaternion q[3:7] whose

@@ -38,10 +38,10 @@ class State:
     - ``A* qdd_r + h* = Gamma`` and ``qdd_b = -A_bb^-1 (A_br qdd_r + h_b)``
 
     One call into the core computes, with pinocchio's C++ library on the state's own ``Data``:
-    ``crba`` (``A``; in the world convention, whose forward pass leaves the joint placements and
-    Jacobians that ``forwardKinematics`` and ``computeJointJacobians`` would compute again),
-    ``nonLinearEffects`` (``h``; its forward pass leaves the twists and, less the gravity field
-    ``R_i^T g``, the joint accelerations at ``qdd = 0``) and ``updateFramePlacements``, then factors
+    ``crba`` (``A``), ``nonLinearEffects`` (``h``; its forward pass leaves the twists and, less the
+    gravity field ``R_i^T g``, the joint accelerations at ``qdd = 0``, so ``forwardKinematics`` is not
+    called: the world placements are composed from the relative ones), ``computeJointJacobians`` and
+    ``updateFramePlacements``, then factors
     ``A_bb`` and ``A*`` once (Cholesky; no inverse of ``A`` is formed). Because the joint
     acceleration is zero, frame accelerations are the drifts ``Jdot v``. A frame's LOCAL_WORLD_ALIGNED Jacobian, drift, twist
     and placement (:meth:`sample_frames`) and the centre-of-mass quantities (:meth:`sample_com`)

@@ -135,3 +135,15 @@ def test_a_model_the_core_cannot_load_is_a_located_error():
 
 def test_core_is_linked_against_the_installed_pinocchio():
     assert _core.pinocchio_version == pin.__version__
+
+
+def test_inertia_does_not_depend_on_where_the_base_is(robot):
+    """``A`` is invariant under a translation of the whole robot (the base's position enters no
+    term of the dynamics): 10 km from the world origin it equals ``A`` at the origin to rounding of
+    ``A`` itself, i.e. the computation does not lose digits with the distance."""
+    rng = np.random.default_rng(11)
+    q, v = random_state(robot, rng)
+    near = robot.state(q, v).A.copy()
+    far = q.copy()
+    far[:3] += [1e4, -7e3, 3e3]
+    assert rel(robot.state(far, v).A, near) < 1e-14

@@ -18,7 +18,7 @@ void expose_tasks(nb::module_& m) {
                           "reduction and the sampled frames of one state")
       .def(nb::init<std::shared_ptr<const RigidBodyModel>>(), "model"_a)
       .def("update", &RobotSample::update, "q"_a, "v"_a,
-           "crba (world convention: placements and joint Jacobians too), nonLinearEffects (drifts too), "
+           "crba, nonLinearEffects (twists and drifts too), placements, computeJointJacobians, "
            "updateFramePlacements, then the reduction; False if A_bb or A* is not positive definite; "
            "ValueError on wrong sizes, non-finite entries or a quaternion of norm other than 1")
       .def("sample_frame", &RobotSample::sample_frame, "frame_id"_a, nb::rv_policy::reference_internal,
