@@ -101,6 +101,10 @@ def cli(tmp_path_factory):
         "run_analytic": ("run", "tasks/free_space_reach.yaml", "--duration", "0.2", "--controller", "analytic",
                          "--json", out / "analytic.json", "--quiet"),
         "compare_free": ("compare", REACH, "--duration", "0.1", "--json", out / "free.json", "--quiet"),
+        "run_thrusters": ("run", "space_grasp", "--duration", "0.2", "--json", out / "space.json", "--plot",
+                          out / "space.png", "--quiet"),
+        "compare_box": ("compare", "jetpack_reach", "--duration", "0.05", "--json", out / "jetpack.json", "--quiet"),
+        "profile_thrusters": ("profile", "aerial_reach", "--duration", "0.05", "--json", out / "aerial.json", "--quiet"),
         "validate_good": ("validate", *[p.relative_to(ROOT) for p in TASK_FILES]),
         "validate_bad": ("validate", *files.values()),
         **{f"run_{case}": ("run", files[case], "--duration", "0.01", "--quiet") for case in RUN_BAD},
@@ -182,6 +186,54 @@ def test_compare_free_space_agrees_to_solver_tolerance(cli):
     qp, analytic = result["closed_loop"]["qp"], result["closed_loop"]["analytic"]
     for name in qp["tasks"]:
         assert qp["tasks"][name]["final_error"] == pytest.approx(analytic["tasks"][name]["final_error"], abs=1e-9)
+
+
+# --- an actuated base -----------------------------------------------------------------------------
+
+def test_run_reports_peak_and_integrated_thrust(cli):
+    """``run space_grasp --json``: the base summary's peak and integrated thrust (sum u dt) are those of
+    the same closed loop simulated here in Python, and every thrust is inside the file's bounds."""
+    import numpy as np
+
+    from qpwbc import QPController, load_scenario
+    from qpwbc.sim import simulate
+
+    ok(cli["results"]["run_thrusters"])
+    assert (cli["out"] / "space.png").stat().st_size > 0
+    base = json.loads((cli["out"] / "space.json").read_text())["base"]
+    scenario = load_scenario("space_grasp")
+    log = simulate(scenario.robot, QPController(scenario.robot, scenario.stack, scenario.constraints, base=scenario.base),
+                   scenario.q0, scenario.v0, scenario.dt, 0.2, scenario.substeps, progress=False)
+    thrust = log.arrays("thrust")
+    assert base["kind"] == "thrusters" and base["bound_active_steps"] == sum(log.base_active)
+    assert base["peak_thrust_N"] == pytest.approx(thrust.max(), rel=1e-9)
+    assert base["integrated_thrust_Ns"] == pytest.approx(thrust.sum() * scenario.dt, rel=1e-9)
+    assert min(t.min_thrust for t in scenario.base.items) - 1e-12 <= thrust.min()
+    assert thrust.max() <= max(t.max_thrust for t in scenario.base.items) + 1e-12
+
+
+def test_compare_shows_both_base_wrenches(cli):
+    """``compare jetpack_reach``: the QP's and the analytic controller's base wrench step by step, equal
+    while the box is not active (the cascade is then the analytic controller)."""
+    import numpy as np
+
+    ok(cli["results"]["compare_box"])
+    same = json.loads((cli["out"] / "jetpack.json").read_text())["same_states"]
+    qp, analytic = np.array(same["base_wrench_qp"]), np.array(same["base_wrench_analytic"])
+    assert qp.shape == analytic.shape == (25, 6) and np.abs(qp).max() > 1.0
+    assert same["base_wrench_diff_max"] == pytest.approx(np.abs(qp - analytic).max(), abs=1e-15)
+    assert same["base_wrench_diff_max"] < 1e-9 * np.abs(qp).max()
+
+
+def test_profile_runs_with_thrusters_on_the_core_solver(cli):
+    """``profile aerial_reach``: both controllers are timed; the level-by-level backends, which solve the
+    free-floating cascade only, are skipped, and the result says why."""
+    ok(cli["results"]["profile_thrusters"])
+    result = json.loads((cli["out"] / "aerial.json").read_text())
+    assert set(result["controllers"]) == {"analytic", "qp/hierarchical"}
+    assert "hierarchical solver only" in result["skipped_solvers"]
+    for timing in result["controllers"].values():
+        assert timing["total"]["median"] > 0
 
 
 # --- validate -------------------------------------------------------------------------------------
