@@ -28,7 +28,7 @@ CascadeController::CascadeController(int n, std::vector<std::shared_ptr<TaskLeve
       limit_reports_(limits_.size()) {
   const int rows = total_rows(limits_) + base_.rows(), na = base_.system_size(), internal = base_.internal();
   G_.setZero(rows, n_);  // the limits' columns on nu stay zero
-  factor_inverse_.setZero(na, na);
+  lower_inverse_.setZero(na, na);
   system_variables_.setZero(na);
   start_.setZero(n_);
   for (const auto& level : levels_) monitors_.emplace_back(settings.robustness.for_level(level->band()));
@@ -58,23 +58,21 @@ void CascadeController::reset() {
 
 void CascadeController::assemble(const RobotSample& sample, const ControlledSystem& system) {
   const int na = system.size(), internal = base_.internal(), base_rows = base_.rows();
-  const auto U = system.actuated_inertia_llt().matrixU();  // A_a = U^T U
-  factor_inverse_.setIdentity();
-  U.solveInPlace(factor_inverse_);
-  const auto U_inverse = factor_inverse_.triangularView<Eigen::Upper>();
+  const auto& llt = system.actuated_inertia_llt();  // A_a = L L^T = U^T U
+  const auto U = llt.matrixU();
+  lower_inverse_.setIdentity();
+  llt.matrixL().solveInPlace(lower_inverse_);  // column-major L^-1: the same numbers as row-major U^-1
+  const Eigen::Map<const RowMatrixXd> U_inverse(lower_inverse_.data(), na, na);
   for (std::size_t k = 0; k < levels_.size(); ++k) {
     TaskLevel& level = *levels_[k];
     level.assemble(sample, system);
-    if (level.identity(n_)) {
-      metric_levels_[k] = factor_inverse_;
-    } else {
-      metric_levels_[k].leftCols(na).noalias() = level.matrix() * U_inverse;
-    }
+    if (!level.identity(n_))  // an identity level's matrix in z is U^-1 itself (views_ below)
+      metric_levels_[k].leftCols(na).noalias() = level.matrix() * U_inverse.triangularView<Eigen::Upper>();
   }
   int at = 0;
   for (const auto& limit : limits_) {
     const int m = limit->rows();
-    limit->metric_bounds(sample, system, factor_inverse_, G_.middleRows(at, m).leftCols(na), lo_.segment(at, m),
+    limit->metric_bounds(sample, system, U_inverse, G_.middleRows(at, m).leftCols(na), lo_.segment(at, m),
                          hi_.segment(at, m));
     at += m;
   }
@@ -89,8 +87,11 @@ void CascadeController::assemble(const RobotSample& sample, const ControlledSyst
   base_.start(system, system_variables_, start_.tail(internal));
   start_.head(na).noalias() = U * system_variables_;  // z_0 = U x_0
   views_.clear();
-  for (std::size_t k = 0; k < levels_.size(); ++k)
-    views_.push_back(Level{metric_levels_[k], levels_[k]->target(), false, monitors_[k].band()});
+  for (std::size_t k = 0; k < levels_.size(); ++k) {
+    const ConstRowMatrixRef matrix =
+        levels_[k]->identity(n_) ? ConstRowMatrixRef(U_inverse) : ConstRowMatrixRef(metric_levels_[k]);
+    views_.push_back(Level{matrix, levels_[k]->target(), false, monitors_[k].band()});
+  }
   if (settings_.final_level == FinalLevel::inertia) {  // f^T A_a^-1 f = ||z - z_0||^2
     if (internal == 0) {
       views_.push_back(Level{final_matrix_, start_, true});

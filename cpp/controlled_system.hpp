@@ -18,6 +18,7 @@
 namespace qpwbc {
 
 using RowMatrixXd = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+using ConstRowMatrixRef = Eigen::Ref<const RowMatrixXd>;
 
 class ControlledSystem {
  public:

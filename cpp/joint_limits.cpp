@@ -66,7 +66,7 @@ void TorqueLimit::bounds(const RobotSample&, const ControlledSystem& system, Eig
   torque_bounds(system, lo, hi);
 }
 
-void TorqueLimit::metric_bounds(const RobotSample&, const ControlledSystem& system, const MatrixXd&,
+void TorqueLimit::metric_bounds(const RobotSample&, const ControlledSystem& system, const ConstRowMatrixRef&,
                                 Eigen::Ref<RowMatrixXd> G, VectorRef lo, VectorRef hi) const {
   const MatrixXd& factor = system.actuated_inertia_llt().matrixLLT();  // L in its lower triangle
   const int r = system.base_size();
@@ -103,7 +103,7 @@ void AccelerationLimit::bounds(const RobotSample& sample, const ControlledSystem
 }
 
 void AccelerationLimit::metric_bounds(const RobotSample& sample, const ControlledSystem& system,
-                                      const MatrixXd& U_inverse, Eigen::Ref<RowMatrixXd> G, VectorRef lo,
+                                      const ConstRowMatrixRef& U_inverse, Eigen::Ref<RowMatrixXd> G, VectorRef lo,
                                       VectorRef hi) const {
   for (int i = 0; i < rows(); ++i) G.row(i) = U_inverse.row(system.base_size() + joints()[i]);
   acceleration_bounds(sample, lo, hi);

@@ -48,8 +48,9 @@ class JointLimit {
   /// The same rows in `system`'s metric coordinates z = U x (A_a = U^T U, `U_inverse` = U^-1; free
   /// floating: A* and x = qdd_r): the bounds are unchanged, a row becomes G U^-1, read off the
   /// factor with no product.
-  virtual void metric_bounds(const RobotSample& sample, const ControlledSystem& system, const MatrixXd& U_inverse,
-                             Eigen::Ref<RowMatrixXd> G, VectorRef lo, VectorRef hi) const = 0;
+  virtual void metric_bounds(const RobotSample& sample, const ControlledSystem& system,
+                             const ConstRowMatrixRef& U_inverse, Eigen::Ref<RowMatrixXd> G, VectorRef lo,
+                             VectorRef hi) const = 0;
   /// Per row, the value the rows bound directly under the command (Gamma, qdd), with its bounds:
   /// the torque, or the joint acceleration.
   virtual void bounded_value(const RobotSample& sample, const ConstVectorRef& torque,
@@ -77,7 +78,7 @@ class TorqueLimit : public JointLimit {
   void bounds(const RobotSample& sample, const ControlledSystem& system, Eigen::Ref<RowMatrixXd> G, VectorRef lo,
               VectorRef hi) const override;
   /// Gamma_j = (U^T z)_{r+j} + h_a,r+j: the row is row r + j of U^T, i.e. of the Cholesky factor L = U^T.
-  void metric_bounds(const RobotSample& sample, const ControlledSystem& system, const MatrixXd& U_inverse,
+  void metric_bounds(const RobotSample& sample, const ControlledSystem& system, const ConstRowMatrixRef& U_inverse,
                      Eigen::Ref<RowMatrixXd> G, VectorRef lo, VectorRef hi) const override;
   void bounded_value(const RobotSample& sample, const ConstVectorRef& torque, const ConstVectorRef& acceleration,
                      VectorRef value, VectorRef lo, VectorRef hi) const override;
@@ -97,7 +98,7 @@ class AccelerationLimit : public JointLimit {
   void bounds(const RobotSample& sample, const ControlledSystem& system, Eigen::Ref<RowMatrixXd> G, VectorRef lo,
               VectorRef hi) const override;
   /// qdd_j = (U^-1 z)_{r+j}: the row is row r + j of U^-1.
-  void metric_bounds(const RobotSample& sample, const ControlledSystem& system, const MatrixXd& U_inverse,
+  void metric_bounds(const RobotSample& sample, const ControlledSystem& system, const ConstRowMatrixRef& U_inverse,
                      Eigen::Ref<RowMatrixXd> G, VectorRef lo, VectorRef hi) const override;
   void bounded_value(const RobotSample& sample, const ConstVectorRef& torque, const ConstVectorRef& acceleration,
                      VectorRef value, VectorRef lo, VectorRef hi) const override;
