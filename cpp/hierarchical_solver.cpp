@@ -66,6 +66,7 @@ void HierarchicalSolver::reserve(int rows, int level_rows, int levels) {
     kind_.resize(rows);
     position_.assign(rows, -1);
     skip_.assign(rows, 0);
+    pinned_.assign(rows, 0);
     weak_tried_.assign(rows, 0);
     in_objective_.assign(rows, 0);
     equality_rows_.reserve(rows);
@@ -315,7 +316,7 @@ bool HierarchicalSolver::lv_build_working_set(const Bounds& bounds, const std::v
 
 void HierarchicalSolver::lv_eqp(const Bounds& bounds, Eigen::Ref<Eigen::VectorXd> y) {
   // min || G_V (x_start + Z y) - t_V ||^2  s.t.  G_W (x_start + Z y) = bounds of W,  minimum-norm y
-  const int nz = z_cur_.cols, k = static_cast<int>(held_.size());
+  const int k = static_cast<int>(held_.size());
   const auto x_start = x_start_.head(n_);
   auto c = c_.head(k);
   for (int i = 0; i < k; ++i) {
@@ -323,6 +324,19 @@ void HierarchicalSolver::lv_eqp(const Bounds& bounds, Eigen::Ref<Eigen::VectorXd
     c[i] = bound_of(j, held_[i].side) - bounds.G.row(j).dot(x_start);
   }
   ws_.particular(c, y);
+  lv_minimise(bounds, y);
+}
+
+void HierarchicalSolver::lv_eqp_through(const Bounds& bounds, Eigen::Ref<Eigen::VectorXd> y) {
+  // as lv_eqp with the held rows at their values at y: G_W Z y* = G_W Z y, so y* - y lies in Q2
+  ws_.project(y, y);
+  lv_minimise(bounds, y);
+}
+
+void HierarchicalSolver::lv_minimise(const Bounds& bounds, Eigen::Ref<Eigen::VectorXd> y) {
+  // y (on the held rows) <- y + Q2 u,  u the minimum-norm minimiser of || G_V (x_start + Z (y + Q2 u)) - t_V ||
+  const int nz = z_cur_.cols, k = static_cast<int>(held_.size());
+  const auto x_start = x_start_.head(n_);
   const int free = nz - k, v = static_cast<int>(lv_objective_.size());
   lv_rank_ = 0;
   lv_sigma_min_ = lv_sigma_max_ = 0.0;
@@ -352,6 +366,17 @@ void HierarchicalSolver::lv_eqp(const Bounds& bounds, Eigen::Ref<Eigen::VectorXd
   auto u = u_.head(free);
   cod_small_.solve_min_norm(t, u);
   y.noalias() += ws_.null_space() * u;
+}
+
+void HierarchicalSolver::lv_enter_objective(const Held& h) {
+  auto by_row = [](const Held& a, const Held& b) { return a.row < b.row; };
+  lv_objective_.insert(std::upper_bound(lv_objective_.begin(), lv_objective_.end(), h, by_row), h);
+  in_objective_[h.row] = static_cast<std::int8_t>(h.side);
+}
+
+void HierarchicalSolver::lv_leave_objective(int j) {
+  lv_objective_.erase(std::find_if(lv_objective_.begin(), lv_objective_.end(), [j](const Held& h) { return h.row == j; }));
+  in_objective_[j] = 0;
 }
 
 void HierarchicalSolver::lv_initial_objective(const Bounds& bounds) {
@@ -406,6 +431,9 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
   report.rank = nz;
   lv_initial_objective(bounds);
   std::fill(skip_.begin(), skip_.begin() + m, 0);
+  std::fill(pinned_.begin(), pinned_.begin() + m, 0);
+  pins_ = 0;
+  last_ = Change{};
   degenerate_steps_ = 0;
   // the gradient scale the multipliers are measured against: sum_V |violation at x_start| ||G_i||
   lv_gradient_scale_ = 0.0;
@@ -464,15 +492,28 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
       if (iterations_left_ <= 0) break;
       --iterations_left_;
       ++report.iterations;
-      lv_eqp(bounds, y_star);
+      y_star = y;
+      lv_eqp_through(bounds, y_star);  // a step in the null space of the held rows
       dy = y_star - y;
       to_x(dy, dx);
       const double dx_norm = dx.norm();
+      const Change last = last_;
+      last_ = Change{};
       if (dx_norm <= kNullStep * (1.0 + x.norm() + x_start.norm())) {
         at_optimum_of_working_set = true;  // already there (up to rounding)
         continue;
       }
       gd.noalias() = bounds.G * dx;
+      if (const int j = moved_back(last, gd, dx_norm); j >= 0) {  // see pin_at_bound
+        auto v = row_w_.head(nz);
+        lv_row(bounds, j, v);
+        if (pin_at_bound(last, v)) {
+          if (in_objective_[j]) lv_leave_objective(j);
+          // back to the working set and point of before a drop; after a change of the objective, a new step
+          at_optimum_of_working_set = last.was_held;
+          continue;
+        }
+      }
       // ratio test: non-relaxable rows block; relaxable rows enter the objective when they leave
       // their bounds and leave it when they come back inside (breakpoints of ||s||^2)
       int best = -1, best_side = 0;
@@ -516,27 +557,23 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
         x += alpha * dx;
         gx += alpha * gd;
         degenerate_steps_ = alpha > 0.0 ? 0 : degenerate_steps_ + 1;
+        if (alpha > 0.0) unpin();
         const int j = best;
         if (bounds.relaxable[j]) {
-          if (best_side == 0) {  // back inside its bounds: out of the objective
-            lv_objective_.erase(std::find_if(lv_objective_.begin(), lv_objective_.end(),
-                                             [j](const Held& h) { return h.row == j; }));
-            in_objective_[j] = 0;
-          } else {  // leaves its bounds: its violation joins the objective
-            const Held h{j, best_side};
-            lv_objective_.insert(std::upper_bound(lv_objective_.begin(), lv_objective_.end(), h, by_row), h);
-            in_objective_[j] = static_cast<std::int8_t>(best_side);
+          if (best_side == 0) {  // back inside its bounds: out of the objective, and it should stay inside
+            last_ = Change{j, in_objective_[j], -1, false};
+            lv_leave_objective(j);
+          } else {  // leaves its bounds: its violation joins the objective, and it should move on out
+            last_ = Change{j, best_side, 1, false};
+            lv_enter_objective({j, best_side});
           }
         } else {
           auto v = row_w_.head(nz);
           lv_row(bounds, j, v);
-          if (!ws_.append(v, settings_.dependence_eps)) {
-            skip_[j] = 1;  // dependent on the working rows: its motion is rounding
+          if (!hold({j, best_side}, v)) {
+            skip_[j] = 1;  // dependent on the working rows: a step that keeps them moves it by rounding only
             continue;
           }
-          held_norm_[static_cast<int>(held_.size())] = v.norm();
-          position_[j] = static_cast<int>(held_.size());
-          held_.push_back({j, best_side});
         }
         for (int i = 0; i < m; ++i) skip_[i] = 0;
         continue;
@@ -545,11 +582,13 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
       to_x(y, dx);
       x = x_start + dx;
       gx.noalias() = bounds.G * x;
+      unpin();
       at_optimum_of_working_set = true;
     }
     // at the working set's optimum: a held row whose multiplier points inwards leaves
     const int k = static_cast<int>(held_.size()), v = static_cast<int>(lv_objective_.size());
     int drop = -1;
+    bool outward = false;
     if (k > 0 && v > 0) {
       auto residual = rhs_.head(v);
       for (int i = 0; i < v; ++i) residual[i] = gx[lv_objective_[i].row] - bound_of(lv_objective_[i].row, lv_objective_[i].side);
@@ -564,9 +603,14 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
         double worst = 0.0;
         for (int i = 0; i < k; ++i) {
           const double mu = held_[i].side * lambda[i] * held_norm_[i] / grad_ref;  // >= 0 at the optimum
-          if (mu < -settings_.dual_tol && (drop < 0 || (bland ? held_[i].row < held_[drop].row : mu < worst))) {
+          if (pinned_[held_[i].row]) continue;
+          // a relaxable row held on its bound (pin_at_bound) leaves either way: mu > 0 to be relaxed
+          const bool relaxable = bounds.relaxable[held_[i].row];
+          const double wrong = relaxable ? -std::abs(mu) : mu;
+          if (wrong < -settings_.dual_tol && (drop < 0 || (bland ? held_[i].row < held_[drop].row : wrong < worst))) {
             drop = i;
-            worst = mu;
+            worst = wrong;
+            outward = relaxable && mu > 0.0;
           }
         }
       }
@@ -575,7 +619,10 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
       converged = true;
       break;
     }
+    const Held leaving = held_[drop];
+    last_ = Change{leaving.row, leaving.side, outward ? 1 : -1, true};
     remove_held(drop);
+    if (outward) lv_enter_objective(leaving);
     at_optimum_of_working_set = false;
   }
 
@@ -743,7 +790,7 @@ void HierarchicalSolver::level_point(const Eigen::Ref<const Eigen::VectorXd>& w,
 
 void HierarchicalSolver::level_eqp(const Bounds& bounds, Eigen::Ref<Eigen::VectorXd> w) {
   // min ||e||^2  s.t.  E_W w = c_W,  minimum-norm w;  c_j = bound_j - G_j x_LS
-  const int d = lvl_dim_, r = lvl_rank_, k = static_cast<int>(held_.size());
+  const int k = static_cast<int>(held_.size());
   if (k == 0) {
     w.setZero();
     return;
@@ -754,6 +801,22 @@ void HierarchicalSolver::level_eqp(const Bounds& bounds, Eigen::Ref<Eigen::Vecto
     c[i] = bound_of(j, held_[i].side) - bounds.G.row(j).dot(x_ls_.head(n_));
   }
   ws_.particular(c, w);
+  level_minimise(w);
+}
+
+void HierarchicalSolver::level_eqp_through(Eigen::Ref<Eigen::VectorXd> w) {
+  // as level_eqp with c_W = E_W w, the held rows' values at the point w: w* - w lies in Q2
+  if (held_.empty()) {
+    w.setZero();
+    return;
+  }
+  ws_.project(w, w);
+  level_minimise(w);
+}
+
+void HierarchicalSolver::level_minimise(Eigen::Ref<Eigen::VectorXd> w) {
+  // w (on the held rows) <- w + Q2 u,  u the minimum-norm minimiser of ||(w + Q2 u)_{1..r}|| = ||e||
+  const int d = lvl_dim_, r = lvl_rank_, k = static_cast<int>(held_.size());
   const int free = d - k;
   if (r == d || free == 0) return;  // full-rank level: the particular solution is the minimiser
   // w = w_p + Q2 u: min || w_p[:r] + Q2[:r, :] u ||, minimum-norm u
@@ -799,7 +862,7 @@ bool HierarchicalSolver::fill_working_set(const Bounds& bounds, const std::vecto
   for (const Held& h : rows) {
     const int j = h.row;
     if (j >= m_ || kind_[j] != kInequality || position_[j] >= 0) continue;
-    if (least_violation && bounds.relaxable[j]) continue;
+    if (least_violation && in_objective_[j]) continue;  // a relaxed row is an objective row, not a working row
     const double bound = bound_of(j, h.side);
     if (!std::isfinite(bound)) continue;
     if (only_active && std::abs(gx_[j] - bound) > kActiveTol * scale_of(bound)) continue;
@@ -808,12 +871,47 @@ bool HierarchicalSolver::fill_working_set(const Bounds& bounds, const std::vecto
     } else {
       level_row(bounds, j, v);
     }
-    if (!ws_.append(v, settings_.dependence_eps)) continue;
-    held_norm_[static_cast<int>(held_.size())] = v.norm();
-    position_[j] = static_cast<int>(held_.size());
-    held_.push_back(h);
+    hold(h, v);
   }
   return !held_.empty();
+}
+
+bool HierarchicalSolver::hold(const Held& h, const Eigen::Ref<const Eigen::VectorXd>& v) {
+  if (!ws_.append(v, settings_.dependence_eps)) return false;
+  held_norm_[static_cast<int>(held_.size())] = v.norm();
+  position_[h.row] = static_cast<int>(held_.size());
+  held_.push_back(h);
+  return true;
+}
+
+int HierarchicalSolver::moved_back(const Change& change, const Eigen::Ref<const Eigen::VectorXd>& gd,
+                                   double dx_norm) const {
+  if (change.row < 0) return -1;
+  const double motion = change.dir * change.side * gd[change.row];
+  return motion < -kMoving * row_norm_[change.row] * dx_norm ? change.row : -1;
+}
+
+bool HierarchicalSolver::pin_at_bound(const Change& change, const Eigen::Ref<const Eigen::VectorXd>& v) {
+  // A row that leaves the working set with a multiplier of the wrong sign, lambda_j < 0, makes the
+  // objective decrease along the next step, and by convexity  grad . dx = -lambda_j E_j dx < 0: the
+  // step moves it into its bounds. If it moves straight out again, lambda_j was rounding (a level
+  // met exactly, e = 0, where the step is the minimum-norm move of the free directions); without
+  // this rule drop and re-entry at a zero step repeat forever (Bland's rule cannot help: the row is
+  // the only candidate). Likewise at level 0 a relaxable row on its bound that the objective's step
+  // moves out once it is inside, and back in once it is relaxed: the least violation has it exactly
+  // on its bound. Either way the row is held at its bound and may not leave by its multiplier until
+  // the point moves.
+  if (!hold({change.row, change.side}, v)) return false;
+  held_sorted_fresh_ = false;
+  pinned_[change.row] = 1;
+  ++pins_;
+  return true;
+}
+
+void HierarchicalSolver::unpin() {
+  if (pins_ == 0) return;
+  std::fill(pinned_.begin(), pinned_.begin() + m_, 0);
+  pins_ = 0;
 }
 
 bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bounds) {
@@ -916,6 +1014,9 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
   // nothing of the level above may steer this one: per-level marks start clean
   std::fill(weak_tried_.begin(), weak_tried_.begin() + m, 0);
   std::fill(skip_.begin(), skip_.begin() + m, 0);
+  std::fill(pinned_.begin(), pinned_.begin() + m, 0);
+  pins_ = 0;
+  last_ = Change{};
   degenerate_steps_ = 0;
   bool at_optimum_of_working_set = false;
   // try a seed: its equality-constrained optimum, if feasible, is the start point
@@ -947,15 +1048,26 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
       if (iterations_left_ <= 0) break;
       --iterations_left_;
       ++report.iterations;
-      level_eqp(bounds, w_star);
+      w_star = w;
+      level_eqp_through(w_star);  // a step in the null space of the held rows
       dw = w_star - w;
       level_direction(dw, dx);
       const double dx_norm = dx.norm();
+      const Change last = last_;
+      last_ = Change{};
       if (dx_norm <= kNullStep * (1.0 + x.norm() + x_ls_.head(n).norm())) {
         at_optimum_of_working_set = true;  // already there (up to rounding)
         continue;
       }
       gd.noalias() = bounds.G * dx;
+      if (moved_back(last, gd, dx_norm) >= 0) {  // the row that just left: its multiplier was rounding
+        auto v = row_w_.head(d);
+        level_row(bounds, last.row, v);
+        if (pin_at_bound(last, v)) {
+          at_optimum_of_working_set = true;  // the working set and the point of before the drop
+          continue;
+        }
+      }
       double alpha = 1.0;
       int side = 0;
       const int j = ratio_test(gx, gd, dx_norm, alpha, side);
@@ -964,22 +1076,22 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
         x += alpha * dx;
         gx += alpha * gd;
         degenerate_steps_ = alpha > 0.0 ? 0 : degenerate_steps_ + 1;
+        if (alpha > 0.0) unpin();
         auto v = row_w_.head(d);
         level_row(bounds, j, v);
-        if (ws_.append(v, settings_.dependence_eps)) {
-          if (!held_.empty() && held_.back().row > j) held_sorted_fresh_ = false;
-          held_norm_[static_cast<int>(held_.size())] = v.norm();
-          position_[j] = static_cast<int>(held_.size());
-          held_.push_back({j, side});
+        const bool ascending = held_.empty() || held_.back().row < j;
+        if (hold({j, side}, v)) {
+          if (!ascending) held_sorted_fresh_ = false;
           for (int i = 0; i < m; ++i) skip_[i] = 0;
         } else {
-          skip_[j] = 1;  // dependent on the working rows: its motion is rounding
+          skip_[j] = 1;  // dependent on the working rows: a step that keeps them moves it by rounding only
         }
         continue;
       }
       w = w_star;
       level_point(w, x);
       gx += gd;  // G x up to rounding; the canonical point and finish() take fresh products
+      unpin();
       at_optimum_of_working_set = true;
     }
     const int held = static_cast<int>(held_.size());
@@ -1004,6 +1116,7 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
       const bool bland = degenerate_steps_ >= kDegenerateSteps;
       for (int i = 0; i < held; ++i) {
         const double mu = held_[i].side * lambda[i] * held_norm_[i] / grad_ref;  // >= 0 at the optimum
+        if (pinned_[held_[i].row]) continue;
         if (mu < -settings_.dual_tol && (drop < 0 || (bland ? held_[i].row < held_[drop].row : mu < worst))) {
           drop = i;
           worst = mu;
@@ -1030,7 +1143,8 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
       const Held kept = held_[weak];
       weak_tried_[kept.row] = 1;
       remove_held(weak);
-      level_eqp(bounds, w_star);
+      w_star = w;
+      level_eqp_through(w_star);
       level_point(w_star, x_trial);
       // usually the row that left is what the minimum-norm point violates: test it first
       const double g_kept = bounds.G.row(kept.row).dot(x_trial), bound_kept = bound_of(kept.row, kept.side);
@@ -1044,17 +1158,15 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
         w = w_star;
         x = x_trial;
         gx = gtrial;
+        unpin();
       } else {  // it is needed after all: hold it again
         auto v = row_w_.head(d);
         level_row(bounds, kept.row, v);
-        if (ws_.append(v, settings_.dependence_eps)) {
-          held_norm_[static_cast<int>(held_.size())] = v.norm();
-          position_[kept.row] = static_cast<int>(held_.size());
-          held_.push_back(kept);
-        }
+        hold(kept, v);
       }
       continue;  // at the optimum of the (possibly smaller) working set: multipliers again
     }
+    last_ = Change{held_[drop].row, held_[drop].side, -1, true};
     remove_held(drop);
     at_optimum_of_working_set = false;
   }

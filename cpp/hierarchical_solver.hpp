@@ -22,10 +22,16 @@
 // The inequalities are handled by a primal active-set method started from the feasible x_{k-1}:
 // the working rows in w coordinates are kept as an updated QR (WorkingSetQr: a Householder append,
 // Givens removal); the equality-constrained step is minimum-norm, so a full-rank level needs no
-// other factorisation. Blocking rows enter by the ratio test (ties to the lowest row), rows whose
-// multiplier has the wrong sign leave (Bland's rule after repeated zero steps), rows dependent on
-// the working set never enter, and a held row with a zero multiplier leaves when the point without
-// it stays feasible (the level's optimum does not need it).
+// other factorisation. Each step lies in the null space of the held rows (dw = Q2 u: the held rows
+// keep the values they have, so an ill-conditioned working set does not turn the rounding of the
+// point into a jump; only seeds and the canonical point put them on their bounds through R^-T).
+// Blocking rows enter by the ratio test (ties to the lowest row), rows whose multiplier has the
+// wrong sign leave (Bland's rule after repeated zero steps), rows dependent on the working set never
+// enter (a step that keeps the held rows moves them by rounding only), and a held row with a zero
+// multiplier leaves when the point without it stays feasible (the level's optimum does not need it).
+// A row that left by its multiplier and that the next step moves straight back out had a multiplier
+// of rounding size (a level met exactly: the step is then the minimum-norm move of the free
+// directions): it is held again and pinned, it may not leave by its multiplier until the point moves.
 //
 // Warm start: a level first tries the previous call's working set at that level together with the
 // rows the level above held; if that point is not feasible it starts exactly as a cold call would.
@@ -38,7 +44,10 @@
 //
 // Level 0 is a primal method on the piecewise-quadratic ||s(x)||^2: its objective rows are the
 // relaxable rows outside their bounds (rows enter and leave at the breakpoints of the ratio test),
-// its working rows the non-relaxable rows at a bound.
+// its working rows the non-relaxable rows at a bound, and a relaxable row that the step moves
+// straight back across the breakpoint it just crossed: the least violation has it exactly on its
+// bound (||s||^2 is C^1 there), so it is held there and pinned like a row that left by rounding; a
+// held relaxable row leaves by either sign of its multiplier, inwards or to be relaxed.
 #pragma once
 
 #include <Eigen/Cholesky>
@@ -175,6 +184,12 @@ class HierarchicalSolver {
     int row;
     int side;
   };
+  struct Change {  // a row that changed state at the last iteration, and where the next step should move it
+    int row = -1;
+    int side = 0;          // the bound it sits on (+1 hi, -1 lo)
+    int dir = 0;           // sign of side * G_j dx that the change expects: -1 into the bounds, +1 out (relaxed)
+    bool was_held = false; // it left the working set (the point is the optimum of the set with it)
+  };
   struct NullSpace {  // Z: identity, or columns [offset, offset + cols) of buffer z_[buffer]
     bool identity = true;
     int buffer = 0, offset = 0, cols = 0;
@@ -194,7 +209,12 @@ class HierarchicalSolver {
   void level_row(const Bounds& bounds, int j, Eigen::Ref<Eigen::VectorXd> out);
   void level_point(const Eigen::Ref<const Eigen::VectorXd>& w, Eigen::Ref<Eigen::VectorXd> x);
   void level_direction(const Eigen::Ref<const Eigen::VectorXd>& dw, Eigen::Ref<Eigen::VectorXd> dx);
+  /// w <- the working set's optimum with every held row at its bound (seeds, the canonical point)
   void level_eqp(const Bounds& bounds, Eigen::Ref<Eigen::VectorXd> w);
+  /// w <- the working set's optimum through the point w: the held rows keep their values E_W w, so
+  /// the step w* - w lies in the null space of the held rows (the active-set iterations)
+  void level_eqp_through(Eigen::Ref<Eigen::VectorXd> w);
+  void level_minimise(Eigen::Ref<Eigen::VectorXd> w);
   void refine(const Bounds& bounds, Eigen::Ref<Eigen::VectorXd> w, Eigen::Ref<Eigen::VectorXd> x);
   bool build_working_set(const Bounds& bounds, const std::vector<Held>& rows, bool only_active);
   /// The working set of level 0 (least_violation) or of the current level from `rows`, each held row
@@ -203,11 +223,27 @@ class HierarchicalSolver {
 
   // least-violation helpers
   void lv_row(const Bounds& bounds, int j, Eigen::Ref<Eigen::VectorXd> out);
+  /// y <- level 0's working-set optimum, held rows at their bounds / through the point y (as level_eqp*)
   void lv_eqp(const Bounds& bounds, Eigen::Ref<Eigen::VectorXd> y);
+  void lv_eqp_through(const Bounds& bounds, Eigen::Ref<Eigen::VectorXd> y);
+  void lv_minimise(const Bounds& bounds, Eigen::Ref<Eigen::VectorXd> y);
   bool lv_build_working_set(const Bounds& bounds, const std::vector<Held>& rows, bool only_active);
   void lv_initial_objective(const Bounds& bounds);
+  /// A relaxable row h joins the objective rows V (violated beyond its bound h.side) / leaves them.
+  void lv_enter_objective(const Held& h);
+  void lv_leave_objective(int j);
   bool lv_consistent(const Bounds& bounds, const Eigen::Ref<const Eigen::VectorXd>& gx, double slack) const;
   void remove_held(int position);
+  /// Appends row h (v: its row in the working set's coordinates) unless it is dependent on the held
+  /// rows (dependence_eps); false then.
+  bool hold(const Held& h, const Eigen::Ref<const Eigen::VectorXd>& v);
+  /// The row of `change`, which the step dx moves straight back (see pin_at_bound), or -1.
+  int moved_back(const Change& change, const Eigen::Ref<const Eigen::VectorXd>& gd, double dx_norm) const;
+  /// Holds the row of `change` at its bound and pins it: it may not leave by its multiplier until
+  /// the point moves. False if it is dependent on the held rows.
+  bool pin_at_bound(const Change& change, const Eigen::Ref<const Eigen::VectorXd>& v);
+  /// The point moved: every row may leave by its multiplier again.
+  void unpin();
   int canonical_row(const Bounds& bounds, int j) const;
 
   // shared
@@ -234,6 +270,9 @@ class HierarchicalSolver {
   std::vector<int> duplicate_of_;      // lowest row with bit-identical G row and bounds
   std::vector<int> position_;          // position in the working set, -1 if not held
   std::vector<std::uint8_t> skip_;     // rows excluded from one ratio test (numerically dependent)
+  std::vector<std::uint8_t> pinned_;   // held rows that may not leave by their multiplier (pin_at_bound)
+  int pins_ = 0;                       // rows pinned since the point last moved
+  Change last_;                        // the row that changed state before this step, if any
   std::vector<std::uint8_t> weak_tried_;  // rows with a zero multiplier already tried out of this level
   std::vector<int> equality_rows_;
 

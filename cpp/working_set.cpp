@@ -74,6 +74,17 @@ void WorkingSetQr::particular(const Eigen::Ref<const Eigen::VectorXd>& c, Eigen:
   out.noalias() = Q_.block(0, 0, dim_, k) * z;
 }
 
+void WorkingSetQr::project(const Eigen::Ref<const Eigen::VectorXd>& v, Eigen::Ref<Eigen::VectorXd> out) {
+  const int k = count_;
+  if (k == 0) {
+    out.setZero();
+    return;
+  }
+  auto z = work_.head(k);
+  z.noalias() = Q_.block(0, 0, dim_, k).transpose() * v;
+  out.noalias() = Q_.block(0, 0, dim_, k) * z;
+}
+
 void WorkingSetQr::multipliers(const Eigen::Ref<const Eigen::VectorXd>& g, Eigen::Ref<Eigen::VectorXd> lambda) {
   const int k = count_;
   if (k == 0) return;

@@ -33,6 +33,9 @@ class WorkingSetQr {
   auto null_space() const { return Q_.block(0, count_, dim_, dim_ - count_); }
   /// out = Q1 R^-T c: the minimum-norm y with D y = c (c: length size(), out: length dim())
   void particular(const Eigen::Ref<const Eigen::VectorXd>& c, Eigen::Ref<Eigen::VectorXd> out);
+  /// out = Q1 Q1^T v: the minimum-norm y with D y = D v (v, out: length dim(); R is not used, so an
+  /// ill-conditioned working set does not amplify the rounding in v)
+  void project(const Eigen::Ref<const Eigen::VectorXd>& v, Eigen::Ref<Eigen::VectorXd> out);
   /// lambda = -R^-1 Q1^T g: the multipliers of  g + D^T lambda = 0  (g in range(D^T) at an optimum)
   void multipliers(const Eigen::Ref<const Eigen::VectorXd>& g, Eigen::Ref<Eigen::VectorXd> lambda);
 

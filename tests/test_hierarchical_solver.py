@@ -400,15 +400,17 @@ def test_timing_example_runs():
     assert all(row["median"] > 0 and row["iterations"] >= 0 for row in rows)
 
 
-# --- a known defect, kept as a regression case ----------------------------------------------------
+# --- saved states that broke the solver, kept as regression cases --------------------------------
 
-@pytest.mark.xfail(strict=True, reason="open defect: on this hard state (base_reorientation, three joints past "
-                   "a limit, model limits) the solver's point breaks a torque row by 2.7e-5 relative; "
-                   "CascadeController catches it and falls back on the least-violation point")
 def test_hard_state_keeps_the_torque_rows():
     """The cascade of ``qpwbc profile base_reorientation --hard`` state 5, as the controller hands it to the
     solver (the torso/arm levels, the posture, the Gauss level; torque rows not relaxable): every
-    non-relaxable row must hold to the solver's feasibility tolerance."""
+    non-relaxable row must hold to the solver's feasibility tolerance.
+
+    It broke a torque row by 2.7e-5 relative: the posture level's cold working set (6 of the 9 rows
+    the level above held) was nearly singular, and a step that put the held rows back on their
+    bounds moved x by 0.34 and crossed the rows skipped as dependent. Steps now keep the held rows
+    where they are (the null space of the working set)."""
     data = np.load(ROOT / "tests" / "data" / "hard_state_torque_row.npz")
     count = data["identity"].size
     levels = [(data[f"A{k}"], data[f"b{k}"], bool(data["identity"][k])) for k in range(count)]
@@ -419,16 +421,19 @@ def test_hard_state_keeps_the_torque_rows():
     assert excess.max() <= 1e-9
 
 
-@pytest.mark.xfail(strict=True, reason="open defect: on this thrust-bounded state (hextilt, six tilted rotors at "
-                   "their bounds) the active-set loop of the gripper level cycles: 393 of the 400 iterations, 19993 "
-                   "of 20000 with a larger cap; the capped step keeps the hard rows but the levels below are lost")
 def test_thrust_bounded_state_does_not_cycle():
     """The cascade the controller hands the solver at a state of tests/test_base.py's hextilt ramp
     (attitude, gripper, Gauss level over z = U x, the six thrust rows M L_b z of u_min <= u <= u_max):
-    every level must finish within the iteration cap."""
+    every level must finish within the iteration cap.
+
+    The gripper level cycled (393 of 400 iterations, 19993 of 20000 with a larger cap): met exactly,
+    it gave a thrust row a multiplier of rounding size, the row left, the minimum-norm step pushed
+    it straight out again and it re-entered at a zero step. A row that the step after its drop
+    pushes out is now held again and pinned until the point moves."""
     data = np.load(ROOT / "tests" / "data" / "thrust_bounds_cycling.npz")
     count = data["identity"].size
     levels = [(data[f"A{k}"], data[f"b{k}"], bool(data["identity"][k])) for k in range(count)]
     G, lo, hi, relaxable = data["G"], data["lo"], data["hi"], data["relaxable"]
     solution = HierarchicalSolver(G.shape[1]).solve(levels, Bounds(G, lo, hi, relaxable), data["x0"])
     assert solution.capped_level < 0 and all(level.finished for level in solution.levels)
+
