@@ -427,6 +427,7 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
   // search space: x = x_start + Z y, Z the null space of the non-relaxable equalities
   equality_null_space(bounds, false);
   const int nz = z_cur_.cols;
+  row_scale_ = 1.0;  // rows Z^T G_j, Z orthonormal
   x_start_.head(n_) = x_.head(n_);
   report.rank = nz;
   lv_initial_objective(bounds);
@@ -662,10 +663,7 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
           out = {j, -1};
         }
       }
-      if (out.row < 0) break;
-      sorted_.insert(std::upper_bound(sorted_.begin(), sorted_.end(), out, by_row), out);
-      lv_build_working_set(bounds, sorted_, false);
-      if (position_[out.row] < 0) break;
+      if (out.row < 0 || !hold_too(bounds, out, true)) break;
       lv_eqp(bounds, y_star);
       lv_refine();
       gtrial.noalias() = bounds.G * x_trial;
@@ -876,8 +874,28 @@ bool HierarchicalSolver::fill_working_set(const Bounds& bounds, const std::vecto
   return !held_.empty();
 }
 
+bool HierarchicalSolver::hold_too(const Bounds& bounds, const Held& out, bool least_violation) {
+  // sorted_ (the canonical working set, held in ascending order) with `out` inserted: the rows
+  // after it are appended against one more row, so in a full null space `out` can push a held row
+  // out as dependent, which holds another vertex. Only a set that gains `out` and keeps every row
+  // is the canonical point's own; otherwise `out` is dependent on it (its violation is rounding).
+  auto by_row = [](const Held& a, const Held& b) { return a.row < b.row; };
+  const std::size_t before = held_.size();
+  const auto at = sorted_.insert(std::upper_bound(sorted_.begin(), sorted_.end(), out, by_row), out);
+  fill_working_set(bounds, sorted_, false, least_violation);
+  if (held_.size() == before + 1) return true;
+  const bool displaced = position_[out.row] >= 0;
+  sorted_.erase(at);
+  if (displaced) fill_working_set(bounds, sorted_, false, least_violation);  // the set it had
+  return false;
+}
+
 bool HierarchicalSolver::hold(const Held& h, const Eigen::Ref<const Eigen::VectorXd>& v) {
-  if (!ws_.append(v, settings_.dependence_eps)) return false;
+  // dependent when the part of v orthogonal to the held rows is at most dependence_eps times the
+  // size v has for a row of norm ||G_j|| (row_scale_ ||G_j|| bounds ||v||): a row that the levels
+  // above fix, whose v is rounding, is dependent, whatever direction its rounding points in
+  const double size = std::max(v.norm(), row_scale_ * row_norm_[h.row]);
+  if (!ws_.append(v, settings_.dependence_eps * size)) return false;
   held_norm_[static_cast<int>(held_.size())] = v.norm();
   position_[h.row] = static_cast<int>(held_.size());
   held_.push_back(h);
@@ -987,6 +1005,8 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
   }
   lvl_dim_ = d;
   const int r = lvl_rank_;
+  // ||E_j|| = ||[T^-T (Z V_1)^T G_j; Z_k^T G_j]|| <= (1 + ||T^-1||) ||G_j||  (identity level: T = I, not applied)
+  row_scale_ = lvl_identity_ ? 1.0 : 1.0 + std::sqrt(report.spectrum.inverse_trace);
   const double beta_norm = beta_.head(r).norm();
   // unconstrained minimum-norm solution: x_LS = x + Z V_1 T^-1 beta, i.e. w = 0
   auto w = w_.head(d), w_star = w_star_.head(d), dw = dw_.head(d);
@@ -1205,12 +1225,7 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
   // canonical point only, not on the path)
   for (int pass = 0; pass < kRepairPasses; ++pass) {
     const Held out = most_violated(gtrial);
-    if (out.row < 0) break;
-    sorted_.insert(std::upper_bound(sorted_.begin(), sorted_.end(), out,
-                                    [](const Held& a, const Held& b) { return a.row < b.row; }),
-                   out);
-    build_working_set(bounds, sorted_, false);
-    if (position_[out.row] < 0) break;  // dependent on the held rows: its violation is rounding
+    if (out.row < 0 || !hold_too(bounds, out, false)) break;
     level_eqp(bounds, w_star);
     level_point(w_star, x_trial);
     refine(bounds, w_star, x_trial);

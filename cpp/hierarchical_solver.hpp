@@ -84,7 +84,9 @@ struct SolverSettings {
   /// (lambda_j ||E_j|| over the level's gradient scale, the larger of ||gradient|| and its start value)
   double dual_tol = 1e-12;
   /// a row is dependent on the working set when its part orthogonal to the working rows (in the
-  /// current null-space coordinates) is at most dependence_eps times its norm
+  /// current null-space coordinates) is at most dependence_eps times the norm of the row before
+  /// the projection (||G_j||, in the metric of the level): a row that the levels above fix is
+  /// dependent even though its projection, rounding, points anywhere
   double dependence_eps = 1e-12;
   /// active-set iterations (solves of an equality-constrained least squares) over all levels of one call
   int max_iterations = 400;
@@ -234,6 +236,9 @@ class HierarchicalSolver {
   void lv_leave_objective(int j);
   bool lv_consistent(const Bounds& bounds, const Eigen::Ref<const Eigen::VectorXd>& gx, double slack) const;
   void remove_held(int position);
+  /// The canonical working set sorted_ with row `out` (which the canonical point pushes past a
+  /// bound) held too, if that keeps every held row; otherwise sorted_ and the working set stay.
+  bool hold_too(const Bounds& bounds, const Held& out, bool least_violation);
   /// Appends row h (v: its row in the working set's coordinates) unless it is dependent on the held
   /// rows (dependence_eps); false then.
   bool hold(const Held& h, const Eigen::Ref<const Eigen::VectorXd>& v);
@@ -272,6 +277,7 @@ class HierarchicalSolver {
   std::vector<std::uint8_t> skip_;     // rows excluded from one ratio test (numerically dependent)
   std::vector<std::uint8_t> pinned_;   // held rows that may not leave by their multiplier (pin_at_bound)
   int pins_ = 0;                       // rows pinned since the point last moved
+  double row_scale_ = 1.0;             // a bound of ||v|| / ||G_j|| for the current coordinates (see hold)
   Change last_;                        // the row that changed state before this step, if any
   std::vector<std::uint8_t> weak_tried_;  // rows with a zero multiplier already tried out of this level
   std::vector<int> equality_rows_;

@@ -22,14 +22,14 @@ void WorkingSetQr::reset(int d) {
   Q_.topLeftCorner(d, d).setIdentity();
 }
 
-bool WorkingSetQr::append(const Eigen::Ref<const Eigen::VectorXd>& v, double dependence_eps) {
+bool WorkingSetQr::append(const Eigen::Ref<const Eigen::VectorXd>& v, double floor) {
   const int d = dim_, k = count_;
   if (k >= d) return false;
   auto t = t_.head(d);
   t.noalias() = Q_.topLeftCorner(d, d).transpose() * v;
   const int rest = d - k;
   const double orthogonal = t.tail(rest).norm();
-  if (!(orthogonal > dependence_eps * v.norm())) return false;
+  if (!(orthogonal > floor)) return false;
   double tau = 0.0, beta = 0.0;
   t.tail(rest).makeHouseholderInPlace(tau, beta);
   if (tau != 0.0) {

@@ -20,8 +20,8 @@ class WorkingSetQr {
   /// Empty working set in dimension d (Q = I).
   void reset(int d);
   /// Appends row v (length dim()) unless its part orthogonal to the current rows is at most
-  /// dependence_eps ||v|| (then nothing changes and false is returned).
-  bool append(const Eigen::Ref<const Eigen::VectorXd>& v, double dependence_eps);
+  /// `floor` (then nothing changes and false is returned).
+  bool append(const Eigen::Ref<const Eigen::VectorXd>& v, double floor);
   /// Removes the row at `position` (0-based, in order of entry).
   void remove(int position);
 
