@@ -30,8 +30,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from hierarchy_oracle import cascade  # noqa: E402
-from hierarchy_problems import problem, shuffled_rows  # noqa: E402
+from hierarchy_oracle import cascade, least_violation  # noqa: E402
+from scipy.optimize import nnls  # noqa: E402
+from hierarchy_problems import problem, shuffled_rows, star_tree_problem, vertex_start_problem  # noqa: E402
 
 from qpwbc._core import Bounds, HierarchicalSolver, Level, SolverSettings, SolveStatus  # noqa: E402
 
@@ -437,3 +438,96 @@ def test_thrust_bounded_state_does_not_cycle():
     solution = HierarchicalSolver(G.shape[1]).solve(levels, Bounds(G, lo, hi, relaxable), data["x0"])
     assert solution.capped_level < 0 and all(level.finished for level in solution.levels)
 
+
+# --- degenerate vertices: many rows active at once ----------------------------------------------
+
+def hard_row_excess(p, x):
+    """Largest violation of the non-relaxable rows, relative to 1 + |bound|."""
+    g, hard = p.G @ x, ~p.relaxable
+    excess = np.maximum(p.lo - g, g - p.hi) / (1 + np.abs(np.where(g > p.hi, p.hi, p.lo)))
+    return float(excess[hard].max(initial=0.0))
+
+
+@pytest.mark.parametrize("generator, count", [(star_tree_problem, 2000), (vertex_start_problem, 3000)])
+def test_degenerate_vertices_finish_and_keep_every_bound(generator, count):
+    """Hierarchies that end their levels on degenerate vertices (more rows active than directions
+    left, nearly dependent subsets, levels met exactly): every level finishes in a few iterations
+    per row, every non-relaxable row holds to 1e-9, the relaxed bounds to 1e-9.
+
+    Before the fixes of the saved cases above, 4 of the 2000 star trees hit the iteration cap
+    (level 0 and level 2 cycling) and 163 broke a bound (153 a torque row, by up to 5.5e8
+    relative); 10 of the 3000 vertex starts hit the cap."""
+    worst_hard = worst_relaxed = 0.0
+    for seed in range(count):
+        p = generator(np.random.default_rng(seed))
+        sol, solver = solve(p)
+        assert sol.status == SolveStatus.ok and all(level.finished for level in sol.levels), seed
+        m, n = p.G.shape
+        assert max(level.iterations for level in sol.levels) <= 3 * (m + n), seed
+        x = sol.x.copy()
+        worst_hard = max(worst_hard, hard_row_excess(p, x))
+        worst_relaxed = max(worst_relaxed, bound_violation(p, x, sol.relaxation.copy()))
+    assert worst_hard <= 1e-9 and worst_relaxed <= 1e-9
+
+
+def first_order_gap(p, k, x, relaxation, x_above):
+    """How far ``x`` is from a KKT point of level ``k`` (1-based) with the levels above held:
+    ``min_{l >= 0} || N^T (grad + sum_j side_j l_j G_j) ||`` over the rows at a bound (1e-9), by
+    NNLS, ``N`` an SVD null-space basis of the levels above, the ``lo = hi`` and the relaxed rows;
+    relative to the level's gradient at the point the level started from, ``x_above``."""
+    n = x.size
+    relaxed = np.abs(relaxation) > 1e-9 * (1 + np.abs(np.where(relaxation > 0, p.hi, p.lo)))
+    lo, hi = np.where(relaxation < 0, p.lo + relaxation, p.lo), np.where(relaxation > 0, p.hi + relaxation, p.hi)
+    equal = relaxed | (p.lo == p.hi)
+    held = np.vstack([np.eye(n) if identity else A for A, b, identity in p.levels[:k - 1]] + [p.G[equal]])
+    if held.shape[0]:
+        _, S, Vt = np.linalg.svd(held)
+        N = Vt[int(np.count_nonzero(S > 1e-9 * S[0])):].T
+    else:
+        N = np.eye(n)
+    A, b, identity = p.levels[k - 1]
+    A = np.eye(n) if identity else A
+    gradient = N.T @ (A.T @ (A @ x - b))
+    start = np.linalg.norm(N.T @ (A.T @ (A @ x_above - b)))
+    g = p.G @ x
+    at_hi = ~equal & (g >= hi - 1e-9 * (1 + np.abs(hi)))
+    at_lo = ~equal & (g <= lo + 1e-9 * (1 + np.abs(lo))) & ~at_hi
+    normals = N.T @ np.vstack([p.G[at_hi], -p.G[at_lo]]).T
+    gap = nnls(normals, -gradient)[1] if normals.size else np.linalg.norm(gradient)
+    return gap / max(start, 1e-300), N.shape[1]
+
+
+@pytest.mark.parametrize("generator, count", [(star_tree_problem, 2000), (vertex_start_problem, 3000)])
+def test_degenerate_vertices_are_optimal(generator, count):
+    """On the same hierarchies, each task level (up to the posture) is a KKT point of its own
+    problem with nonnegative multipliers, to 1e-6 of its starting gradient (the oracle cascade
+    would be the wrong reference here: it widens the bounds by 1e-12 after each level, and on these
+    vertices multipliers of 1e9 turn that into percent); the null space it leaves has the
+    dimension the solver reports; the least violation is DAQP's.
+
+    Measured: first-order gaps up to 1.5e-12 (star trees) and 1.2e-7 (vertex starts, whose rows are
+    dependent to 1e-8) relative; ||s|| within 4.7e-10 of DAQP's (bit-identical to the least violation
+    before the fixes on that state). Rows that the levels above fix, held with their rounding as a
+    direction, left 15 of the 2000 star trees with gaps of up to 0.9."""
+    worst_gap = worst_s = 0.0
+    for seed in range(count):
+        p = generator(np.random.default_rng(seed))
+        solver = HierarchicalSolver(p.x_start.size)
+        bounds = bounds_of(p)
+        above = solver.solve([], bounds, p.x_start)
+        x_above, relaxation = above.x.copy(), above.relaxation.copy()
+        if p.relaxable.any():
+            x0, _ = least_violation(p.G, p.lo, p.hi, p.relaxable, p.x_start)
+            g = p.G @ x0
+            s_oracle = np.linalg.norm(np.where(p.relaxable, g - np.clip(g, p.lo, p.hi), 0.0))
+            worst_s = max(worst_s, (np.linalg.norm(relaxation) - s_oracle) / (1 + s_oracle))
+        tasks = next((k for k, level in enumerate(p.levels) if level[2]), len(p.levels))
+        for k in range(1, tasks + 1):
+            sol = solver.solve(p.levels[:k], bounds, p.x_start)
+            x = sol.x.copy()
+            gap, dimension = first_order_gap(p, k, x, sol.relaxation.copy(), x_above)
+            assert dimension == sol.levels[k].available, (seed, k)
+            worst_gap = max(worst_gap, gap)
+            x_above = x
+    assert worst_gap <= 1e-6
+    assert worst_s <= 1e-9
