@@ -20,8 +20,8 @@ class WorkingSetQr {
   /// Empty working set in dimension d (Q = I).
   void reset(int d);
   /// Appends row v (length dim()) unless its part orthogonal to the current rows is at most
-  /// dependence_eps ||v|| (then nothing changes and false is returned).
-  bool append(const Eigen::Ref<const Eigen::VectorXd>& v, double dependence_eps);
+  /// `floor` (then nothing changes and false is returned).
+  bool append(const Eigen::Ref<const Eigen::VectorXd>& v, double floor);
   /// Removes the row at `position` (0-based, in order of entry).
   void remove(int position);
 
@@ -33,6 +33,9 @@ class WorkingSetQr {
   auto null_space() const { return Q_.block(0, count_, dim_, dim_ - count_); }
   /// out = Q1 R^-T c: the minimum-norm y with D y = c (c: length size(), out: length dim())
   void particular(const Eigen::Ref<const Eigen::VectorXd>& c, Eigen::Ref<Eigen::VectorXd> out);
+  /// out = Q1 Q1^T v: the minimum-norm y with D y = D v (v, out: length dim(); R is not used, so an
+  /// ill-conditioned working set does not amplify the rounding in v)
+  void project(const Eigen::Ref<const Eigen::VectorXd>& v, Eigen::Ref<Eigen::VectorXd> out);
   /// lambda = -R^-1 Q1^T g: the multipliers of  g + D^T lambda = 0  (g in range(D^T) at an optimum)
   void multipliers(const Eigen::Ref<const Eigen::VectorXd>& g, Eigen::Ref<Eigen::VectorXd> lambda);
 
