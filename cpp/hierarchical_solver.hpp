@@ -199,7 +199,6 @@ class HierarchicalSolver {
 
   void reserve(int rows, int level_rows, int levels);
   void prepare(const Bounds& bounds, const ConstVectorXdRef& x_start);
-  void find_duplicates(const Bounds& bounds);
   void equality_null_space(const Bounds& bounds, bool relaxable_too);
   bool least_violation(const Bounds& bounds);
   bool solve_level(int k, const Level& level, const Bounds& bounds);
@@ -272,7 +271,6 @@ class HierarchicalSolver {
   Eigen::VectorXd row_norm_;           // ||G_j||
   Eigen::VectorXd gx_, gd_, gtmp_;     // G x, G dx, scratch (m)
   std::vector<std::uint8_t> kind_;     // RowKind per row
-  std::vector<int> duplicate_of_;      // lowest row with bit-identical G row and bounds
   std::vector<int> position_;          // position in the working set, -1 if not held
   std::vector<std::uint8_t> skip_;     // rows excluded from one ratio test (numerically dependent)
   std::vector<std::uint8_t> pinned_;   // held rows that may not leave by their multiplier (pin_at_bound)

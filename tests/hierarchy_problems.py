@@ -27,6 +27,17 @@ class Problem:
     x_start: np.ndarray
 
 
+def put_past(lo_p, hi_p, x_start, i: int, gap: float, rng) -> None:
+    """Move row ``i``'s position-like bound [lo_p, hi_p] (width 1) ``gap`` past ``x_start``, on a random side:
+    ``x_start`` is then outside it."""
+    if rng.random() < 0.5:
+        lo_p[i] = x_start[i] + gap
+        hi_p[i] = lo_p[i] + 1.0
+    else:
+        hi_p[i] = x_start[i] - gap
+        lo_p[i] = hi_p[i] - 1.0
+
+
 def spd(rng, n, cond=50.0):
     Q, _ = np.linalg.qr(rng.normal(size=(n, n)))
     return (Q * np.geomspace(1.0, cond, n)) @ Q.T
@@ -53,14 +64,7 @@ def problem(rng, n=32, task_rows=(6, 3, 3), posture=True, gauss=True, acc_margin
     lo_p = x_start - rng.uniform(*acc_margin, size=n) * 1.5
     hi_p = x_start + rng.uniform(*acc_margin, size=n) * 1.5
     for i in rng.choice(n, size=joints_past, replace=False):
-        # the position-like bound is past: x_start is outside it, on either side
-        gap = rng.uniform(0.1, 1.0) + outward * 100.0
-        if rng.random() < 0.5:
-            lo_p[i] = x_start[i] + gap
-            hi_p[i] = lo_p[i] + 1.0
-        else:
-            hi_p[i] = x_start[i] - gap
-            lo_p[i] = hi_p[i] - 1.0
+        put_past(lo_p, hi_p, x_start, i, rng.uniform(0.1, 1.0) + outward * 100.0, rng)
     G = np.vstack([G_t, np.eye(n), np.eye(n)])
     lo = np.concatenate([lo_t, lo_a, lo_p])
     hi = np.concatenate([hi_t, hi_a, hi_p])
@@ -123,13 +127,7 @@ def star_tree_problem(rng) -> Problem:
     lo_a, hi_a = x_start - rng.uniform(0.5, 3.0, n), x_start + rng.uniform(0.5, 3.0, n)
     lo_p, hi_p = x_start - rng.uniform(0.5, 3.0, n) * 1.5, x_start + rng.uniform(0.5, 3.0, n) * 1.5
     for i in rng.choice(n, size=int(rng.integers(0, 4)), replace=False):
-        gap = rng.uniform(0.1, 1.0) + (100.0 if rng.random() < 0.3 else 0.0)
-        if rng.random() < 0.5:
-            lo_p[i] = x_start[i] + gap
-            hi_p[i] = lo_p[i] + 1.0
-        else:
-            hi_p[i] = x_start[i] - gap
-            lo_p[i] = hi_p[i] - 1.0
+        put_past(lo_p, hi_p, x_start, i, rng.uniform(0.1, 1.0) + (100.0 if rng.random() < 0.3 else 0.0), rng)
     G = np.vstack([M / norms[:, None], np.eye(n), np.eye(n)])
     lo = np.concatenate([(-tau - h) / norms, lo_a, lo_p])
     hi = np.concatenate([(tau - h) / norms, hi_a, hi_p])
