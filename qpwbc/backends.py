@@ -71,20 +71,25 @@ class Backend:
 
     def solve(self, H, g, C, lo, hi, key=None):
         """``argmin 1/2 x^T H x + g^T x`` s.t. ``lo <= C x <= hi``, or ``None`` (see ``status``); ``key``
-        names the problem for backends that warm-start per problem. A point that leaves a row's
-        bounds by more than :data:`ACCEPTED_EXCESS` ``(1 + |bound|)`` is not trusted: status
-        ``"inaccurate"``, ``None``."""
+        names the problem for backends that warm-start per problem. A point that is not finite or
+        leaves a row's bounds by more than :data:`ACCEPTED_EXCESS` ``(1 + |bound|)`` is not trusted:
+        status ``"inaccurate"``, ``None``, and no warm start from it."""
         if inconsistent_bounds(lo, hi):
             self.status = "inconsistent bounds"
             return None
         x = self._solve(H, g, C, lo, hi, key)
-        if x is not None and C.shape[0]:
-            value = C @ x
-            if (value < lo - ACCEPTED_EXCESS * (1 + np.abs(lo))).any() or \
-                    (value > hi + ACCEPTED_EXCESS * (1 + np.abs(hi))).any():
-                self.status = "inaccurate"
-                return None
+        if x is None:
+            return None
+        value = C @ x
+        if not np.isfinite(x).all() or (value < lo - ACCEPTED_EXCESS * (1 + np.abs(lo))).any() or \
+                (value > hi + ACCEPTED_EXCESS * (1 + np.abs(hi))).any():
+            self.status = "inaccurate"
+            self._forget(key)
+            return None
         return x
+
+    def _forget(self, key) -> None:
+        """Drop what the backend keeps of problem ``key`` for its next solve (a refused point is no warm start)."""
 
 
 #: chosen when qpwbc is imported, before qpsolvers (which imports proxsuite) can choose for it
@@ -140,6 +145,10 @@ class ProxsuiteBackend(Backend):
             del self._solvers[shape]   # do not warm-start the next step from a failure
             return None
         return qp.results.x.copy()
+
+    def _forget(self, key) -> None:
+        for shape in [shape for shape in self._solvers if shape[0] == key]:
+            del self._solvers[shape]
 
 
 class OsqpBackend(Backend):

@@ -67,9 +67,9 @@ class State:
         timings["input"] = (tick - start) / 1e3       # q and v as arrays, a workspace from the pool
         try:
             positive_definite = sample.update(q, v)   # checks their values too (finite, unit quaternion)
-        except ValueError:
+        except ValueError as err:
             robot.check_configuration(q, v)   # names the field and what was wrong
-            raise
+            raise QpwbcError(str(err), "q, v") from None   # refused within rounding of Python's check
         now = time.perf_counter_ns()
         stages = sample.times
         timings["crba"], timings["nle"] = stages.crba, stages.nle

@@ -158,3 +158,27 @@ def test_describe_lists_joints_limits_and_frames(talos):
     assert [f["name"] for f in info["frames"]] == [f.name for f in model.frames]
     hand = next(f for f in info["frames"] if f["name"] == HAND)
     assert hand["type"] == "BODY" and hand["joint"] == model.names[model.frames[model.getFrameId(HAND)].parentJoint]
+
+
+@pytest.mark.parametrize("controller", ["qp", "analytic"])
+def test_a_command_keeps_its_own_reports_after_the_next_step(controller):
+    """The level and constraint reports and the timings are built when first read: read after the
+    controller solved the next state, they are still those of their own step (the same numbers a
+    fresh controller reports at that state), not the next step's."""
+    from qpwbc import AnalyticController, QPController, load_scenario
+
+    scenario = load_scenario("tight_torque_reach")
+    cls = QPController if controller == "qp" else AnalyticController
+    make = lambda: cls(scenario.robot, scenario.stack, scenario.constraints)   # noqa: E731
+    robot, rng = scenario.robot, np.random.default_rng(3)
+    first = robot.state(scenario.q0, scenario.v0)
+    second = robot.state(scenario.q0, scenario.v0 + rng.normal(scale=0.5, size=robot.nv))
+    running = make()
+    cmd = running.solve(first)
+    running.solve(second)   # overwrites the core's reports
+    fresh = make().solve(first)
+    assert [lv.residual for lv in cmd.levels] == [lv.residual for lv in fresh.levels]
+    assert [(c.active, c.violation, c.joints) for c in cmd.constraints] == \
+        [(c.active, c.violation, c.joints) for c in fresh.constraints]
+    assert cmd.timings.keys() == fresh.timings.keys()
+    assert [lv.residual for lv in cmd.levels] != [lv.residual for lv in running.solve(second).levels]

@@ -68,8 +68,9 @@ void expose_controllers(nb::module_& m) {
       .def_ro("base", &Command::base)
       .def_ro("torque", &Command::torque, nb::rv_policy::copy)
       .def_ro("acceleration", &Command::acceleration, nb::rv_policy::copy)
-      .def_ro("levels", &Command::levels)
-      .def_ro("times", &Command::times, nb::rv_policy::copy)  // read after the next step
+      // copies: a command's reports and times are read after the next step overwrote the core's
+      .def_ro("levels", &Command::levels, nb::rv_policy::copy)
+      .def_ro("times", &Command::times, nb::rv_policy::copy)
       .def_prop_ro("fallback", [](const Command& c) { return int(c.fallback); });
 
   nb::class_<AnalyticSettings>(m, "AnalyticSettings")
@@ -94,7 +95,7 @@ void expose_controllers(nb::module_& m) {
                     CascadeSettings, std::shared_ptr<const BaseActuation>>(),
            "n"_a, "levels"_a, "limits"_a, "settings"_a, "base"_a.none() = nb::none())
       .def("solve", &CascadeController::solve, "sample"_a, nb::rv_policy::reference_internal)
-      .def_prop_ro("limit_reports", &CascadeController::limit_reports)
+      .def_prop_ro("limit_reports", &CascadeController::limit_reports, nb::rv_policy::copy)
       .def_prop_ro("solution", &CascadeController::solution, nb::rv_policy::reference_internal)
       .def("reset", &CascadeController::reset);
 }
