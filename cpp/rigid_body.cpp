@@ -125,13 +125,13 @@ void Kinematics::compute(const double* q_in, const double* v_in) {
   times_.nle = watch.lap();
   // What forwardKinematics(q, v, 0) would compute again: the placements oMi from the relative ones
   // both passes left, the drift of each joint (the classical accelerations read it) from a_gf.
-  const Eigen::Vector3d lift = data.a_gf[0].linear();
+  const Eigen::Vector3d minus_gravity = data.a_gf[0].linear();
   data.a[0].setZero();
   for (pinocchio::JointIndex i = 1; i < pinocchio::JointIndex(model.njoints); ++i) {
     const pinocchio::JointIndex parent = model.parents[i];
     data.oMi[i] = parent > 0 ? data.oMi[parent] * data.liMi[i] : data.liMi[i];
     data.a[i] = data.a_gf[i];
-    data.a[i].linear().noalias() -= data.oMi[i].rotation().transpose() * lift;
+    data.a[i].linear().noalias() -= data.oMi[i].rotation().transpose() * minus_gravity;
   }
   pinocchio::computeJointJacobians(model, data);  // from oMi and the joint data of the passes above
   pinocchio::updateFramePlacements(model, data);

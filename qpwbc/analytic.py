@@ -6,7 +6,7 @@ import time
 
 from . import _core
 from .base import checked_base
-from .command import Command, level_reports
+from .command import Command, base_output, level_reports
 from .errors import require_between
 from .schedule import Switcher
 from .singularity import DEFAULT_BAND, robustness
@@ -51,7 +51,6 @@ class AnalyticController:
         self.band = band
         settings.robustness = robustness(band)
         core_base = self.base.core
-        self._actuated = self.base.kind != "free_floating"   # a free-floating command's base output is zero
         self._switch = Switcher(self.stack, self.constraints,
                                 lambda fixed: _core.AnalyticController(robot.n, fixed.bind(robot), settings, core_base),
                                 self._solve_on, self.base)
@@ -70,7 +69,7 @@ class AnalyticController:
         result = core.solve(state.sample)
         solved = time.perf_counter_ns()
         tau, qdd, reports, times = result.torque, result.acceleration, result.levels, result.times   # copies
-        base, dynamics = (result.base if self._actuated else None), state.timings
+        base, dynamics = base_output(result, self.base), state.timings
         copied = (time.perf_counter_ns() - solved) / 1e3
         return Command(tau, qdd, lambda: level_reports(reports), lambda: analytic_timings(dynamics, times, copied),
                        lambda: [c.report(state, tau, qdd) for c in self.constraints], base=base)

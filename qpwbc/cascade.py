@@ -22,7 +22,7 @@ from typing import NamedTuple
 
 from . import _core
 from .base import checked_base
-from .command import Command, ConstraintReport, level_reports
+from .command import Command, ConstraintReport, base_output, level_reports
 from .errors import QpwbcError, require_between
 from .level_cascade import REGULARISERS, LevelByLevelCascade
 from .schedule import Switcher
@@ -107,7 +107,6 @@ class QPController:
         settings.robustness = robustness(band)
         self.band = band
         self.eps, self.regulariser, self.tol, self.warm_start = eps, regulariser, tol, warm_start
-        self._actuated = self.base.kind != "free_floating"   # a free-floating command's base output is zero
         limits, core_base = [c.core for c in self.constraints], self.base.core
         self._switch = Switcher(self.stack, self.constraints,
                                 lambda fixed: _core.CascadeController(robot.n, fixed.bind(robot), limits, settings,
@@ -137,7 +136,7 @@ class QPController:
         limit_reports, names, dynamics = core.limit_reports, self.robot.joint_names, state.timings
         return Command(tau, qdd, lambda: level_reports(reports, "QR pivot"), lambda: cascade_timings(dynamics, times, outcome),
                        lambda: [ConstraintReport(r.name, r.active, r.violated, r.violation, [names[i] for i in r.joints])
-                                for r in limit_reports], base=result.base if self._actuated else None)
+                                for r in limit_reports], base=base_output(result, self.base))
 
 
 class SolveOutcome(NamedTuple):

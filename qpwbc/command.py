@@ -95,6 +95,12 @@ NO_WRENCH.setflags(write=False)
 NO_THRUST.setflags(write=False)
 
 
+
+def base_output(result, base):
+    """What a command built from the core's ``result`` reports of the base: the core's ``BaseCommand``
+    with an actuated ``base``, ``None`` free floating (the command then shares zeros: nothing to copy)."""
+    return None if base.kind == "free_floating" else result.base
+
 @dataclass
 class BaseOutput:
     """What a command asks of the base, as the core's ``BaseCommand`` holds it: ``wrench`` (6) in the
