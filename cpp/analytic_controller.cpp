@@ -10,9 +10,13 @@
 namespace qpwbc {
 
 AnalyticController::AnalyticController(int n, std::vector<std::shared_ptr<TaskLevel>> levels,
-                                       AnalyticSettings settings, std::shared_ptr<const BaseActuation> base)
-    : base_(n, std::move(base)), n_(base_.system_size()), levels_(std::move(levels)), settings_(settings) {
-  command_ = command_for(n, levels_, base_.actuation());
+                                       AnalyticSettings settings, std::shared_ptr<const BaseActuation> base,
+                                       std::shared_ptr<const ContactSet> contacts)
+    : base_(n, std::move(base), std::move(contacts)),
+      n_(base_.system_size()),
+      levels_(std::move(levels)),
+      settings_(settings) {
+  command_ = command_for(n, levels_, base_.actuation(), base_.contact_rows());
   for (const auto& level : levels_) monitors_.emplace_back(settings.robustness.for_level(level->band()));
   work_.resize(levels_.size());
   generalized_force_.resize(n_);

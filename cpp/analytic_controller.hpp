@@ -2,7 +2,9 @@
 // 3), on the controlled system of the base actuation (base_actuation.hpp, section 10): free floating,
 // x = qdd_r, Gamma = A* x + h*; an actuated base, x = (P^T qdd_b, qdd_r) and the generalized forces
 // f = (f_b, Gamma) = A_a x + h_a in place of Gamma, A_a in place of A* (for a six-axis base the full
-// system: A, h, J). Written for the free-floating case, with Gamma_0 = 0, N_0 = I_n and, per level
+// system: A, h, J); with a contact, the contact-consistent system of contacts.hpp (A_c, h_c, J_c*:
+// Sentis and Khatib's support-consistent controller). Written for the free-floating case, with
+// Gamma_0 = 0, N_0 = I_n and, per level
 // k, its rows A_k qdd_r ~ b_k (task_level.hpp; A_k = W^1/2 J*_k):
 //
 //   J_k|p   = A_k N_{k-1}
@@ -49,10 +51,12 @@ struct AnalyticSettings {
 
 class AnalyticController {
  public:
-  /// For n joints and the base actuation `base` (null: free floating), which it does not bound (a
-  /// box or thrust bound is reported in command.base, not imposed).
+  /// For n joints, the base actuation `base` (null: free floating), which it does not bound (a
+  /// box or thrust bound is reported in command.base, not imposed), and the `contacts` held (null:
+  /// none; free floating only).
   AnalyticController(int n, std::vector<std::shared_ptr<TaskLevel>> levels, AnalyticSettings settings,
-                     std::shared_ptr<const BaseActuation> base = nullptr);
+                     std::shared_ptr<const BaseActuation> base = nullptr,
+                     std::shared_ptr<const ContactSet> contacts = nullptr);
 
   /// Torques (and base wrench, thrusts) for `sample`; the levels are assembled at `sample` first.
   const Command& solve(const RobotSample& sample);

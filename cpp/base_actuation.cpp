@@ -94,7 +94,7 @@ void BaseActuation::assess(BaseCommand& base) const {
 }
 
 ActuatedDynamics::ActuatedDynamics(int nv, const BaseActuation& base)
-    : n_(nv - 6), r_(base.actuated()), o_(6 - base.actuated()) {
+    : FormedSystem(base.actuated() + nv - 6), n_(nv - 6), r_(base.actuated()), o_(6 - base.actuated()) {
   if (r_ < 1) throw std::invalid_argument("ActuatedDynamics needs at least one actuated base direction");
   const int na = r_ + n_;
   rotation_.leftCols(o_) = base.unactuated_directions();
@@ -107,10 +107,6 @@ ActuatedDynamics::ActuatedDynamics(int nv, const BaseActuation& base)
   coupling_bias_.setZero(o_);
   base_coupling_.setZero(6, na);
   base_bias_.setZero();
-  inertia_.setZero(na, na);
-  llt_ = Eigen::LLT<MatrixXd>(na);
-  bias_.setZero(na);
-  zero_force_acceleration_.setZero(na);
 }
 
 bool ActuatedDynamics::update(const ConstMatrixRef& inertia, const ConstVectorRef& nonlinear) {
@@ -139,11 +135,7 @@ bool ActuatedDynamics::update(const ConstMatrixRef& inertia, const ConstVectorRe
     base_coupling_.noalias() = rotation_.leftCols(o_) * coupling_;
     base_bias_.noalias() = rotation_.leftCols(o_) * coupling_bias_;
   }
-  llt_.compute(inertia_);
-  if (llt_.info() != Eigen::Success) return false;
-  zero_force_acceleration_ = -bias_;
-  llt_.solveInPlace(zero_force_acceleration_);
-  return true;
+  return factor();
 }
 
 void ActuatedDynamics::reduce(const ConstMatrixRef& jacobian, const ConstVectorRef& drift,
@@ -161,11 +153,6 @@ void ActuatedDynamics::reduce(const ConstMatrixRef& jacobian, const ConstVectorR
   reduced_drift.noalias() -= J_b * base_bias_;
 }
 
-void ActuatedDynamics::force(const ConstVectorRef& x, VectorRef force) const {
-  force = bias_;
-  force.noalias() += inertia_ * x;
-}
-
 void ActuatedDynamics::full_acceleration(const ConstVectorRef& x, VectorRef acceleration) const {
   if (o_ == 0) {
     acceleration = x;
@@ -178,10 +165,15 @@ void ActuatedDynamics::full_acceleration(const ConstVectorRef& x, VectorRef acce
   acceleration.tail(n_) = x.tail(n_);
 }
 
-ActuatedBase::ActuatedBase(int n, std::shared_ptr<const BaseActuation> base)
+ActuatedBase::ActuatedBase(int n, std::shared_ptr<const BaseActuation> base, std::shared_ptr<const ContactSet> contacts)
     : n_(n),
       base_(base ? std::move(base) : std::make_shared<const BaseActuation>(BaseActuation::free_floating())),
       internal_directions_(0, 0) {
+  if (contacts && contacts->size() > 0) {
+    if (base_->kind() != BaseKind::free_floating)
+      throw std::invalid_argument("contacts are supported on a free-floating base only");
+    contact_ = std::make_unique<ContactDynamics>(n + 6, std::move(contacts));
+  }
   if (base_->kind() != BaseKind::free_floating) actuated_ = std::make_unique<ActuatedDynamics>(n + 6, *base_);
   if (base_->kind() == BaseKind::thrusters) {
     const int r = base_->actuated(), k = base_->thruster_count();
@@ -207,6 +199,10 @@ int ActuatedBase::rows() const {
 }
 
 const ControlledSystem& ActuatedBase::update(const RobotSample& sample) {
+  if (contact_) {
+    contact_->update(sample);
+    return *contact_;
+  }
   if (!actuated_) return sample.dynamics();
   if (!actuated_->update(sample.dynamics().inertia(), sample.nonlinear()))
     throw std::runtime_error("the actuated-base inertia is not positive definite at this state");
@@ -258,6 +254,7 @@ void ActuatedBase::metric_bounds(const ControlledSystem& system, Eigen::Ref<RowM
 void ActuatedBase::output_force(const ControlledSystem& system, const ConstVectorRef& force, Command& command) {
   const int r = base_->actuated();
   command.torque = force.tail(n_);
+  if (contact_) contact_->contact_force(command.acceleration, command.contact_force);
   if (!actuated_) return;
   command.base.wrench.noalias() = base_->actuated_directions() * force.head(r);
   if (base_->kind() == BaseKind::thrusters) command.base.thrust.noalias() = allocation_inverse_ * command.base.wrench;
@@ -269,6 +266,7 @@ void ActuatedBase::output_variables(const ControlledSystem& system, const ConstV
   if (!actuated_) {
     system.force(x, command.torque);
     system.full_acceleration(x, command.acceleration);
+    if (contact_) contact_->contact_force(command.acceleration, command.contact_force);
     return;
   }
   system.force(x, force_);

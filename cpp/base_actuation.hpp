@@ -21,6 +21,7 @@
 #include <Eigen/Core>
 
 #include "command.hpp"
+#include "contacts.hpp"
 #include "controlled_system.hpp"
 #include "floating_base.hpp"
 #include "robot_sample.hpp"
@@ -87,7 +88,7 @@ class BaseActuation {
 ///
 /// r = 6 (P = I): no unactuated block, A_a = A, h_a = h, J_a = J. Workspaces are sized at
 /// construction; update() does not allocate.
-class ActuatedDynamics : public ControlledSystem {
+class ActuatedDynamics : public FormedSystem {
  public:
   ActuatedDynamics(int nv, const BaseActuation& base);
 
@@ -99,12 +100,7 @@ class ActuatedDynamics : public ControlledSystem {
   int base_size() const override { return r_; }
   void reduce(const ConstMatrixRef& jacobian, const ConstVectorRef& drift, Eigen::Ref<RowMatrixXd> reduced_jacobian,
               VectorRef reduced_drift) const override;
-  void force(const ConstVectorRef& x, VectorRef force) const override;
   void full_acceleration(const ConstVectorRef& x, VectorRef acceleration) const override;
-  const MatrixXd& actuated_inertia() const override { return inertia_; }
-  const Eigen::LLT<MatrixXd>& actuated_inertia_llt() const override { return llt_; }
-  const VectorXd& actuated_bias() const override { return bias_; }
-  const VectorXd& zero_force_acceleration() const override { return zero_force_acceleration_; }
 
  private:
   int n_, r_, o_;  // o = 6 - r unactuated directions
@@ -117,14 +113,12 @@ class ActuatedDynamics : public ControlledSystem {
   Matrix6Xd actuated_directions_;   // P
   Matrix6Xd base_coupling_;         // P_perp A'_oo^-1 A'_oa (6 x (r + n))
   Vector6d base_bias_;              // P_perp A'_oo^-1 h'_o
-  MatrixXd inertia_;                // A_a
-  Eigen::LLT<MatrixXd> llt_;
-  VectorXd bias_, zero_force_acceleration_;
 };
 
-/// A controller's view of its base actuation at every step: the system it controls (the sample's
-/// free-floating reduction, or an ActuatedDynamics of its own), the point it starts from, the
-/// cascade's hard base rows, and the command's base wrench and thrust. Per step, nothing allocates.
+/// A controller's view of what acts on its base at every step: the system it controls (the
+/// sample's free-floating reduction, an ActuatedDynamics of its own, or with contacts their
+/// ContactDynamics), the point it starts from, the cascade's hard base rows, and the command's
+/// base wrench, thrust and contact forces. Per step, nothing allocates.
 ///
 /// The cascade's variables besides x are, for thrusters, the internal thrusts nu (k - r): with
 /// M = (P^T B)^+ (k x r) and N (k x (k - r)) an orthonormal basis of null(P^T B),
@@ -136,8 +130,9 @@ class ActuatedDynamics : public ControlledSystem {
 /// or six tilted ones (k = r) have no nu; twelve thrusters of rank 6 have six.
 class ActuatedBase {
  public:
-  /// For n joints and `base` (null: free floating).
-  ActuatedBase(int n, std::shared_ptr<const BaseActuation> base);
+  /// For n joints, `base` (null: free floating) and `contacts` (null or empty: none). Throws
+  /// std::invalid_argument for contacts with an actuated base (not supported).
+  ActuatedBase(int n, std::shared_ptr<const BaseActuation> base, std::shared_ptr<const ContactSet> contacts = nullptr);
 
   const BaseActuation& actuation() const { return *base_; }
   /// r + n, the controlled system's size
@@ -148,9 +143,11 @@ class ActuatedBase {
   int variables() const { return system_size() + internal(); }
   /// hard rows the cascade adds: a box's 6 rows on f_b, or k thrust bounds
   int rows() const;
+  /// nc, the contact rows (0 without contacts)
+  int contact_rows() const { return contact_ ? contact_->contacts().size() : 0; }
 
-  /// The controlled system at `sample` (throws std::runtime_error if the actuated reduction is not
-  /// positive definite).
+  /// The controlled system at `sample` (throws std::runtime_error if the actuated or contact
+  /// reduction is not positive definite, or the contacts are rank deficient).
   const ControlledSystem& update(const RobotSample& sample);
   /// The cascade's start point: Gamma = 0 with the base at w_0 = clamp(0, w_lo, w_hi) (box) or
   /// u = u_min (thrusters): x = A_a^-1 (f_0 - h_a) (system_size()) and nu = N^T u_min (internal()).
@@ -164,12 +161,14 @@ class ActuatedBase {
   /// with L_b the first r rows of L, lower triangular: nonzero in its first r columns only.
   void metric_bounds(const ControlledSystem& system, Eigen::Ref<RowMatrixXd> G_z, Eigen::Ref<RowMatrixXd> G_nu,
                      VectorRef lo, VectorRef hi) const;
-  /// The command from the generalized forces f (system_size()): Gamma = f_r, w = P f_b; thrusters get
-  /// the minimum-norm allocation u = B^+ w (analytic: bounds reported, not imposed).
+  /// The command from the generalized forces f (system_size()) and command.acceleration, already
+  /// set: Gamma = f_r, w = P f_b; thrusters get the minimum-norm allocation u = B^+ w (analytic:
+  /// bounds reported, not imposed); the contact forces from the acceleration.
   void output_force(const ControlledSystem& system, const ConstVectorRef& force, Command& command);
   /// The command from the cascade's variables x (system_size()) and nu (internal()): Gamma = f_r(x);
   /// u = M f_b + N nu clamped to its bounds (box: w clamped), w = B u, and x recomputed from
-  /// (P^T w, Gamma) so that qdd is what the sent command produces: rnea(q, v, qdd) = [w; Gamma].
+  /// (P^T w, Gamma) so that qdd is what the sent command produces: rnea(q, v, qdd) = [w; Gamma]
+  /// (+ J_c^T f with contacts, whose forces f are read from qdd).
   void output_variables(const ControlledSystem& system, const ConstVectorRef& x, const ConstVectorRef& nu,
                         Command& command);
 
@@ -180,6 +179,7 @@ class ActuatedBase {
   int n_;
   std::shared_ptr<const BaseActuation> base_;
   std::unique_ptr<ActuatedDynamics> actuated_;  // null when free floating
+  std::unique_ptr<ContactDynamics> contact_;    // null without contacts
   MatrixXd allocation_inverse_;   // B^+ (k x 6)
   MatrixXd reduced_allocation_;   // P^T B (r x k)
   MatrixXd thrust_map_;           // M = (P^T B)^+ (k x r)

@@ -18,8 +18,9 @@ int total_rows(const std::vector<std::shared_ptr<JointLimit>>& limits) {
 
 CascadeController::CascadeController(int n, std::vector<std::shared_ptr<TaskLevel>> levels,
                                      std::vector<std::shared_ptr<JointLimit>> limits, CascadeSettings settings,
-                                     std::shared_ptr<const BaseActuation> base)
-    : base_(n, std::move(base)),
+                                     std::shared_ptr<const BaseActuation> base,
+                                     std::shared_ptr<const ContactSet> contacts)
+    : base_(n, std::move(base), std::move(contacts)),
       n_(base_.variables()),
       levels_(std::move(levels)),
       limits_(std::move(limits)),
@@ -47,7 +48,7 @@ CascadeController::CascadeController(int n, std::vector<std::shared_ptr<TaskLeve
   internal_matrix_.setZero(internal, n_);
   internal_matrix_.rightCols(internal).setIdentity();
   internal_target_.setZero(internal);
-  command_ = command_for(n, levels_, base_.actuation());
+  command_ = command_for(n, levels_, base_.actuation(), base_.contact_rows());
   views_.reserve(levels_.size() + 2);
 }
 

@@ -2,7 +2,8 @@
 //
 // It works on the controlled system of the base actuation (controlled_system.hpp): x = qdd_r and
 // f = Gamma = A* x + h* when free floating; x = (P^T qdd_b, qdd_r) and f = (f_b, Gamma) = A_a x + h_a
-// with an actuated base (base_actuation.hpp; A_a = A* when free floating). The variables are the
+// with an actuated base (base_actuation.hpp; A_a = A* when free floating); with a contact, x = qdd_r
+// and Gamma = A_c x + h_c on the contact-consistent system (contacts.hpp). The variables are the
 // metric coordinates z = U x with A_a = U^T U (U upper triangular, the system's own Cholesky
 // factor): ||dz||^2 = dx^T A_a dx = df^T A_a^-1 df is the dynamically consistent metric, in which
 // the analytic controller measures its levels too, and f = U^T z + h_a (a bijection). For thrusters
@@ -47,10 +48,12 @@ struct CascadeSettings {
 
 class CascadeController {
  public:
-  /// For n joints, the base actuation `base` (null: free floating), `levels` and `limits`.
+  /// For n joints, the base actuation `base` (null: free floating), `levels`, `limits` and the
+  /// `contacts` held (null: none; free floating only).
   CascadeController(int n, std::vector<std::shared_ptr<TaskLevel>> levels,
                     std::vector<std::shared_ptr<JointLimit>> limits, CascadeSettings settings,
-                    std::shared_ptr<const BaseActuation> base = nullptr);
+                    std::shared_ptr<const BaseActuation> base = nullptr,
+                    std::shared_ptr<const ContactSet> contacts = nullptr);
 
   /// Torques for `sample`: levels and limits are assembled at `sample`, then solved.
   const Command& solve(const RobotSample& sample);

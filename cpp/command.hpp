@@ -64,7 +64,9 @@ struct BaseCommand {
 
 struct Command {
   Eigen::VectorXd torque;        ///< Gamma (n) [N m]
-  Eigen::VectorXd acceleration;  ///< qdd (nv): A qdd + h = [base.wrench; torque]
+  Eigen::VectorXd acceleration;  ///< qdd (nv): A qdd + h = [base.wrench; torque] + J_c^T contact_force
+  /// f (nc): each contact's force [N] (and torque about its frame origin [N m]), world axes (contacts.hpp)
+  Eigen::VectorXd contact_force;
   BaseCommand base;
   std::vector<LevelReport> levels;
   StageTimes times;

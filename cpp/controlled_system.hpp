@@ -10,6 +10,8 @@
 //
 // and qdd (nv) an affine function of x. Free floating (r = 0): A_a = A*, h_a = h*, J_a = J* = J Sbar
 // (floating_base.hpp). Six-axis actuated base (r = 6, P = I): A_a = A, h_a = h, J_a = J, x = qdd.
+// A contact with the world (r = 0, contacts.hpp): x = qdd_r, A_a = A_c, h_a = h_c, the
+// contact-consistent system whose accelerations keep the contact.
 #pragma once
 
 #include <Eigen/Cholesky>
@@ -41,6 +43,44 @@ class ControlledSystem {
   virtual const Eigen::VectorXd& actuated_bias() const = 0;                    ///< h_a
   /// x at f = 0: -A_a^-1 h_a
   virtual const Eigen::VectorXd& zero_force_acceleration() const = 0;
+};
+
+/// A controlled system that forms A_a and h_a itself and keeps them with A_a's factor
+/// (ActuatedDynamics, ContactDynamics): f = A_a x + h_a.
+class FormedSystem : public ControlledSystem {
+ public:
+  void force(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::Ref<Eigen::VectorXd> force) const override {
+    force = bias_;
+    force.noalias() += inertia_ * x;
+  }
+  const Eigen::MatrixXd& actuated_inertia() const override { return inertia_; }
+  const Eigen::LLT<Eigen::MatrixXd>& actuated_inertia_llt() const override { return llt_; }
+  const Eigen::VectorXd& actuated_bias() const override { return bias_; }
+  const Eigen::VectorXd& zero_force_acceleration() const override { return zero_force_acceleration_; }
+
+ protected:
+  /// Workspaces for `size` variables.
+  explicit FormedSystem(int size)
+      : inertia_(Eigen::MatrixXd::Zero(size, size)),
+        llt_(size),
+        bias_(Eigen::VectorXd::Zero(size)),
+        zero_force_acceleration_(Eigen::VectorXd::Zero(size)) {}
+
+  /// Once inertia_ (its lower triangle) and bias_ are formed: A_a made exactly symmetric, its
+  /// factor, and x at f = 0. False if A_a is not positive definite.
+  bool factor() {
+    inertia_.triangularView<Eigen::StrictlyUpper>() = inertia_.transpose();
+    llt_.compute(inertia_);
+    if (llt_.info() != Eigen::Success) return false;
+    zero_force_acceleration_ = -bias_;  // in place: `-llt.solve(b)` would allocate a temporary
+    llt_.solveInPlace(zero_force_acceleration_);
+    return true;
+  }
+
+  Eigen::MatrixXd inertia_;      // A_a
+  Eigen::LLT<Eigen::MatrixXd> llt_;
+  Eigen::VectorXd bias_;         // h_a
+  Eigen::VectorXd zero_force_acceleration_;
 };
 
 }  // namespace qpwbc

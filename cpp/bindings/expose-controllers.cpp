@@ -68,6 +68,7 @@ void expose_controllers(nb::module_& m) {
       .def_ro("base", &Command::base)
       .def_ro("torque", &Command::torque, nb::rv_policy::copy)
       .def_ro("acceleration", &Command::acceleration, nb::rv_policy::copy)
+      .def_ro("contact_force", &Command::contact_force, nb::rv_policy::copy)
       // copies: a command's reports and times are read after the next step overwrote the core's
       .def_ro("levels", &Command::levels, nb::rv_policy::copy)
       .def_ro("times", &Command::times, nb::rv_policy::copy)
@@ -79,8 +80,9 @@ void expose_controllers(nb::module_& m) {
       .def_rw("floor", &AnalyticSettings::floor)
       .def_rw("robustness", &AnalyticSettings::robustness);
   nb::class_<AnalyticController>(m, "AnalyticController", "nested dynamically consistent null-space torques")
-      .def(nb::init<int, std::vector<std::shared_ptr<TaskLevel>>, AnalyticSettings, std::shared_ptr<const BaseActuation>>(),
-           "n"_a, "levels"_a, "settings"_a, "base"_a.none() = nb::none())
+      .def(nb::init<int, std::vector<std::shared_ptr<TaskLevel>>, AnalyticSettings, std::shared_ptr<const BaseActuation>,
+                    std::shared_ptr<const ContactSet>>(),
+           "n"_a, "levels"_a, "settings"_a, "base"_a.none() = nb::none(), "contacts"_a.none() = nb::none())
       .def("solve", &AnalyticController::solve, "sample"_a, nb::rv_policy::reference_internal)
       .def("reset", &AnalyticController::reset);
 
@@ -92,8 +94,8 @@ void expose_controllers(nb::module_& m) {
       .def_rw("robustness", &CascadeSettings::robustness);
   nb::class_<CascadeController>(m, "CascadeController", "strict-priority cascade over the metric coordinates z = U x (A_a = U^T U; x = qdd_r when free floating) with the hierarchical solver")
       .def(nb::init<int, std::vector<std::shared_ptr<TaskLevel>>, std::vector<std::shared_ptr<JointLimit>>,
-                    CascadeSettings, std::shared_ptr<const BaseActuation>>(),
-           "n"_a, "levels"_a, "limits"_a, "settings"_a, "base"_a.none() = nb::none())
+                    CascadeSettings, std::shared_ptr<const BaseActuation>, std::shared_ptr<const ContactSet>>(),
+           "n"_a, "levels"_a, "limits"_a, "settings"_a, "base"_a.none() = nb::none(), "contacts"_a.none() = nb::none())
       .def("solve", &CascadeController::solve, "sample"_a, nb::rv_policy::reference_internal)
       .def_prop_ro("limit_reports", &CascadeController::limit_reports, nb::rv_policy::copy)
       .def_prop_ro("solution", &CascadeController::solution, nb::rv_policy::reference_internal)

@@ -7,6 +7,7 @@ namespace qpwbc::bindings {
 
 void expose_floating_base(nanobind::module_& m);
 void expose_base(nanobind::module_& m);
+void expose_contacts(nanobind::module_& m);
 void expose_rigid_body(nanobind::module_& m);
 void expose_tasks(nanobind::module_& m);
 void expose_limits(nanobind::module_& m);
