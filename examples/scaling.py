@@ -21,14 +21,13 @@ import json
 import sys
 from collections import defaultdict
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import pinocchio as pin
 from tqdm import tqdm
 
 import qpwbc
-from qpwbc import FrameTask, OrientationTask, PositionTask, PostureTask, Robot, Stack
+from qpwbc import FrameTask, OrientationTask, PositionTask, PostureTask, Robot, Scenario, Stack
 from qpwbc.profiling import profile_scenario
 
 #: (right hand, left hand, torso) frames per robot family
@@ -126,8 +125,8 @@ def measure(name: str, steps: int, progress: bool) -> list[dict]:
     tasks = levels(robot, family, q0)
     rows = []
     for count in range(1, len(tasks) + 1):
-        scenario = SimpleNamespace(robot=robot, stack=Stack(tasks[:count]), constraints=[], q0=q0, v0=v0, dt=0.001,
-                                   steps=steps, substeps=1, path=f"{name}, {count} levels")
+        scenario = Scenario(f"{name}, {count} levels", name, "", robot, Stack(tasks[:count]), [], q0, v0, dt=0.001,
+                            duration=steps * 0.001, substeps=1)
         result = profile_scenario(scenario, ["hierarchical"], progress=progress)
         qp, analytic = result["controllers"]["qp/hierarchical"], result["controllers"]["analytic"]
         rows.append({"robot": name, "nv": robot.nv, "levels": count,

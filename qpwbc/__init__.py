@@ -22,6 +22,7 @@ from .analytic import AnalyticController
 from .base import FreeFloating, Thruster, Thrusters, WrenchBox
 from .cascade import QPController
 from .command import Command, ConstraintReport, LevelReport
+from .contacts import Contact, Contacts
 from .constraints import JointPositionLimits, JointVelocityLimits, TorqueLimits
 from .errors import QpwbcError
 from .robot import Robot, single_threaded_blas
@@ -34,5 +35,5 @@ __all__ = [
     "AnalyticController", "QPController", "Command", "ConstraintReport", "LevelReport", "TorqueLimits", "JointPositionLimits", "JointVelocityLimits",
     "QpwbcError", "Robot", "Scenario", "load_constraints", "load_scenario", "single_threaded_blas", "Level", "Stack", "BaseOrientationTask", "ComTask", "FrameTask", "JointTask",
     "OrientationTask", "PositionTask", "PostureTask", "Task", "TaskTerms", "FreeFloating", "WrenchBox", "Thrusters",
-    "Thruster",
+    "Thruster", "Contact", "Contacts",
 ]

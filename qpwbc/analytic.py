@@ -6,7 +6,8 @@ import time
 
 from . import _core
 from .base import checked_base
-from .command import Command, base_output, level_reports
+from .command import Command, base_output, contact_output, level_reports
+from .contacts import checked_contacts
 from .errors import require_between
 from .schedule import Switcher
 from .singularity import DEFAULT_BAND, robustness
@@ -37,22 +38,28 @@ class AnalyticController:
     of ``A*`` (its metric ``A_a^-1`` in the damping too); for a six-axis base the full system (``J``,
     ``A``, ``h``). Box and thrust bounds are reported (``cmd.base_active``, ``cmd.base_violation``),
     not imposed; thrusters get the minimum-norm allocation ``u = B^+ w``.
+
+    ``contacts`` (:mod:`qpwbc.contacts`, default none): the recursion runs on the contact-consistent
+    system (docs/theory.md section 11), ``Gamma = A_c qdd_r + h_c`` with the contact-consistent
+    Jacobians ``J_c* = J_r + J_b B``; ``cmd.forces`` are the contact forces the torques imply.
     """
 
     name = "analytic"
 
     def __init__(self, robot, stack: Stack, constraints=(), eps: float = 1e-7, floor: float = 1e-12,
-                 band: float = DEFAULT_BAND, base=None):
+                 band: float = DEFAULT_BAND, base=None, contacts=None):
         self.robot, self.stack, self.constraints = robot, checked_stack(stack), list(constraints)
         self.base = checked_base(base)
+        self.contacts = checked_contacts(contacts, robot, self.base)
         self.eps, self.floor = require_between(eps, "eps", 0.0, 1.0), require_between(floor, "floor", 0.0, math.inf)
         settings = _core.AnalyticSettings()
         settings.eps, settings.floor = self.eps, self.floor
         self.band = band
         settings.robustness = robustness(band)
-        core_base = self.base.core
+        core_base, core_contacts = self.base.core, self.contacts.core
         self._switch = Switcher(self.stack, self.constraints,
-                                lambda fixed: _core.AnalyticController(robot.n, fixed.bind(robot), settings, core_base),
+                                lambda fixed: _core.AnalyticController(robot.n, fixed.bind(robot), settings, core_base,
+                                                                       core_contacts),
                                 self._solve_on, self.base)
 
     def reset(self) -> None:
@@ -62,6 +69,7 @@ class AnalyticController:
     def solve(self, state) -> Command:
         """Torques ``Gamma_N`` for ``state``; ``cmd.levels`` has each level's rank and residual."""
         self.robot.check_state(state)
+        self.contacts.prepare(state)
         return self._switch.solve(state)
 
     def _solve_on(self, core, state) -> Command:
@@ -69,10 +77,10 @@ class AnalyticController:
         result = core.solve(state.sample)
         solved = time.perf_counter_ns()
         tau, qdd, reports, times = result.torque, result.acceleration, result.levels, result.times   # copies
-        base, dynamics = base_output(result, self.base), state.timings
+        base, forces, dynamics = base_output(result, self.base), contact_output(result, self.contacts), state.timings
         copied = (time.perf_counter_ns() - solved) / 1e3
         return Command(tau, qdd, lambda: level_reports(reports), lambda: analytic_timings(dynamics, times, copied),
-                       lambda: [c.report(state, tau, qdd) for c in self.constraints], base=base)
+                       lambda: [c.report(state, tau, qdd) for c in self.constraints], base=base, forces=forces)
 
 
 def analytic_timings(dynamics: dict, times, copied: float) -> dict:

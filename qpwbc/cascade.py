@@ -22,7 +22,8 @@ from typing import NamedTuple
 
 from . import _core
 from .base import checked_base
-from .command import Command, ConstraintReport, base_output, level_reports
+from .command import Command, ConstraintReport, base_output, contact_output, level_reports
+from .contacts import checked_contacts
 from .errors import QpwbcError, require_between
 from .level_cascade import REGULARISERS, LevelByLevelCascade
 from .schedule import Switcher
@@ -72,18 +73,27 @@ class QPController:
     ``u_min <= u <= u_max`` are hard rows, never relaxed; the final level is
     ``[w; Gamma]^T A^-1 [w; Gamma]`` over what the base produces, then ``min ||u||^2``. Only the
     core's solver (``"hierarchical"``) takes an actuated base.
+
+    ``contacts`` (:mod:`qpwbc.contacts`, default none): the variables are the metric coordinates
+    of the contact-consistent system ``Gamma = A_c qdd_r + h_c`` (docs/theory.md section 11), whose
+    accelerations keep every contact still; ``cmd.forces`` are the contact forces. Only the core's
+    solver takes contacts.
     """
 
     name = "qp"
 
     def __init__(self, robot, stack: Stack, constraints=(), solver: str = HIERARCHICAL, eps: float = 1e-7,
                  regulariser: str = "inertia", always_qp: bool = False, tol: float = 1e-9, warm_start: bool = True,
-                 max_iterations: int = 400, band: float = DEFAULT_BAND, base=None):
+                 max_iterations: int = 400, band: float = DEFAULT_BAND, base=None, contacts=None):
         self.robot, self.stack, self.constraints = robot, checked_stack(stack), list(constraints)
         self.solver, self.base = solver, checked_base(base)
+        self.contacts = checked_contacts(contacts, robot, self.base)
         if solver != HIERARCHICAL and self.base.kind != "free_floating":
             raise QpwbcError(f"a {self.base.kind} base needs the core's solver ('{HIERARCHICAL}'); the level-by-level "
                              f"backends solve the free-floating cascade only", "solver")
+        if solver != HIERARCHICAL and self.contacts.size:
+            raise QpwbcError(f"contacts need the core's solver ('{HIERARCHICAL}'); the level-by-level backends solve "
+                             "the cascade without contacts only", "solver")
         if solver != HIERARCHICAL:
             def build(fixed):
                 return LevelByLevelCascade(robot, fixed, constraints, solver, eps, regulariser, always_qp, tol, warm_start,
@@ -107,10 +117,10 @@ class QPController:
         settings.robustness = robustness(band)
         self.band = band
         self.eps, self.regulariser, self.tol, self.warm_start = eps, regulariser, tol, warm_start
-        limits, core_base = [c.core for c in self.constraints], self.base.core
+        limits, core_base, core_contacts = [c.core for c in self.constraints], self.base.core, self.contacts.core
         self._switch = Switcher(self.stack, self.constraints,
                                 lambda fixed: _core.CascadeController(robot.n, fixed.bind(robot), limits, settings,
-                                                                      core_base),
+                                                                      core_base, core_contacts),
                                 self._solve_on, self.base)
 
     def reset(self) -> None:
@@ -121,6 +131,7 @@ class QPController:
         """Torques for ``state``; ``cmd.levels`` reports rank, residual, whether a bound was active and
         whether one cost the level accuracy; ``cmd.constraints`` one report per constraint."""
         self.robot.check_state(state)
+        self.contacts.prepare(state)
         return self._switch.solve(state)
 
     def _solve_on(self, core, state) -> Command:
@@ -136,7 +147,8 @@ class QPController:
         limit_reports, names, dynamics = core.limit_reports, self.robot.joint_names, state.timings
         return Command(tau, qdd, lambda: level_reports(reports, "QR pivot"), lambda: cascade_timings(dynamics, times, outcome),
                        lambda: [ConstraintReport(r.name, r.active, r.violated, r.violation, [names[i] for i in r.joints])
-                                for r in limit_reports], base=base_output(result, self.base))
+                                for r in limit_reports], base=base_output(result, self.base),
+                       forces=contact_output(result, self.contacts))
 
 
 class SolveOutcome(NamedTuple):

@@ -117,13 +117,6 @@ def plot_path(text: str) -> Path:
 
 # --- commands --------------------------------------------------------------------------------------
 
-def _controller(scenario, name: str, solver: str):
-    from .analytic import AnalyticController
-    from .cascade import QPController
-
-    if name == "analytic":
-        return AnalyticController(scenario.robot, scenario.stack, scenario.constraints, base=scenario.base)
-    return QPController(scenario.robot, scenario.stack, scenario.constraints, solver=solver, base=scenario.base)
 
 
 def _write_json(path, payload) -> None:
@@ -202,15 +195,15 @@ def cmd_run(args) -> int:
     from .stats import format_run, summarize_run
 
     scenario = _scenario(args)
-    plant = make_plant(args.plant, scenario.robot)
+    plant = make_plant(args.plant, scenario, f"qpwbc {args.command}")
     solver = args.solver or DEFAULT_SOLVER
-    controller = _controller(scenario, args.controller, solver)
+    controller = scenario.controller(args.controller, solver)
     log = simulate(scenario.robot, controller, scenario.q0, scenario.v0, scenario.dt, scenario.duration,
                    scenario.substeps, progress=not args.quiet, plant=plant)
     summary = summarize_run(log, scenario, controller)
     text = format_run(summary)
     if args.plant != "pinocchio":
-        summary["plants"] = compare_plants(scenario, lambda: _controller(scenario, args.controller, solver),
+        summary["plants"] = compare_plants(scenario, lambda: scenario.controller(args.controller, solver),
                                            log, plant, progress=not args.quiet)
         text += "\n" + format_plants(summary["plants"])
     code = _report(args, text, summary, lambda path: plot_run(log, scenario, path))
@@ -224,12 +217,12 @@ def cmd_compare(args) -> int:
     from .plots import plot_compare
 
     scenario = _scenario(args)
-    plant = make_plant(args.plant, scenario.robot)
+    plant = make_plant(args.plant, scenario, f"qpwbc {args.command}")
     solver = args.solver or DEFAULT_SOLVER
     result, logs = compare_runs(scenario, solver, progress=not args.quiet, plant=plant)
     text = format_compare(result)
     if args.plant != "pinocchio":
-        result["plants"] = {name: compare_plants(scenario, lambda name=name: _controller(scenario, name, solver),
+        result["plants"] = {name: compare_plants(scenario, lambda name=name: scenario.controller(name, solver),
                                                  log, plant, progress=not args.quiet) for name, log in logs.items()}
         text += "".join(f"\n  {name}:\n" + format_plants(table) for name, table in result["plants"].items())
     code = _report(args, text, result, lambda path: plot_compare(result, path))

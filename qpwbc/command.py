@@ -89,17 +89,22 @@ def level_reports(core_reports, spectrum: str = "eigenvalue") -> list[LevelRepor
     return reports
 
 
-#: the base wrench and thrusts of a free-floating command (read-only)
-NO_WRENCH, NO_THRUST = np.zeros(6), np.zeros(0)
-NO_WRENCH.setflags(write=False)
-NO_THRUST.setflags(write=False)
-
+#: the base wrench and thrusts of a free-floating command, and the forces of one without contacts (read-only)
+NO_WRENCH, NO_THRUST, NO_FORCES = np.zeros(6), np.zeros(0), np.zeros(0)
+for _empty in (NO_WRENCH, NO_THRUST, NO_FORCES):
+    _empty.setflags(write=False)
 
 
 def base_output(result, base):
     """What a command built from the core's ``result`` reports of the base: the core's ``BaseCommand``
     with an actuated ``base``, ``None`` free floating (the command then shares zeros: nothing to copy)."""
     return None if base.kind == "free_floating" else result.base
+
+
+def contact_output(result, contacts):
+    """The contact forces of a command built from the core's ``result`` (a copy), ``None`` without contacts."""
+    return result.contact_force if contacts.size else None
+
 
 @dataclass
 class BaseOutput:
@@ -117,6 +122,8 @@ class Command:
     (``rnea(q, v, qdd) = [base_wrench; tau]``), ``base_wrench`` (6) the base wrench in the base frame
     [N, N m] (zero when free floating), ``thrust`` (k) the thrusts [N] with ``base_wrench = B thrust``,
     ``base_active`` / ``base_violation``: a box or thrust bound active (within 1e-6) / exceeded by,
+    ``forces`` (nc) the contact forces (:mod:`qpwbc.contacts`; empty without contacts), with
+    ``rnea(q, v, qdd) = [base_wrench; tau] + J_c^T forces``,
     ``levels`` one :class:`LevelReport` per declared priority level, ``constraints`` one
     :class:`ConstraintReport` per hard constraint, ``timings`` per stage [us], ``blend`` the
     fraction ``s`` of the new configuration during a task change's ramp (1 outside one;
@@ -129,8 +136,9 @@ class Command:
 
     def __init__(self, tau: np.ndarray, qdd: np.ndarray, levels: Callable[[], list[LevelReport]],
                  timings: dict[str, float] | Callable[[], dict[str, float]],
-                 report: Callable[[], list[ConstraintReport]] = list, blend: float = 1.0, base=None):
+                 report: Callable[[], list[ConstraintReport]] = list, blend: float = 1.0, base=None, forces=None):
         self.tau, self.qdd, self._timings, self.blend = tau, qdd, timings, blend
+        self.forces = NO_FORCES if forces is None else forces
         if base is None:   # free floating: shared read-only zeros (no allocation per step)
             self.base_wrench, self.thrust, self.base_active, self.base_violation = NO_WRENCH, NO_THRUST, False, 0.0
         else:   # the core's BaseCommand, or a BaseOutput

@@ -4,9 +4,7 @@ from __future__ import annotations
 import numpy as np
 from tqdm import tqdm
 
-from .analytic import AnalyticController
-from .cascade import QPController
-from .sim import PinocchioPlant, apply_command, base_is_actuated, simulate
+from .sim import apply_command, base_is_actuated, plant_holds_contacts, simulate
 from .stats import summarize_run
 
 
@@ -26,11 +24,11 @@ def compare(scenario, solver: str = "proxsuite", progress: bool = True, plant=No
 def compare_runs(scenario, solver: str = "proxsuite", progress: bool = True, plant=None) -> tuple[dict, dict]:
     """:func:`compare`'s result and the closed-loop logs it summarises, ``{"qp": Log, "analytic": Log}``."""
     robot = scenario.robot
-    plant = plant or PinocchioPlant(robot)
-    qp = QPController(robot, scenario.stack, scenario.constraints, solver=solver, base=scenario.base)
-    analytic = AnalyticController(robot, scenario.stack, scenario.constraints, base=scenario.base)
+    plant = plant or scenario.plant()
+    qp, analytic = scenario.controller("qp", solver), scenario.controller("analytic")
     q, v = scenario.q0.copy(), scenario.v0.copy()
     actuated = base_is_actuated(plant, scenario.base)
+    plant_holds_contacts(plant, scenario.contacts)
     diff, active, broken, violation, wrenches = [], [], {}, 0.0, []
     for k in tqdm(range(scenario.steps), desc="same states", disable=not progress, leave=False, unit="step"):
         state = robot.state(q, v, k * scenario.dt)

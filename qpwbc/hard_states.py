@@ -65,8 +65,6 @@ def time_controller(make_controller, robot, states, constraints) -> dict:
 
 def profile_hard(scenarios, count: int, solver: str, seed: int = 0, progress: bool = True) -> dict:
     """Per scenario (with the model's limits), the cold and worst step of the QP and analytic controllers."""
-    from .analytic import AnalyticController
-    from .cascade import QPController
     from .spec import load_constraints
 
     result = {"states": count, "solver": solver, "past_rad": PAST, "speed_rad_s": SPEED, "scenarios": {}}
@@ -76,10 +74,9 @@ def profile_hard(scenarios, count: int, solver: str, seed: int = 0, progress: bo
         states = hard_states(scenario, count, seed)
         result["scenarios"][scenario.name] = {
             "robot": robot.name,
-            "qp": time_controller(lambda: QPController(robot, scenario.stack, constraints, solver=solver, base=scenario.base),
-                                  robot, states, constraints),
-            "analytic": time_controller(lambda: AnalyticController(robot, scenario.stack, constraints, base=scenario.base),
-                                        robot, states, constraints),
+            "qp": time_controller(lambda: scenario.controller("qp", solver, constraints), robot, states, constraints),
+            "analytic": time_controller(lambda: scenario.controller("analytic", constraints=constraints), robot, states,
+                                        constraints),
         }
     return result
 

@@ -34,15 +34,13 @@ def placo_robot(robot):
     return peer
 
 
-def placo_joint_torques(peer, q, v, qdd_r) -> np.ndarray:
-    """Actuated torques ``tau[6:]`` (n) [N m] that placo's DynamicsSolver returns at ``(q, v)``.
+def _joint_level_solver(peer, q, v, qdd_r):
+    """A placo DynamicsSolver at ``(q, v)`` whose one hard task fixes the actuated accelerations.
 
-    Free-floating base, no contact: the base wrench ``tau[:6]`` is held at zero and every
-    actuated joint is set by a hard joint task with ``kp = kd = 0`` and feed-forward
-    acceleration ``qdd_r`` (n, in ``v[6:]`` order). This fixes ``qdd`` uniquely, so the result
-    is ``rnea(q, v, qdd)[6:]`` with ``qdd = (qdd_b, qdd_r)`` and ``qdd_b`` the base acceleration
-    that makes the base wrench zero. Sets ``peer.state.q``/``.qd``; raises ``RuntimeError`` if
-    the QP fails.
+    Sets ``peer.state.q``/``.qd`` (``.qdd`` to zero) and updates placo's kinematics; the base
+    wrench ``tau[:6]`` is held at zero (``mask_fbase(False)``) and every actuated joint is set by a
+    hard joint task with ``kp = kd = 0`` and feed-forward acceleration ``qdd_r`` (n, ``v[6:]``
+    order), i.e. ``qdd[6:] = qdd_r`` exactly.
     """
     import placo
 
@@ -57,10 +55,92 @@ def placo_joint_torques(peer, q, v, qdd_r) -> np.ndarray:
         iv = peer.get_joint_v_offset(name)
         joints.set_joint(name, q[peer.get_joint_offset(name)], v[iv], qdd_r[iv - 6])
     joints.configure("joints", "hard", 1.0)
+    return solver
+
+
+def _solved(solver):
+    """``solver.solve(False)`` (no integration); raises ``RuntimeError`` if placo's QP fails."""
     result = solver.solve(False)
     if not result.success:
         raise RuntimeError("placo DynamicsSolver failed")
-    return np.array(result.tau[6:])
+    return result
+
+
+def placo_joint_torques(peer, q, v, qdd_r) -> np.ndarray:
+    """Actuated torques ``tau[6:]`` (n) [N m] that placo's DynamicsSolver returns at ``(q, v)``.
+
+    Free-floating base, no contact: the base wrench ``tau[:6]`` is held at zero and every
+    actuated joint is set by a hard joint task with ``kp = kd = 0`` and feed-forward
+    acceleration ``qdd_r`` (n, in ``v[6:]`` order). This fixes ``qdd`` uniquely, so the result
+    is ``rnea(q, v, qdd)[6:]`` with ``qdd = (qdd_b, qdd_r)`` and ``qdd_b`` the base acceleration
+    that makes the base wrench zero. Sets ``peer.state.q``/``.qd``; raises ``RuntimeError`` if
+    the QP fails.
+    """
+    solver = _joint_level_solver(peer, q, v, qdd_r)
+    return np.array(_solved(solver).tau[6:])
+
+
+def placo_contact_torques(peer, q, v, qdd_r, frame: str, kind: str = "surface",
+                          torque_cost: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """``(tau[6:], f)`` that placo's DynamicsSolver returns at ``(q, v)`` with ``frame`` held.
+
+    The joint level of :func:`placo_joint_torques` (hard joint task, ``kp = kd = 0``,
+    feed-forward ``qdd_r``, zero base wrench) plus one bilateral contact of the frame ``frame``:
+    ``kind="surface"``: ``add_fixed_contact`` on a frame task, ``"point"``: ``add_point_contact``
+    on a position task; that task is hard with ``kp = kd = 0`` at the frame's current pose, so
+    it is ``J_c qdd + Jdot_c v = 0`` (placo's ``Jdot_c v`` from ``frame_jacobian_time_variation``,
+    LOCAL_WORLD_ALIGNED: qpwbc's classical drift, measured equal also while the frame moves).
+    placo's equation of motion is ``tau = M qdd + h - J_w^T w``, ``w`` its contact wrench
+    (``contact.wrench`` after ``solve``) and ``J_w`` the contact's own Jacobian rows, i.e. with
+    ``f`` below
+
+        rnea(q, v, qdd) = [0; tau[6:]] + J_c^T f,    qdd[6:] = qdd_r,    J_c qdd + Jdot_c v = 0,
+
+    the same sign as qpwbc's. placo's wrench frames: a fixed contact uses the frame's LOCAL
+    Jacobian, so ``w`` = (force, torque about the frame origin) in the frame's axes; a point
+    contact uses the position task's LOCAL_WORLD_ALIGNED rows, so ``w`` is the force in world
+    axes. The returned ``f`` (6 or 3) is qpwbc's convention, LOCAL_WORLD_ALIGNED at the frame
+    origin, force then torque: ``f = blockdiag(R, R) w`` (``R`` the frame's world rotation) for a
+    surface, ``f = w`` for a point.
+
+    placo's contact is bilateral (``unilateral = False``: no ``f_z >= 0``, friction cone or CoP
+    bound, so ``mu`` is unused) and its force weights (``weight_forces``, ``weight_moments``,
+    ``weight_tangentials``) are zero (placo's defaults, set explicitly). The hard rows (n joints,
+    6 base, 6 or 3 contact) are as many as the unknowns ``(qdd, w)`` and independent when the
+    contact pins independent base directions (``J_cb`` of full row rank), so the answer is
+    unique and placo's soft torque cost
+    ``torque_cost |tau[6:]|^2`` (placo's default ``1e-3`` when ``None``) does not bias it. Sets
+    ``peer.state.q``/``.qd``; raises :class:`QpwbcError` for an unknown ``kind`` and
+    ``RuntimeError`` if the QP fails.
+    """
+    from .contacts import KINDS
+
+    if kind not in KINDS:
+        raise QpwbcError(f"expected one of {KINDS}, got {kind!r}", "kind")
+    solver = _joint_level_solver(peer, q, v, qdd_r)
+    if torque_cost is not None:
+        solver.torque_cost = float(torque_cost)
+    pose = np.asarray(peer.get_T_world_frame(frame))
+    if kind == "surface":
+        task = solver.add_frame_task(frame, pose)
+        task.configure("contact", "hard", 1.0, 1.0)
+        held = [task.position(), task.orientation()]
+        contact = solver.add_fixed_contact(task)
+    else:
+        task = solver.add_position_task(frame, pose[:3, 3])
+        task.configure("contact", "hard", 1.0)
+        held = [task]
+        contact = solver.add_point_contact(task)
+    for t in held:
+        t.kp, t.kd = 0.0, 0.0
+    contact.unilateral = False
+    contact.weight_forces = contact.weight_moments = contact.weight_tangentials = 0.0
+    result = _solved(solver)
+    wrench = np.array(contact.wrench, dtype=float)
+    if kind == "surface":
+        R = pose[:3, :3]
+        wrench = np.concatenate([R @ wrench[:3], R @ wrench[3:]])
+    return np.array(result.tau[6:]), wrench
 
 
 #: Stand-in for "no limit" in placo, which reads limits straight from its model (0 would mean 0).

@@ -13,21 +13,25 @@ import numpy as np
 import pinocchio as pin
 
 from .errors import QpwbcError
-from .sim import PinocchioPlant, simulate
+from .sim import simulate
 from .stats import summarize_run
 from .tasks import FrameTask
 
 PLANTS = ("pinocchio", "mujoco")
 
 
-def make_plant(name: str, robot):
-    """The plant called ``name`` (``pinocchio`` or ``mujoco``) for ``robot``, built now (errors before any run)."""
+def make_plant(name: str, scenario, source: str = ""):
+    """The plant called ``name`` (``pinocchio`` or ``mujoco``) for ``scenario``, built now (errors before any run,
+    attributed to ``source``, the command)."""
     if name == "pinocchio":
-        return PinocchioPlant(robot)
+        return scenario.plant()
     if name == "mujoco":
         from .mujoco_plant import MujocoPlant
 
-        return MujocoPlant(robot)
+        if scenario.contacts is not None:
+            raise QpwbcError(f"the MuJoCo plant holds no contact ({scenario.contacts.describe()}): use the pinocchio "
+                             "plant", "--plant", source)
+        return MujocoPlant(scenario.robot)
     raise QpwbcError(f"expected one of {', '.join(PLANTS)}, got '{name}'", "--plant")
 
 
@@ -39,7 +43,7 @@ def _measures(summary: dict) -> dict:
 def compare_plants(scenario, make_controller, log, plant, progress: bool = True) -> dict:
     """``log`` (``make_controller()``'s run on ``plant``) against the same loop on the pinocchio plant."""
     robot = scenario.robot
-    reference = PinocchioPlant(robot)
+    reference = scenario.plant()
     ref_controller = make_controller()
     ref_log = simulate(robot, ref_controller, scenario.q0, scenario.v0, scenario.dt, scenario.duration,
                        scenario.substeps, progress=progress, desc="pinocchio plant", plant=reference)

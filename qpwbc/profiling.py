@@ -90,9 +90,6 @@ def _states(scenario, count: int | None, seed: int, progress: bool):
     """``(q, v, t)`` along the scenario's QP closed loop, or ``count`` random states near ``q0``."""
     import pinocchio as pin
 
-    from .cascade import QPController
-    from .sim import integrate
-
     robot = scenario.robot
     if count:
         rng = np.random.default_rng(seed)
@@ -101,13 +98,13 @@ def _states(scenario, count: int | None, seed: int, progress: bool):
             q = pin.integrate(robot.model, scenario.q0, rng.normal(scale=0.3, size=robot.nv))
             states.append((q, rng.normal(scale=0.5, size=robot.nv), k * scenario.dt))
         return states
-    controller = QPController(robot, scenario.stack, scenario.constraints, base=getattr(scenario, "base", None))
+    controller, plant = scenario.controller("qp"), scenario.plant()
     q, v, states = scenario.q0.copy(), scenario.v0.copy(), []
     for k in tqdm(range(scenario.steps), desc="trajectory", disable=not progress, leave=False, unit="step"):
         states.append((q.copy(), v.copy(), k * scenario.dt))
         cmd = controller.solve(robot.state(q, v, k * scenario.dt))
         for _ in range(scenario.substeps):
-            q, v = integrate(robot, q, v, cmd.tau, scenario.dt / scenario.substeps, wrench=cmd.base_wrench)
+            q, v = plant.step(q, v, cmd.tau, scenario.dt / scenario.substeps, cmd.base_wrench)
     return states
 
 
@@ -124,21 +121,18 @@ def profile_controller(controller, robot, states, progress: bool = True, desc: s
 
 def profile_scenario(scenario, solvers, states: int | None = None, seed: int = 0, progress: bool = True) -> dict:
     """Per backend (and the analytic controller): stage statistics on the same states."""
-    from .analytic import AnalyticController
-    from .base import checked_base
-    from .cascade import QPController
-
     trajectory = _states(scenario, states, seed, progress)
     result = {"scenario": str(scenario.path), "robot": scenario.robot.name, "nv": scenario.robot.nv,
               "levels": len(scenario.stack.levels), "states": len(trajectory),
               "source": "random" if states else "closed loop", "controllers": {}}
-    controllers = [("analytic", AnalyticController(scenario.robot, scenario.stack, scenario.constraints,
-                                                   base=getattr(scenario, "base", None)))]
-    if checked_base(getattr(scenario, "base", None)).kind != "free_floating":   # the level-by-level backends solve the free-floating cascade only
+    controllers = [("analytic", scenario.controller("analytic"))]
+    if scenario.base.kind != "free_floating":   # the level-by-level backends solve the free-floating cascade only
         solvers = [name for name in solvers if name == "hierarchical"]
         result["skipped_solvers"] = "an actuated base runs on the hierarchical solver only"
-    controllers += [(f"qp/{name}", QPController(scenario.robot, scenario.stack, scenario.constraints, solver=name,
-                                                base=getattr(scenario, "base", None))) for name in solvers]
+    elif scenario.contacts is not None:
+        solvers = [name for name in solvers if name == "hierarchical"]
+        result["skipped_solvers"] = "contacts run on the hierarchical solver only"
+    controllers += [(f"qp/{name}", scenario.controller("qp", name)) for name in solvers]
     for label, controller in controllers:
         profiler = profile_controller(controller, scenario.robot, trajectory, progress, desc=label)
         result["controllers"][label] = profiler.stats()

@@ -8,7 +8,8 @@ at the same state and sends their convex blend (docs/theory.md section 8)
     Gamma = (1 - s) Gamma_old + s Gamma_new,   qdd = (1 - s) qdd_old + s qdd_new,
     s = 3 u^2 - 2 u^3,   u = clip((t - t0) / T, 0, 1),
 
-and likewise the base wrench and thrusts of an actuated base (docs/theory.md section 10),
+and likewise the base wrench and thrusts of an actuated base (docs/theory.md section 10) and the
+contact forces (section 11),
 ``C^1`` in time with exact ends (``s = 0``: the old command to the bit, ``s = 1``: the new one).
 Why the blend keeps the hard constraints: both commands satisfy them at the same state, and the
 cascade's hard constraints are convex in ``(Gamma, qdd, w, u)`` (the torque box, linear rows
@@ -305,12 +306,13 @@ class Switcher:
         """``new`` (blended with ``old`` during a ramp) with its levels and stage times at their declared
         indices; during a ramp the stage times add up both solves and the constraints are reported for
         the blended command."""
-        tau, qdd, timings = new.tau, new.qdd, self._declared_timings(new.timings, phase.new)
+        tau, qdd, forces, timings = new.tau, new.qdd, new.forces, self._declared_timings(new.timings, phase.new)
         base = BaseOutput(new.base_wrench, new.thrust, new.base_active, new.base_violation)
         report = lambda: new.constraints   # noqa: E731
         if old is not None:
             s = phase.s
             tau, qdd = (1.0 - s) * old.tau + s * new.tau, (1.0 - s) * old.qdd + s * new.qdd
+            forces = (1.0 - s) * old.forces + s * new.forces   # affine in (Gamma, qdd): the blend's own
             if self.base.kind != "free_floating":   # both inside the (convex) base bounds, and so the blend
                 base = BaseOutput((1.0 - s) * old.base_wrench + s * new.base_wrench, (1.0 - s) * old.thrust + s * new.thrust)
                 base.active, base.violation = self.base.core.assess(base.wrench, base.thrust)
@@ -319,7 +321,7 @@ class Switcher:
                     timings[stage] = timings.get(stage, 0) + value
             report = lambda: [c.report(state, tau, qdd) for c in self.constraints]   # noqa: E731
         return Command(tau, qdd, lambda: self._declared_levels(new.levels, phase.new), timings, report, phase.s,
-                       base=base)
+                       base=base, forces=forces)
 
     def _declared_levels(self, reports: list[LevelReport], config: Configuration) -> list[LevelReport]:
         """One report per declared level, in declared order: ``reports`` (of the active levels) in place."""

@@ -191,6 +191,15 @@ class ThrustersSpec(Strict):
 BaseSpec = Annotated[Union[FreeFloatingSpec, WrenchBoxSpec, ThrustersSpec], Field(discriminator="kind")]
 
 
+class ContactSpec(Strict):
+    """A bilateral rigid contact: the frame is held where it starts (qpwbc.contacts)."""
+
+    frame: str = Field(description="the robot's frame held fixed in the world")
+    kind: Literal["surface", "point"] = Field("surface", description="surface: its whole motion held, force and "
+                                                                      "torque (6 rows); point: its origin, force (3)")
+    name: str | None = Field(None, description="label in reports (default: the frame's name)")
+
+
 class ScenarioSpec(Strict):
     description: str = ""
     robot: str = Field(description="talos, g1, icub, romeo, sample_humanoid or a URDF path")
@@ -202,6 +211,8 @@ class ScenarioSpec(Strict):
     initial: InitialSpec = Field(default_factory=InitialSpec)
     base: BaseSpec = Field(default_factory=lambda: FreeFloatingSpec(kind="free_floating"),
                            description="what acts on the floating base (qpwbc.base)")
+    contacts: list[ContactSpec] = Field(default_factory=list, description="rigid contacts with the world "
+                                                                            "(qpwbc.contacts); one at most for now")
     levels: list[LevelSpec] = Field(min_length=1, description="priority levels, highest first")
     schedule: list[ScheduleEntry] = Field(default_factory=list, description="task changes during the run, in time order")
 

@@ -1,11 +1,13 @@
 """Closed-loop simulation of the plant ``A qdd + h = [w; Gamma]``: base unactuated (``w = 0``) or
-actuated by the controller's base wrench ``w`` (:mod:`qpwbc.base`), held in the base frame like the torques.
+actuated by the controller's base wrench ``w`` (:mod:`qpwbc.base`), held in the base frame like the torques;
+with contacts (:mod:`qpwbc.contacts`), ``A qdd + h = S^T Gamma + J_c^T f`` with each contact frame held
+where it started (:class:`ConstrainedDynamics`).
 
 The controller runs every ``dt`` and holds its torques (zero-order hold) over ``substeps``
 integrator steps. A plant is any object with a ``name``, ``describe()`` (one line) and
 ``step(q, v, tau, h) -> (q, v)``: the state ``h`` [s] later under constant joint torques ``tau``,
 in pinocchio's coordinates. The default, :class:`PinocchioPlant`, takes its accelerations from
-pinocchio's ABA and moves the state on the configuration manifold with ``pinocchio.integrate``;
+pinocchio's ABA (or, with contacts, its constrained dynamics) and moves the state on the configuration manifold with ``pinocchio.integrate``;
 :class:`qpwbc.mujoco_plant.MujocoPlant` is an independent one.
 """
 from __future__ import annotations
@@ -38,11 +40,13 @@ class Log:
     - ``momentum``: total spatial momentum about the world origin, world axes (linear, angular)
       [kg m/s, kg m^2/s]
     - ``com``: centre of mass, world [m]
-    - ``base_wrench``: ``||rnea(q, v, qdd)[:6] - w||`` of the command, the base wrench it implies
-      beyond the one it commands (0 up to rounding) [N, N m]
+    - ``base_wrench``: ``||rnea(q, v, qdd)[:6] - w - (J_c^T f)[:6]||`` of the command, the base wrench
+      it implies beyond the one it commands and the contacts' (0 up to rounding) [N, N m]
     - ``wrench``: the commanded base wrench ``w`` (6, base frame; zeros when free floating) [N, N m]
     - ``thrust``: the commanded thrusts ``u`` (k; empty without thrusters) [N]
     - ``base_active``: a box or thrust bound was active in the command
+    - ``forces``: the commanded contact forces ``f`` (nc; empty without contacts) [N, N m]
+    - ``plant_forces``: the plant's contact forces at the step's start under the command (nc) [N, N m]
     - ``step_time_us``: ``cmd.timings["total"]``, the controller's time for the step [us]
     - ``fallbacks``: QP solves the backend failed (or hit its iteration cap) that the fallback took over
     - ``diverged``: why the loop stopped early (``simulate(..., on_divergence="stop")``), else ``None``
@@ -61,6 +65,8 @@ class Log:
     wrench: list = field(default_factory=list)
     thrust: list = field(default_factory=list)
     base_active: list = field(default_factory=list)
+    forces: list = field(default_factory=list)
+    plant_forces: list = field(default_factory=list)
     step_time_us: list = field(default_factory=list)
     fallbacks: list = field(default_factory=list)
     diverged: str | None = None
@@ -70,13 +76,53 @@ class Log:
         return np.asarray(getattr(self, name))
 
 
-def plant_acceleration(robot, q, v, tau, wrench=None) -> np.ndarray:
-    """``qdd = ABA(q, v, [w; Gamma])``: forward dynamics under the base wrench ``w`` (base frame; zero if ``None``)."""
+class ConstrainedDynamics:
+    """A plant's contacts: ``qdd`` and the contact forces ``f`` from pinocchio's constrained dynamics
+    (``constraintDynamics``: the KKT system of ``A qdd + h = S^T Gamma + J_c^T f`` and the contacts'
+    zero acceleration, no Baumgarte correction), each contact frame held at its world placement at
+    ``q`` (a surface contact its placement, a point contact its origin). ``f`` is LOCAL_WORLD_ALIGNED at
+    the contact frames, as the controllers' ``cmd.forces``."""
+
+    def __init__(self, robot, contacts, q):
+        model = robot.model
+        data = model.createData()
+        pin.framesForwardKinematics(model, data, q)
+        self.models = []
+        for frame_id, rows in zip(contacts.frame_ids, contacts.rows):
+            frame = model.frames[frame_id]
+            kind = pin.ContactType.CONTACT_6D if rows.stop - rows.start == 6 else pin.ContactType.CONTACT_3D
+            self.models.append(pin.RigidConstraintModel(kind, model, frame.parentJoint, frame.placement, 0,
+                                                        pin.SE3(data.oMf[frame_id]), pin.LOCAL_WORLD_ALIGNED))
+        self.anchors = [pin.SE3(m.joint2_placement) for m in self.models]
+        self.model, self.data = model, model.createData()
+        self.datas = [m.createData() for m in self.models]
+        self.settings = pin.ProximalSettings()   # mu = 0: the exact KKT solution
+        pin.initConstraintDynamics(model, self.data, self.models)
+        self.zeros = np.zeros(6)
+
+    def acceleration(self, q, v, tau) -> np.ndarray:
+        """``qdd`` under the joint torques ``tau`` with every contact held."""
+        return pin.constraintDynamics(self.model, self.data, q, v, np.concatenate([self.zeros, tau]), self.models,
+                                      self.datas, self.settings)
+
+    def forces(self, q, v, tau) -> np.ndarray:
+        """The contact forces ``f`` (nc) under ``tau`` at ``(q, v)``."""
+        self.acceleration(q, v, tau)
+        return np.array(self.data.lambda_c)
+
+
+def plant_acceleration(robot, q, v, tau, wrench=None, contacts: ConstrainedDynamics | None = None) -> np.ndarray:
+    """``qdd = ABA(q, v, [w; Gamma])``: forward dynamics under the base wrench ``w`` (base frame; zero if ``None``),
+    or with ``contacts`` their constrained dynamics."""
+    if contacts is not None:
+        return contacts.acceleration(q, v, tau)
     return pin.aba(robot.model, robot.data, q, v, np.concatenate([np.zeros(6) if wrench is None else wrench, tau]))
 
 
-def integrate(robot, q, v, tau, h: float, integrator: str = "rk4", wrench=None):
-    """One step of length ``h`` [s] under constant torques (and base wrench ``w``, constant in the base frame).
+def integrate(robot, q, v, tau, h: float, integrator: str = "rk4", wrench=None,
+              contacts: ConstrainedDynamics | None = None):
+    """One step of length ``h`` [s] under constant torques (and base wrench ``w``, constant in the base frame),
+    with ``contacts`` held (:class:`ConstrainedDynamics`) if given.
 
     ``euler``: semi-implicit, ``v+ = v + h qdd``, ``q+ = q (+) h v+`` (first order). ``rk4``:
     Runge-Kutta-Munthe-Kaas on ``(q, v)``, stages ``q (+) c h v_i`` (pinocchio's exp map), the
@@ -84,15 +130,15 @@ def integrate(robot, q, v, tau, h: float, integrator: str = "rk4", wrench=None):
     """
     model = robot.model
     if integrator == "euler":
-        v_next = v + h * plant_acceleration(robot, q, v, tau, wrench)
+        v_next = v + h * plant_acceleration(robot, q, v, tau, wrench, contacts)
         return pin.integrate(model, q, h * v_next), v_next
-    a1 = plant_acceleration(robot, q, v, tau, wrench)
+    a1 = plant_acceleration(robot, q, v, tau, wrench, contacts)
     v2 = v + 0.5 * h * a1
-    a2 = plant_acceleration(robot, pin.integrate(model, q, 0.5 * h * v), v2, tau, wrench)
+    a2 = plant_acceleration(robot, pin.integrate(model, q, 0.5 * h * v), v2, tau, wrench, contacts)
     v3 = v + 0.5 * h * a2
-    a3 = plant_acceleration(robot, pin.integrate(model, q, 0.5 * h * v2), v3, tau, wrench)
+    a3 = plant_acceleration(robot, pin.integrate(model, q, 0.5 * h * v2), v3, tau, wrench, contacts)
     v4 = v + h * a3
-    a4 = plant_acceleration(robot, pin.integrate(model, q, h * v3), v4, tau, wrench)
+    a4 = plant_acceleration(robot, pin.integrate(model, q, h * v3), v4, tau, wrench, contacts)
     step = h / 6 * (v + 2 * v2 + 2 * v3 + v4)
     # Munthe-Kaas correction on the base's SE(3): without it the scheme is second order there
     step[:6] += h * h / 12 * pin.Motion(v[:6]).cross(pin.Motion(v4[:6])).vector
@@ -100,25 +146,36 @@ def integrate(robot, q, v, tau, h: float, integrator: str = "rk4", wrench=None):
 
 
 class PinocchioPlant:
-    """The default plant: ``qdd = ABA(q, v, S^T Gamma)`` integrated by :func:`integrate`."""
+    """The default plant: ``qdd = ABA(q, v, S^T Gamma)`` integrated by :func:`integrate`; with ``contacts``
+    (:class:`~qpwbc.contacts.Contacts`) pinocchio's constrained dynamics, each contact frame held where
+    it is at ``q0`` (:class:`ConstrainedDynamics`)."""
 
     name = "pinocchio"
 
-    def __init__(self, robot, integrator: str = "rk4"):
+    def __init__(self, robot, integrator: str = "rk4", contacts=None, q0=None):
         if integrator not in INTEGRATORS:
             raise QpwbcError(f"expected one of {INTEGRATORS}, got '{integrator}'", "integrator")
         self.robot, self.integrator = robot, integrator
+        self.contacts = contacts if contacts is not None and contacts.size else None
+        if self.contacts is not None and q0 is None:
+            raise QpwbcError("a plant with contacts needs the configuration that places them", "q0")
+        self.constrained = None if self.contacts is None else ConstrainedDynamics(robot, self.contacts, q0)
 
     #: the plant takes a base wrench (``step(..., wrench=)``)
     base_wrench = True
 
     def step(self, q, v, tau, h: float, wrench=None):
         """``(q, v)`` after ``h`` [s] under constant joint torques ``tau`` [N m] and base wrench ``wrench``."""
-        return integrate(self.robot, q, v, tau, h, self.integrator, wrench)
+        return integrate(self.robot, q, v, tau, h, self.integrator, wrench, self.constrained)
+
+    def contact_forces(self, q, v, tau) -> np.ndarray:
+        """The plant's contact forces (nc) at ``(q, v)`` under ``tau``."""
+        return self.constrained.forces(q, v, tau)
 
     def describe(self) -> str:
         """One line: dynamics and integrator."""
-        return f"pinocchio ABA, {'RK4' if self.integrator == 'rk4' else 'semi-implicit Euler'}"
+        dynamics = "ABA" if self.contacts is None else f"constrained dynamics ({self.contacts.describe()})"
+        return f"pinocchio {dynamics}, {'RK4' if self.integrator == 'rk4' else 'semi-implicit Euler'}"
 
 
 def control_steps(duration: float, dt: float, field: str = "duration", source: str = "") -> int:
@@ -197,9 +254,11 @@ def simulate(robot, controller, q0, v0, dt: float, duration: float, substeps: in
     if on_divergence not in ON_DIVERGENCE:
         raise QpwbcError(f"expected one of {ON_DIVERGENCE}, got {on_divergence!r}", "on_divergence")
     steps = check_loop(dt, duration, substeps, integrator)
-    plant = plant or PinocchioPlant(robot, integrator)
-    actuated = base_is_actuated(plant, getattr(controller, "base", None))
     q, v = robot.check_configuration(q0, v0)
+    contacts = getattr(controller, "contacts", None)
+    plant = plant or PinocchioPlant(robot, integrator, contacts, q)
+    actuated = base_is_actuated(plant, getattr(controller, "base", None))
+    held = plant_holds_contacts(plant, contacts)
     log = Log()
     worst = ("", 0.0, 0)   # the worst-conditioned level so far: (name, condition, step)
     for k in tqdm(range(steps), desc=desc, disable=not progress, leave=False, unit="step"):
@@ -212,6 +271,7 @@ def simulate(robot, controller, q0, v0, dt: float, duration: float, substeps: in
                 raise
             raise QpwbcError(f"step {k} (t = {state.t:.4g} s): {err}; {unstable}", "simulate") from None
         record(log, robot, state, controller, cmd)
+        log.plant_forces.append(plant.contact_forces(q, v, cmd.tau) if held else np.zeros(0))
         for level in cmd.levels:
             if np.isfinite(level.condition) and level.condition > worst[1]:
                 worst = (level.name, level.condition, k)
@@ -234,6 +294,18 @@ def base_is_actuated(plant, base) -> bool:
         raise QpwbcError(f"the {plant.name} plant takes no base wrench: a {base.kind} base runs on the "
                          "pinocchio plant", "plant")
     return actuated
+
+
+def plant_holds_contacts(plant, contacts) -> bool:
+    """Whether the controller has ``contacts`` (``None`` or empty: none); a located error unless
+    ``plant`` holds the same ones (a plant that let them go would float while the controller pushes)."""
+    if contacts is None or not contacts.size:
+        return False
+    held = getattr(plant, "contacts", None)
+    if held is None or held.names != contacts.names or held.frame_ids != contacts.frame_ids:
+        raise QpwbcError(f"the controller holds contacts ({contacts.describe()}) that the {plant.name} plant does not: "
+                         "build it with the same contacts (PinocchioPlant(robot, contacts=..., q0=...))", "plant")
+    return True
 
 
 def apply_command(plant, q, v, cmd, h: float, actuated: bool):
@@ -276,9 +348,13 @@ def record(log: Log, robot, state, controller, cmd) -> None:
     log.momentum.append(state.world_momentum())
     log.com.append(state.com.copy())
     wrench = pin.rnea(robot.model, robot.data, state.q, state.v, cmd.qdd)[:6]
+    contacts = getattr(controller, "contacts", None)
+    if contacts is not None and contacts.size:
+        wrench = wrench - contacts.jacobian(state)[:, :6].T @ cmd.forces
     log.base_wrench.append(float(np.linalg.norm(wrench - cmd.base_wrench)))
     log.wrench.append(np.array(cmd.base_wrench))
     log.thrust.append(np.array(cmd.thrust))
     log.base_active.append(bool(cmd.base_active))
+    log.forces.append(np.array(cmd.forces))
     log.step_time_us.append(cmd.timings["total"])
     log.fallbacks.append(int(cmd.timings.get("fallback_solves", 0)))

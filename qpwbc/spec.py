@@ -17,6 +17,7 @@ import yaml
 
 from . import schema
 from .base import FREE_FLOATING, Thruster, Thrusters, WrenchBox
+from .contacts import Contact, checked_contacts
 from .constraints import JointPositionLimits, JointVelocityLimits, TorqueLimits
 from .errors import QpwbcError
 from .robot import Robot, suggest
@@ -62,11 +63,29 @@ class Scenario:
     duration: float
     substeps: int
     base: object = FREE_FLOATING   # a qpwbc.base.BaseActuation
+    contacts: object = None        # a qpwbc.contacts.Contacts (None: no contact)
 
     @property
     def steps(self) -> int:
         """Control steps in ``duration``."""
         return int(round(self.duration / self.dt))
+
+    def controller(self, name: str, solver: str = "hierarchical", constraints=None):
+        """The scenario's ``"qp"`` controller (on ``solver``) or ``"analytic"`` one, with its base and
+        contacts and ``constraints`` (default: the scenario's)."""
+        from .analytic import AnalyticController
+        from .cascade import QPController
+
+        constraints = self.constraints if constraints is None else constraints
+        if name == "analytic":
+            return AnalyticController(self.robot, self.stack, constraints, base=self.base, contacts=self.contacts)
+        return QPController(self.robot, self.stack, constraints, solver=solver, base=self.base, contacts=self.contacts)
+
+    def plant(self, integrator: str = "rk4"):
+        """The scenario's pinocchio plant, its contacts held where ``q0`` places them."""
+        from .sim import PinocchioPlant
+
+        return PinocchioPlant(self.robot, integrator, self.contacts, self.q0)
 
     def outside_constraints(self) -> list[str]:
         """Where the initial state breaks the scenario's constraints, one entry per constraint:
@@ -344,6 +363,7 @@ def load_scenario(path=DEFAULT_SCENARIO) -> Scenario:
         raise err.located(source) from None
     try:
         base = build_base(spec.base, robot)
+        contacts = checked_contacts([Contact(c.frame, c.kind, c.name or "") for c in spec.contacts], robot, base)
     except QpwbcError as err:
         raise err.located(source) from None
     levels, names = [], set()
@@ -377,4 +397,4 @@ def load_scenario(path=DEFAULT_SCENARIO) -> Scenario:
     for i, entry in enumerate(spec.schedule):   # checked by the schema: this cannot fail
         stack.timeline.add(entry.request, entry.ramp, entry.at, f"schedule[{i}]")
     return Scenario(path, path.stem, spec.description, robot, stack, constraints, q0, v0,
-                    spec.dt, spec.duration, spec.substeps, base)
+                    spec.dt, spec.duration, spec.substeps, base, contacts if contacts.size else None)

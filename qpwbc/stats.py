@@ -42,7 +42,41 @@ def summarize_run(log, scenario, controller) -> dict:
                   for name, errors in log.task_errors.items()},
         "step_time_us": timing_stats(log.step_time_us),
         "base": base_summary(log, scenario.dt, getattr(controller, "base", None)),
+        "contacts": contact_summary(log, scenario.robot, getattr(controller, "contacts", None)),
     }
+
+
+def contact_summary(log, robot, contacts) -> dict:
+    """Per contact (``{}`` without): the largest commanded force and torque [N, N m], how far the
+    contact frame moved from where it started (``drift_m``, and ``drift_rad`` for a surface contact),
+    and ``plant_gap``, the largest difference between the plant's contact forces and the commanded ones."""
+    if contacts is None or not contacts.size or not log.q:
+        return {}
+    import pinocchio as pin
+
+    model, data = robot.model, robot.model.createData()
+    forces, plant = log.arrays("forces"), log.arrays("plant_forces")
+    start, drift = {}, {name: [0.0, 0.0] for name in contacts.names}
+    for q in log.q:
+        pin.framesForwardKinematics(model, data, q)
+        for name, frame_id in zip(contacts.names, contacts.frame_ids):
+            placement = data.oMf[frame_id]
+            start.setdefault(name, pin.SE3(placement))
+            moved = start[name].actInv(placement)
+            drift[name] = [max(drift[name][0], float(np.linalg.norm(placement.translation - start[name].translation))),
+                           max(drift[name][1], float(np.linalg.norm(pin.log3(moved.rotation))))]
+    result = {}
+    for name, item, rows in zip(contacts.names, contacts.items, contacts.rows):
+        f = forces[:, rows]
+        entry = {"kind": item.kind, "frame": item.frame,
+                 "max_force_N": float(np.linalg.norm(f[:, :3], axis=1).max()),
+                 "drift_m": drift[name][0],
+                 "plant_gap": float(np.abs(plant[:, rows] - f).max()) if plant.size else None}
+        if item.kind == "surface":
+            entry["max_torque_Nm"] = float(np.linalg.norm(f[:, 3:], axis=1).max())
+            entry["drift_rad"] = drift[name][1]
+        result[name] = entry
+    return result
 
 
 def base_summary(log, dt: float, base) -> dict:
@@ -96,5 +130,11 @@ def format_run(summary: dict) -> str:
         if "peak_thrust_N" in base:
             lines.append(f"  thrust                    peak {base['peak_thrust_N']:.4g} N, integrated "
                          f"{base['integrated_thrust_Ns']:.4g} N s (all thrusters)")
+    for name, c in summary["contacts"].items():
+        torque = f", max torque {c['max_torque_Nm']:.4g} N m" if "max_torque_Nm" in c else ""
+        moved = f"{c['drift_m']:.2e} m" + (f", {c['drift_rad']:.2e} rad" if "drift_rad" in c else "")
+        gap = "" if c["plant_gap"] is None else f"; plant force - command {c['plant_gap']:.2e}"
+        lines.append(f"  contact {name:<17} ({c['kind']}, {c['frame']}) max force {c['max_force_N']:.4g} N{torque}; "
+                     f"moved {moved}{gap}")
     lines.append(f"  step time                 median {s['median']:.0f} us, p95 {s['p95']:.0f} us")
     return "\n".join(lines)

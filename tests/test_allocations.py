@@ -22,25 +22,24 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ["free_space_reach", "bench_talos", "base_reorientation", "g1_reach", "sample_humanoid_reach",
-             "singular_chest", "through_singularity", "jetpack_reach", "space_grasp"]
+             "singular_chest", "through_singularity", "jetpack_reach", "space_grasp", "handrail_reach"]
 
 CHILD = r"""
 import ctypes, sys
-from qpwbc import AnalyticController, QPController
-from qpwbc.sim import integrate
 from qpwbc.spec import load_scenario
 counter = ctypes.CDLL(None)
 counter.qpwbc_count_stop.restype = ctypes.c_long
 for name in sys.argv[1:]:
     s = load_scenario(name)
-    controllers = {"qp": QPController(s.robot, s.stack, s.constraints, base=s.base),
-                   "analytic": AnalyticController(s.robot, s.stack, s.constraints, base=s.base)}
+    controllers = {key: s.controller(key) for key in ("qp", "analytic")}
+    plant = s.plant()
     counts = dict.fromkeys(controllers, 0)
     q, v = s.q0.copy(), s.v0.copy()
     for k in range(300):
         state = s.robot.state(q, v, k * s.dt)
         phase = s.stack.phase(state.t)
         s.stack.prepare(state)
+        controllers["qp"].contacts.prepare(state)
         for key, controller in controllers.items():
             core = controller._switch.engine(phase.new)
             counter.qpwbc_count_start()
@@ -48,7 +47,7 @@ for name in sys.argv[1:]:
             allocations = counter.qpwbc_count_stop()
             counts[key] += allocations if k >= 50 else 0
         cmd = controllers["qp"].solve(state)
-        q, v = integrate(s.robot, q, v, cmd.tau, s.dt, wrench=cmd.base_wrench)
+        q, v = plant.step(q, v, cmd.tau, s.dt, cmd.base_wrench)
     print(name, counts["qp"], counts["analytic"])
 """
 

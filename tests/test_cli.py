@@ -105,6 +105,10 @@ def cli(tmp_path_factory):
                           out / "space.png", "--quiet"),
         "compare_box": ("compare", "jetpack_reach", "--duration", "0.05", "--json", out / "jetpack.json", "--quiet"),
         "profile_thrusters": ("profile", "aerial_reach", "--duration", "0.05", "--json", out / "aerial.json", "--quiet"),
+        "run_contact": ("run", "handrail_reach", "--duration", "0.2", "--json", out / "handrail.json", "--quiet"),
+        "compare_contact": ("compare", "handrail_reach", "--duration", "0.05", "--json", out / "handrail_compare.json",
+                            "--quiet"),
+        "run_contact_mujoco": ("run", "handrail_reach", "--plant", "mujoco", "--duration", "0.01", "--quiet"),
         "validate_good": ("validate", *[p.relative_to(ROOT) for p in TASK_FILES]),
         "validate_bad": ("validate", *files.values()),
         **{f"run_{case}": ("run", files[case], "--duration", "0.01", "--quiet") for case in RUN_BAD},
@@ -234,6 +238,41 @@ def test_profile_runs_with_thrusters_on_the_core_solver(cli):
     assert "hierarchical solver only" in result["skipped_solvers"]
     for timing in result["controllers"].values():
         assert timing["total"]["median"] > 0
+
+
+def test_run_reports_the_contact(cli):
+    """``run handrail_reach --json``: the contact's largest force is the one of the same closed loop
+    simulated here, the rail frame stays put and the plant's forces are the commanded ones."""
+    import numpy as np
+
+    from qpwbc import load_scenario
+    from qpwbc.sim import simulate
+
+    ok(cli["results"]["run_contact"])
+    contact = json.loads((cli["out"] / "handrail.json").read_text())["contacts"]["handrail"]
+    scenario = load_scenario("handrail_reach")
+    log = simulate(scenario.robot, scenario.controller("qp"), scenario.q0, scenario.v0, scenario.dt, 0.2,
+                   scenario.substeps, progress=False)
+    forces = log.arrays("forces")
+    assert contact["kind"] == "surface" and contact["frame"] == "gripper_left_base_link"
+    assert contact["max_force_N"] == pytest.approx(np.linalg.norm(forces[:, :3], axis=1).max(), rel=1e-9)
+    assert contact["max_force_N"] > 10.0
+    assert contact["drift_m"] < 1e-8 and contact["drift_rad"] < 1e-8
+    assert contact["plant_gap"] < 1e-9 * contact["max_force_N"]
+
+
+def test_compare_agrees_with_a_contact(cli):
+    ok(cli["results"]["compare_contact"])
+    same = json.loads((cli["out"] / "handrail_compare.json").read_text())["same_states"]
+    assert same["steps_with_active_constraint"] == 0
+    assert same["tau_diff_max"] < 1e-9
+
+
+def test_mujoco_plant_refuses_a_contact_in_one_line(cli):
+    proc = cli["results"]["run_contact_mujoco"]
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert proc.stderr.strip() == ("qpwbc run: --plant: the MuJoCo plant holds no contact (handrail (surface, "
+                                   "gripper_left_base_link)): use the pinocchio plant")
 
 
 # --- validate -------------------------------------------------------------------------------------

@@ -6,14 +6,21 @@ The desired accelerations are recomputed here from the PD law, independently of 
 given to placo as hard joint-task accelerations. With no contact the joint torques do not
 depend on gravity (the whole robot falls), so the base acceleration is checked too, against
 ``qdd_b = -A_bb^-1 (A_br qdd_r + h_b)`` from placo's own ``M`` and ``h``.
+
+With one bilateral contact (placo's fixed or point contact, held by a hard task at zero frame
+acceleration) the joint task still fixes ``qdd_r`` and the contact pins the base, so placo's
+torques and contact wrench are unique: given qpwbc's ``qdd_r`` they must be qpwbc's.
 """
 import numpy as np
+import pinocchio as pin
 import pytest
 
 pytest.importorskip("placo")
 
-from qpwbc import AnalyticController, JointTask, PostureTask, QPController, QpwbcError, Robot, Stack  # noqa: E402
-from qpwbc.peers import placo_joint_torques, placo_robot  # noqa: E402
+import conftest  # noqa: E402
+from qpwbc import (AnalyticController, Contact, JointTask, OrientationTask, PositionTask, PostureTask,  # noqa: E402
+                   QPController, QpwbcError, Robot, Stack)
+from qpwbc.peers import placo_contact_torques, placo_joint_torques, placo_robot  # noqa: E402
 
 STATES = 5
 RTOL = 1e-6
@@ -77,3 +84,55 @@ def test_joint_level_torques_match_placo(talos, controller, kind):
         qdd = np.concatenate([-np.linalg.solve(M[:6, :6], M[:6, 6:] @ qdd_r + h[:6]), qdd_r])
         assert np.abs(cmd.qdd - qdd).max() <= RTOL * np.abs(qdd).max()
     print(f"{controller.__name__} {kind} gravity={robot.gravity}: worst relative |dtau| = {worst:.2e}")
+
+
+def held_state(robot, rng, frame: str, kind: str):
+    """``conftest.random_state`` with ``v`` projected so that the contact frame does not move,
+    ``v - pinv(J) J v`` (J: pinocchio's LOCAL_WORLD_ALIGNED frame Jacobian, 6 or 3 rows)."""
+    q, v = conftest.random_state(robot, rng)
+    model, data = robot.model, robot.model.createData()
+    J = pin.computeFrameJacobian(model, data, q, model.getFrameId(frame), pin.LOCAL_WORLD_ALIGNED)
+    J = J[:6 if kind == "surface" else 3]
+    v = v - np.linalg.pinv(J) @ (J @ v)
+    assert np.abs(J @ v).max() < 1e-12
+    return q, v
+
+
+@pytest.mark.parametrize("kind", ["surface", "point"])
+@pytest.mark.parametrize("controller", [QPController, AnalyticController])
+def test_contact_torques_and_forces_match_placo(talos, controller, kind):
+    """Ground truth: placo's DynamicsSolver with a bilateral contact at the same frame and qpwbc's
+    ``qdd_r`` as a hard joint task. Its hard rows (joints, base wrench, contact) determine
+    ``(qdd, tau, f)``, so its torques and contact wrench (converted to LOCAL_WORLD_ALIGNED at the
+    frame origin) are qpwbc's; placo's torque regulariser must not move them (checked)."""
+    robot, peer = talos
+    right, frame, torso = conftest.FRAMES["talos"]
+    rng = np.random.default_rng(23)
+    worst_tau = worst_f = 0.0
+    for _ in range(STATES):
+        q, v = held_state(robot, rng, frame, kind)
+        state = robot.state(q, v)
+        chest = state.frame_pose(torso).rotation @ pin.exp3(rng.normal(scale=0.2, size=3))
+        stack = Stack([[PositionTask.from_state(state, right, offset=rng.normal(scale=0.1, size=3), kp=30)],
+                       [OrientationTask(torso, chest, kp=20)], [PostureTask(conftest.random_posture(robot, rng), kp=5)]])
+        cmd = controller(robot, stack, contacts=[Contact(frame, kind)]).solve(state)
+
+        tau, forces = placo_contact_torques(peer, q, v, cmd.qdd[6:], frame, kind)
+        assert forces.shape == cmd.forces.shape
+        d_tau, d_f = np.abs(cmd.tau - tau).max(), np.abs(cmd.forces - forces).max()
+        worst_tau, worst_f = max(worst_tau, d_tau / np.abs(tau).max()), max(worst_f, d_f / np.abs(forces).max())
+        assert d_tau <= RTOL * np.abs(tau).max(), f"max |dtau| = {d_tau:.3e}, max |tau| = {np.abs(tau).max():.3e}"
+        assert d_f <= RTOL * np.abs(forces).max(), f"max |df| = {d_f:.3e}, max |f| = {np.abs(forces).max():.3e}"
+        # unique: a 1000 times heavier torque cost gives the same answer
+        tau_heavy, forces_heavy = placo_contact_torques(peer, q, v, cmd.qdd[6:], frame, kind, torque_cost=1.0)
+        assert np.abs(tau_heavy - tau).max() <= 1e-9 * np.abs(tau).max()
+        assert np.abs(forces_heavy - forces).max() <= 1e-9 * np.abs(forces).max()
+    print(f"{controller.__name__} {kind} gravity={robot.gravity}: worst relative |dtau| = {worst_tau:.2e}, "
+          f"|df| = {worst_f:.2e}")
+
+
+def test_contact_peer_refuses_unknown_kind(talos):
+    robot, peer = talos
+    with pytest.raises(QpwbcError, match="kind: expected one of"):
+        placo_contact_torques(peer, robot.neutral(), np.zeros(robot.nv), np.zeros(robot.n), "gripper_left_base_link",
+                              "line")
