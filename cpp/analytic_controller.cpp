@@ -16,7 +16,8 @@ AnalyticController::AnalyticController(int n, std::vector<std::shared_ptr<TaskLe
       n_(base_.system_size()),
       levels_(std::move(levels)),
       settings_(settings) {
-  command_ = command_for(n, levels_, base_.actuation(), base_.contact_rows());
+  command_ = command_for(n, levels_, base_.actuation());
+  base_.size_contacts(command_);
   for (const auto& level : levels_) monitors_.emplace_back(settings.robustness.for_level(level->band()));
   work_.resize(levels_.size());
   generalized_force_.resize(n_);

@@ -63,6 +63,13 @@ class AnalyticController {
   const AnalyticSettings& settings() const { return settings_; }
   /// Forget the level monitors' history (their hysteresis).
   void reset();
+  /// The unilateral contacts' reports for the contact forces f (nc) at the last command's state (a
+  /// blend of two commands during a task change).
+  std::vector<LimitReport> assess_contacts(const VectorXd& force) const {
+    std::vector<LimitReport> reports = command_.contact_reports;
+    base_.assess_contacts(force, reports);
+    return reports;
+  }
 
  private:
   /// One level's workspaces. Each level keeps its own, so their sizes settle after the first step

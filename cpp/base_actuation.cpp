@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <stdexcept>
 #include <string>
 
@@ -172,7 +173,11 @@ ActuatedBase::ActuatedBase(int n, std::shared_ptr<const BaseActuation> base, std
   if (contacts && contacts->size() > 0) {
     if (base_->kind() != BaseKind::free_floating)
       throw std::invalid_argument("contacts are supported on a free-floating base only");
+    const int rows = contacts->limit_rows(), nc = contacts->size();
     contact_ = std::make_unique<ContactDynamics>(n + 6, std::move(contacts));
+    limit_matrix_.setZero(rows, nc);
+    limit_force_.setZero(rows, n);
+    limit_bound_.setZero(rows);
   }
   if (base_->kind() != BaseKind::free_floating) actuated_ = std::make_unique<ActuatedDynamics>(n + 6, *base_);
   if (base_->kind() == BaseKind::thrusters) {
@@ -187,6 +192,29 @@ ActuatedBase::ActuatedBase(int n, std::shared_ptr<const BaseActuation> base, std
   }
   force_.setZero(system_size());
   x_.setZero(system_size());
+}
+
+void ActuatedBase::size_contacts(Command& command) const {
+  command.contact_force.setZero(contact_ ? contact_->contacts().size() : 0);
+  command.contact_reports.clear();
+  if (!contact_) return;
+  for (const Contact& contact : contact_->contacts().contacts()) {
+    if (contact.limits.rows(contact.size()) == 0) continue;
+    LimitReport report;
+    report.name = contact.name;
+    command.contact_reports.push_back(report);
+  }
+}
+
+void ActuatedBase::contact_bounds(const ConstRowMatrixRef& U_inverse, Eigen::Ref<RowMatrixXd> G, VectorRef lo,
+                                  VectorRef hi) {
+  if (!contact_) return;
+  contact_->limit_rows(limit_matrix_, limit_bound_);
+  limit_force_.noalias() = limit_matrix_ * contact_->force_map();
+  G.noalias() = limit_force_ * U_inverse.triangularView<Eigen::Upper>();
+  hi = limit_bound_;
+  hi.noalias() -= limit_matrix_ * contact_->force_offset();
+  lo.setConstant(-std::numeric_limits<double>::infinity());
 }
 
 int ActuatedBase::rows() const {
@@ -254,7 +282,7 @@ void ActuatedBase::metric_bounds(const ControlledSystem& system, Eigen::Ref<RowM
 void ActuatedBase::output_force(const ControlledSystem& system, const ConstVectorRef& force, Command& command) {
   const int r = base_->actuated();
   command.torque = force.tail(n_);
-  if (contact_) contact_->contact_force(command.acceleration, command.contact_force);
+  output_contacts(command);
   if (!actuated_) return;
   command.base.wrench.noalias() = base_->actuated_directions() * force.head(r);
   if (base_->kind() == BaseKind::thrusters) command.base.thrust.noalias() = allocation_inverse_ * command.base.wrench;
@@ -266,7 +294,7 @@ void ActuatedBase::output_variables(const ControlledSystem& system, const ConstV
   if (!actuated_) {
     system.force(x, command.torque);
     system.full_acceleration(x, command.acceleration);
-    if (contact_) contact_->contact_force(command.acceleration, command.contact_force);
+    output_contacts(command);
     return;
   }
   system.force(x, force_);
@@ -280,6 +308,16 @@ void ActuatedBase::output_variables(const ControlledSystem& system, const ConstV
     base.thrust = base.thrust.cwiseMax(base_->thrust_lower()).cwiseMin(base_->thrust_upper());
   }
   finish(system, command);
+}
+
+void ActuatedBase::output_contacts(Command& command) const {
+  if (!contact_) return;
+  contact_->contact_force(command.acceleration, command.contact_force);
+  assess_contacts(command.contact_force, command.contact_reports);
+}
+
+void ActuatedBase::assess_contacts(const ConstVectorRef& force, std::vector<LimitReport>& reports) const {
+  if (contact_) contact_->assess(force, reports);
 }
 
 void ActuatedBase::finish(const ControlledSystem& system, Command& command) {

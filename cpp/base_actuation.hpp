@@ -143,8 +143,12 @@ class ActuatedBase {
   int variables() const { return system_size() + internal(); }
   /// hard rows the cascade adds: a box's 6 rows on f_b, or k thrust bounds
   int rows() const;
-  /// nc, the contact rows (0 without contacts)
-  int contact_rows() const { return contact_ ? contact_->contacts().size() : 0; }
+  /// The contacts' rows C f <= d (0 without contacts, or with bilateral ones only)
+  int contact_limit_rows() const { return contact_ ? contact_->contacts().limit_rows() : 0; }
+  /// Sizes `command`'s contact forces and names its contact reports (one per unilateral contact).
+  void size_contacts(Command& command) const;
+  /// The reports of the unilateral contacts (size_contacts' names) for the forces f at the last update.
+  void assess_contacts(const ConstVectorRef& force, std::vector<LimitReport>& reports) const;
 
   /// The controlled system at `sample` (throws std::runtime_error if the actuated or contact
   /// reduction is not positive definite, or the contacts are rank deficient).
@@ -161,6 +165,10 @@ class ActuatedBase {
   /// with L_b the first r rows of L, lower triangular: nonzero in its first r columns only.
   void metric_bounds(const ControlledSystem& system, Eigen::Ref<RowMatrixXd> G_z, Eigen::Ref<RowMatrixXd> G_nu,
                      VectorRef lo, VectorRef hi) const;
+  /// The cascade's contact rows in the metric coordinates z (contact_limit_rows() of them; G: rows x
+  /// system_size()): C f <= d with f = F x + f_0 and x = U^-1 z, i.e.  C F U^-1 z <= d - C f_0
+  /// (lo = -inf). Relaxable: a contact that cannot hold slips, and the least violation says by how much.
+  void contact_bounds(const ConstRowMatrixRef& U_inverse, Eigen::Ref<RowMatrixXd> G, VectorRef lo, VectorRef hi);
   /// The command from the generalized forces f (system_size()) and command.acceleration, already
   /// set: Gamma = f_r, w = P f_b; thrusters get the minimum-norm allocation u = B^+ w (analytic:
   /// bounds reported, not imposed); the contact forces from the acceleration.
@@ -173,6 +181,8 @@ class ActuatedBase {
                         Command& command);
 
  private:
+  /// The contact forces from command.acceleration, and their reports.
+  void output_contacts(Command& command) const;
   /// w = B u (or the box's w), the report of the base bounds, qdd from x.
   void finish(const ControlledSystem& system, Command& command);
 
@@ -180,6 +190,8 @@ class ActuatedBase {
   std::shared_ptr<const BaseActuation> base_;
   std::unique_ptr<ActuatedDynamics> actuated_;  // null when free floating
   std::unique_ptr<ContactDynamics> contact_;    // null without contacts
+  RowMatrixXd limit_matrix_, limit_force_;      // C (rows x nc) and C F (rows x n)
+  VectorXd limit_bound_;                        // d
   MatrixXd allocation_inverse_;   // B^+ (k x 6)
   MatrixXd reduced_allocation_;   // P^T B (r x k)
   MatrixXd thrust_map_;           // M = (P^T B)^+ (k x r)

@@ -25,9 +25,10 @@ CascadeController::CascadeController(int n, std::vector<std::shared_ptr<TaskLeve
       levels_(std::move(levels)),
       limits_(std::move(limits)),
       settings_(settings),
-      solver_(n_, total_rows(limits_) + base_.rows(), settings.solver),
+      solver_(n_, total_rows(limits_) + base_.rows() + base_.contact_limit_rows(), settings.solver),
       limit_reports_(limits_.size()) {
-  const int rows = total_rows(limits_) + base_.rows(), na = base_.system_size(), internal = base_.internal();
+  const int rows = total_rows(limits_) + base_.rows() + base_.contact_limit_rows(), na = base_.system_size(),
+            internal = base_.internal();
   G_.setZero(rows, n_);  // the limits' columns on nu stay zero
   lower_inverse_.setZero(na, na);
   system_variables_.setZero(na);
@@ -43,12 +44,14 @@ CascadeController::CascadeController(int n, std::vector<std::shared_ptr<TaskLeve
     relaxable_.segment(at, limit->rows()).setConstant(limit->relaxable());
     at += limit->rows();
   }
+  relaxable_.tail(base_.contact_limit_rows()).setConstant(true);  // a contact that cannot hold slips
   final_matrix_.setZero(na, n_);
   final_target_.resize(na);
   internal_matrix_.setZero(internal, n_);
   internal_matrix_.rightCols(internal).setIdentity();
   internal_target_.setZero(internal);
-  command_ = command_for(n, levels_, base_.actuation(), base_.contact_rows());
+  command_ = command_for(n, levels_, base_.actuation());
+  base_.size_contacts(command_);
   views_.reserve(levels_.size() + 2);
 }
 
@@ -58,7 +61,8 @@ void CascadeController::reset() {
 }
 
 void CascadeController::assemble(const RobotSample& sample, const ControlledSystem& system) {
-  const int na = system.size(), internal = base_.internal(), base_rows = base_.rows();
+  const int na = system.size(), internal = base_.internal(), base_rows = base_.rows(),
+            contact_rows = base_.contact_limit_rows(), limit_rows = int(G_.rows()) - base_rows - contact_rows;
   const auto& llt = system.actuated_inertia_llt();  // A_a = L L^T = U^T U
   const auto U = llt.matrixU();
   lower_inverse_.setIdentity();
@@ -77,8 +81,11 @@ void CascadeController::assemble(const RobotSample& sample, const ControlledSyst
                          hi_.segment(at, m));
     at += m;
   }
-  base_.metric_bounds(system, G_.bottomRows(base_rows).leftCols(na), G_.bottomRightCorner(base_rows, internal),
-                      lo_.tail(base_rows), hi_.tail(base_rows));
+  base_.metric_bounds(system, G_.middleRows(limit_rows, base_rows).leftCols(na),
+                      G_.middleRows(limit_rows, base_rows).rightCols(internal), lo_.segment(limit_rows, base_rows),
+                      hi_.segment(limit_rows, base_rows));
+  base_.contact_bounds(U_inverse, G_.bottomRows(contact_rows).leftCols(na), lo_.tail(contact_rows),
+                       hi_.tail(contact_rows));
   // A joint past a limit can make a row empty (lo > hi: its two viability sides disagree). Its least
   // violation, min s with lo - s <= G x <= hi + s, is at the midpoint: the row becomes that equality,
   // which level 0 then relaxes by as little as possible.

@@ -63,6 +63,13 @@ class CascadeController {
   const Solution& solution() const { return solver_.solution(); }
   /// Forget the warm-start memory and the level monitors' history.
   void reset();
+  /// The unilateral contacts' reports for the contact forces f (nc) at the last command's state (a
+  /// blend of two commands during a task change).
+  std::vector<LimitReport> assess_contacts(const VectorXd& force) const {
+    std::vector<LimitReport> reports = command_.contact_reports;
+    base_.assess_contacts(force, reports);
+    return reports;
+  }
   CascadeSettings& settings() { return settings_; }
 
  private:

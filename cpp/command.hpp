@@ -7,6 +7,7 @@
 
 #include <Eigen/Core>
 
+#include "joint_limits.hpp"
 #include "singularity_robust.hpp"
 
 namespace qpwbc {
@@ -67,6 +68,8 @@ struct Command {
   Eigen::VectorXd acceleration;  ///< qdd (nv): A qdd + h = [base.wrench; torque] + J_c^T contact_force
   /// f (nc): each contact's force [N] (and torque about its frame origin [N m]), world axes (contacts.hpp)
   Eigen::VectorXd contact_force;
+  /// One per unilateral contact: its friction, normal-force and CoP rows under contact_force
+  std::vector<LimitReport> contact_reports;
   BaseCommand base;
   std::vector<LevelReport> levels;
   StageTimes times;

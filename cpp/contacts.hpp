@@ -30,6 +30,7 @@
 // left in range(J_cb^T):  f = R^-1 Q_1^T (A_b qdd + h_b)  (A_b, h_b: the first six rows).
 #pragma once
 
+#include <limits>
 #include <memory>
 #include <string>
 #include <vector>
@@ -40,7 +41,9 @@
 
 #include "controlled_system.hpp"
 #include "floating_base.hpp"
+#include "joint_limits.hpp"
 #include "robot_sample.hpp"
+#include "tasks.hpp"
 
 namespace qpwbc {
 
@@ -48,11 +51,38 @@ namespace qpwbc {
 /// origin's position (3 rows: force).
 enum class ContactKind { surface, point };
 
-/// One bilateral rigid contact of a frame with the world.
+/// What a unilateral contact may transmit, in its axes (t_1, t_2, n): the frame's world axes at the
+/// state (n its z axis) or, for a point contact given a world `normal`, that normal and tangents
+/// completing it. With f = (f_lin, tau) the rows C f <= d are
+///
+///   n.f_lin >= min_normal;
+///   mu finite, the pyramid of `facets` sides inscribed in the cone |f_t| <= mu n.f_lin:
+///     (cos a_i t_1 + sin a_i t_2).f_lin <= mu cos(pi / facets) n.f_lin,   a_i = 2 pi i / facets;
+///   a surface with a centre-of-pressure rectangle (the CoP p = (-tau.t_2, tau.t_1) / n.f_lin about the
+///     frame origin): x_min n.f_lin <= -tau.t_2 <= x_max n.f_lin,  y_min n.f_lin <= tau.t_1 <= y_max n.f_lin;
+///   a surface with `yaw` finite: |tau.n| <= yaw n.f_lin.
+/// A bilateral contact (a grasp) has none.
+struct ContactLimits {
+  bool unilateral = false;
+  double min_normal = 0.0;                                ///< [N], >= 0
+  double mu = std::numeric_limits<double>::infinity();    ///< friction coefficient, >= 0 (inf: none)
+  int facets = 4;                                         ///< >= 3
+  bool has_normal = false;                                ///< point contacts: `normal` given
+  Eigen::Vector3d normal = Eigen::Vector3d::UnitZ();      ///< world, unit
+  bool has_cop = false;
+  double cop_x_min = 0.0, cop_x_max = 0.0, cop_y_min = 0.0, cop_y_max = 0.0;  ///< [m], in (t_1, t_2)
+  double yaw = std::numeric_limits<double>::infinity();   ///< [m], >= 0 (inf: none)
+
+  /// How many rows C f <= d a contact of `size` rows (6: surface, 3: point) has.
+  int rows(int size) const;
+};
+
+/// One rigid contact of a frame with the world.
 struct Contact {
   std::string name;
   int frame = -1;
   ContactKind kind = ContactKind::surface;
+  ContactLimits limits;
 
   /// Its rows in J_c and f: 6 or 3.
   int size() const { return kind == ContactKind::surface ? 6 : 3; }
@@ -61,7 +91,10 @@ struct Contact {
 /// The contacts a controller holds, their rows stacked in order.
 class ContactSet {
  public:
-  /// Throws std::invalid_argument if a frame id is negative or the contacts have more than six rows.
+  /// Throws std::invalid_argument if a frame id is negative, the contacts have more than six rows,
+  /// or a contact's limits are out of range (a negative mu, min_normal or yaw, fewer than 3 facets,
+  /// an empty CoP rectangle, a CoP or yaw bound on a point, a normal that is not unit or not on a
+  /// point, any limit on a bilateral contact).
   explicit ContactSet(std::vector<Contact> contacts);
 
   const std::vector<Contact>& contacts() const { return contacts_; }
@@ -69,11 +102,13 @@ class ContactSet {
   int size() const { return size_; }
   /// The first row of contact i.
   int offset(int i) const { return offsets_[i]; }
+  /// The rows C f <= d of every unilateral contact, stacked in order.
+  int limit_rows() const { return limit_rows_; }
 
  private:
   std::vector<Contact> contacts_;
   std::vector<int> offsets_;
-  int size_ = 0;
+  int size_ = 0, limit_rows_ = 0;
 };
 
 /// The contact-consistent controlled system (x = qdd_r, Gamma = A_a x + h_a) of the header's
@@ -90,6 +125,15 @@ class ContactDynamics : public FormedSystem {
   const ContactSet& contacts() const { return *contacts_; }
   /// f (nc) for the full acceleration qdd (nv): R^-1 Q_1^T (A_b qdd + h_b).
   void contact_force(const ConstVectorRef& acceleration, VectorRef force) const;
+  /// f = F x + f_0 over the variables x = qdd_r: F = R^-1 Q_1^T (A_bb B + A_br) (nc x n).
+  const MatrixXd& force_map() const { return force_map_; }
+  const VectorXd& force_offset() const { return force_offset_; }  ///< f_0 = R^-1 Q_1^T (A_bb b_0 + h_b)
+  /// The rows C f <= d (contacts().limit_rows() of them, C: rows x nc) in the contacts' axes at the
+  /// last update.
+  void limit_rows(Eigen::Ref<RowMatrixXd> C, VectorRef d) const;
+  /// One report per unilateral contact for the forces f (nc): a row within 1e-6 (1 + |f_i|) of its
+  /// bound is active, one past it by more than that is violated (`violation`: the largest excess [N]).
+  void assess(const ConstVectorRef& force, std::vector<LimitReport>& reports) const;
   const MatrixXd& contact_jacobian() const { return jacobian_; }  ///< J_c (nc x nv)
   const VectorXd& contact_drift() const { return drift_; }        ///< c_c = Jdot_c v (nc)
 
@@ -120,6 +164,38 @@ class ContactDynamics : public FormedSystem {
   MatrixXd free_coupling_;               // A'_yx, then A'_yy^-1 A'_yx (o x n)
   VectorXd free_bias_;                   // h'_y, then A'_yy^-1 h'_y (o)
   MatrixXd free_rows_;                   // A'_yx before the solve (o x n)
+  MatrixXd force_map_;                   // F (nc x n)
+  VectorXd force_offset_;                // f_0 (nc)
+  std::vector<Eigen::Matrix3d> axes_;    // per contact [t_1 t_2 n] (world) at the last update
+  mutable RowMatrixXd limit_matrix_;     // C, assess()'s workspace
+  mutable VectorXd limit_bound_, limit_value_;  // d and C f
+};
+
+/// A desired force at a contact: the hybrid position/force control of the stack, a level like any
+/// motion task. With the frame the controller's only contact, f = W (A_b qdd + h_b) with
+/// W = R^-1 Q_1^T (J_cb^T = Q_1 R, as ContactDynamics reads it), so the rows
+///
+///   J = W A_b,   drift = W h_b - f_des,   acc = 0   (J qdd + drift = f - f_des)
+///
+/// ask for f = f_des [N, N m; world axes at the frame]: there is no gain, a force is commanded, not
+/// regulated, and the residual a level reports is |f - f_des|. Size 6 (surface: force, torque) or
+/// 3 (point).
+class ContactForceTask : public Task {
+ public:
+  ContactForceTask(TaskSettings settings, int frame_id, ContactKind kind);
+
+  void set_target(const ConstVectorRef& force);
+  int frame_id() const { return frame_id_; }
+
+ protected:
+  void kinematics(const RobotSample& sample, TaskRows& rows) const override;
+
+ private:
+  int frame_id_;
+  VectorXd target_;
+  mutable Eigen::HouseholderQR<MatrixXd> qr_;  // of J_cb^T
+  mutable MatrixXd rotation_, force_rows_;     // Q (6 x 6), W (size x 6)
+  mutable VectorXd householder_;
 };
 
 }  // namespace qpwbc

@@ -57,12 +57,10 @@ double TaskLevel::residual(const ConstVectorRef& acceleration) const {
   return residual_rows_.head(at).norm();
 }
 
-Command command_for(int n, const std::vector<std::shared_ptr<TaskLevel>>& levels, const BaseActuation& base,
-                    int contact_rows) {
+Command command_for(int n, const std::vector<std::shared_ptr<TaskLevel>>& levels, const BaseActuation& base) {
   Command command;
   command.torque.setZero(n);
   command.acceleration.setZero(n + 6);
-  command.contact_force.setZero(contact_rows);
   command.base.thrust.setZero(base.thruster_count());
   command.levels.resize(levels.size());
   command.times.levels.resize(levels.size());

@@ -50,9 +50,8 @@ class TaskLevel {
   mutable VectorXd residual_rows_;  // J qdd + drift - acc, residual()'s workspace
 };
 
-/// A command sized for n joints, `levels`, the base's thrusters and `contact_rows` contact forces,
-/// each level's report named: what a controller fills per step.
-Command command_for(int n, const std::vector<std::shared_ptr<TaskLevel>>& levels, const BaseActuation& base,
-                    int contact_rows);
+/// A command sized for n joints, `levels` and the base's thrusters, each level's report named: what a
+/// controller fills per step (ActuatedBase::size_contacts adds the contacts' part).
+Command command_for(int n, const std::vector<std::shared_ptr<TaskLevel>>& levels, const BaseActuation& base);
 
 }  // namespace qpwbc

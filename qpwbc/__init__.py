@@ -28,12 +28,12 @@ from .errors import QpwbcError
 from .robot import Robot, single_threaded_blas
 from .spec import Scenario, load_constraints, load_scenario
 from .stack import Level, Stack
-from .tasks import (BaseOrientationTask, ComTask, FrameTask, JointTask, OrientationTask, PositionTask,
+from .tasks import (BaseOrientationTask, ComTask, ForceTask, FrameTask, JointTask, OrientationTask, PositionTask,
                     PostureTask, Task, TaskTerms)
 
 __all__ = [
     "AnalyticController", "QPController", "Command", "ConstraintReport", "LevelReport", "TorqueLimits", "JointPositionLimits", "JointVelocityLimits",
     "QpwbcError", "Robot", "Scenario", "load_constraints", "load_scenario", "single_threaded_blas", "Level", "Stack", "BaseOrientationTask", "ComTask", "FrameTask", "JointTask",
     "OrientationTask", "PositionTask", "PostureTask", "Task", "TaskTerms", "FreeFloating", "WrenchBox", "Thrusters",
-    "Thruster", "Contact", "Contacts",
+    "Thruster", "Contact", "Contacts", "ForceTask",
 ]

@@ -7,7 +7,7 @@ import time
 from . import _core
 from .base import checked_base
 from .command import Command, base_output, contact_output, level_reports
-from .contacts import checked_contacts
+from .contacts import checked_contacts, contact_reports
 from .errors import require_between
 from .schedule import Switcher
 from .singularity import DEFAULT_BAND, robustness
@@ -51,6 +51,7 @@ class AnalyticController:
         self.robot, self.stack, self.constraints = robot, checked_stack(stack), list(constraints)
         self.base = checked_base(base)
         self.contacts = checked_contacts(contacts, robot, self.base)
+        self.contacts.check_stack(self.stack)
         self.eps, self.floor = require_between(eps, "eps", 0.0, 1.0), require_between(floor, "floor", 0.0, math.inf)
         settings = _core.AnalyticSettings()
         settings.eps, settings.floor = self.eps, self.floor
@@ -60,7 +61,7 @@ class AnalyticController:
         self._switch = Switcher(self.stack, self.constraints,
                                 lambda fixed: _core.AnalyticController(robot.n, fixed.bind(robot), settings, core_base,
                                                                        core_contacts),
-                                self._solve_on, self.base)
+                                self._solve_on, self.base, self.contacts)
 
     def reset(self) -> None:
         """Forget the level monitors' history (the hysteresis of ``cmd.levels[k].status``)."""
@@ -78,9 +79,11 @@ class AnalyticController:
         solved = time.perf_counter_ns()
         tau, qdd, reports, times = result.torque, result.acceleration, result.levels, result.times   # copies
         base, forces, dynamics = base_output(result, self.base), contact_output(result, self.contacts), state.timings
+        contacts = result.contact_reports if self.contacts.limited else []   # a copy
         copied = (time.perf_counter_ns() - solved) / 1e3
         return Command(tau, qdd, lambda: level_reports(reports), lambda: analytic_timings(dynamics, times, copied),
-                       lambda: [c.report(state, tau, qdd) for c in self.constraints], base=base, forces=forces)
+                       lambda: [c.report(state, tau, qdd) for c in self.constraints] +
+                       contact_reports(contacts, self.contacts.limited), base=base, forces=forces)
 
 
 def analytic_timings(dynamics: dict, times, copied: float) -> dict:

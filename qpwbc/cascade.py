@@ -23,7 +23,7 @@ from typing import NamedTuple
 from . import _core
 from .base import checked_base
 from .command import Command, ConstraintReport, base_output, contact_output, level_reports
-from .contacts import checked_contacts
+from .contacts import checked_contacts, contact_reports
 from .errors import QpwbcError, require_between
 from .level_cascade import REGULARISERS, LevelByLevelCascade
 from .schedule import Switcher
@@ -88,6 +88,7 @@ class QPController:
         self.robot, self.stack, self.constraints = robot, checked_stack(stack), list(constraints)
         self.solver, self.base = solver, checked_base(base)
         self.contacts = checked_contacts(contacts, robot, self.base)
+        self.contacts.check_stack(self.stack)
         if solver != HIERARCHICAL and self.base.kind != "free_floating":
             raise QpwbcError(f"a {self.base.kind} base needs the core's solver ('{HIERARCHICAL}'); the level-by-level "
                              f"backends solve the free-floating cascade only", "solver")
@@ -121,7 +122,7 @@ class QPController:
         self._switch = Switcher(self.stack, self.constraints,
                                 lambda fixed: _core.CascadeController(robot.n, fixed.bind(robot), limits, settings,
                                                                       core_base, core_contacts),
-                                self._solve_on, self.base)
+                                self._solve_on, self.base, self.contacts)
 
     def reset(self) -> None:
         """Forget the warm-start memory of every configuration's solver: the next step starts cold."""
@@ -145,10 +146,11 @@ class QPController:
         outcome = SolveOutcome(solution.levels[0].limited, solution.iterations, solution.capped_level >= 0,
                                result.fallback != 0)
         limit_reports, names, dynamics = core.limit_reports, self.robot.joint_names, state.timings
+        contacts = result.contact_reports if self.contacts.limited else []   # a copy
         return Command(tau, qdd, lambda: level_reports(reports, "QR pivot"), lambda: cascade_timings(dynamics, times, outcome),
                        lambda: [ConstraintReport(r.name, r.active, r.violated, r.violation, [names[i] for i in r.joints])
-                                for r in limit_reports], base=base_output(result, self.base),
-                       forces=contact_output(result, self.contacts))
+                                for r in limit_reports] + contact_reports(contacts, self.contacts.limited),
+                       base=base_output(result, self.base), forces=contact_output(result, self.contacts))
 
 
 class SolveOutcome(NamedTuple):

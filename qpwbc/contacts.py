@@ -10,7 +10,11 @@ surface contact, the torque about the frame origin [N m], world axes). Kinds:
 - ``"surface"``: the frame's whole motion is held (6 rows), e.g. a gripper closed on a handrail;
 - ``"point"``: the frame origin's position is held (3 rows), e.g. a fingertip.
 
-Contacts are bilateral: ``f`` has no sign constraint. For now a controller holds one contact: its
+A contact is bilateral (a grasp: ``f`` has no sign) or unilateral, with a normal-force bound, a
+friction pyramid and, on a surface, centre-of-pressure and yaw-torque bounds (:class:`Contact`):
+the cascade holds them as rows on ``f`` (relaxable: a contact that cannot hold slips, and the
+least violation says by how much), the analytic controller reports them, and ``cmd.constraints``
+has one report per unilateral contact, ``contact <name>``. For now a controller holds one contact: its
 rows pin independent directions of the base (``J_cb``, the base block of ``J_c``, has full row
 rank), so the contact forces follow from the motion. Two contacts pin some base direction twice
 (two points leave only the rotation about the line through them) and carry internal forces that
@@ -28,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _core
-from .errors import QpwbcError
+from .errors import QpwbcError, require_between, require_finite
 
 KINDS = ("surface", "point")
 #: rows of J_c (and of f) per kind
@@ -39,12 +43,32 @@ MAX_CONTACTS = 1
 
 @dataclass(frozen=True)
 class Contact:
-    """A bilateral rigid contact of the robot's frame ``frame`` with the world, of kind ``"surface"``
-    (6 rows) or ``"point"`` (3 rows); ``name`` defaults to the frame's."""
+    """A rigid contact of the robot's frame ``frame`` with the world, of kind ``"surface"`` (6 rows)
+    or ``"point"`` (3 rows); ``name`` defaults to the frame's.
+
+    Bilateral by default (a grasp: ``f`` has no sign). ``unilateral=True`` (a hand on a wall, a foot
+    on the ground) adds rows the cascade holds and the analytic controller reports, in the contact's
+    axes ``(t_1, t_2, n)``: the frame's world axes at each state (``n`` its z axis), or for a point
+    ``normal`` (world) with tangents completing it:
+
+    - ``n . f >= min_normal`` [N];
+    - ``mu`` (friction coefficient): the pyramid of ``facets`` sides inscribed in the cone
+      ``|f_t| <= mu n . f``;
+    - surface, ``cop = (x_min, x_max, y_min, y_max)`` [m]: the centre of pressure
+      ``(-tau . t_2, tau . t_1) / n . f`` (about the frame origin) inside that rectangle;
+    - surface, ``yaw`` [m]: ``|tau . n| <= yaw n . f``.
+    """
 
     frame: str
     kind: str = "surface"
     name: str = ""
+    unilateral: bool = False
+    mu: float | None = None
+    facets: int = 4
+    min_normal: float = 0.0
+    normal: tuple | None = None
+    cop: tuple | None = None
+    yaw: float | None = None
 
 
 class Contacts:
@@ -73,6 +97,7 @@ class Contacts:
             rows = ROWS[contact.kind]
             item = _core.Contact()
             item.name, item.frame, item.kind = name, frame_id, getattr(_core.ContactKind, contact.kind)
+            item.limits = _limits(contact, where)
             core.append(item)
             self.names.append(name)
             self.frame_ids.append(frame_id)
@@ -81,8 +106,30 @@ class Contacts:
         self.size = at
         self.core = _core.ContactSet(core) if core else None
 
+        #: the names of the unilateral contacts, the order of their reports
+        self.limited = [name for name, c in zip(self.names, self.items) if c.unilateral]
+
     def __len__(self) -> int:
         return len(self.items)
+
+    def check_force_task(self, task, field: str) -> None:
+        """A located error (``field``) unless the force task ``task`` acts at one of these contacts, of
+        the kind its size says (3 values: a point, 6: a surface)."""
+        held = {item.frame: item for item in self.items}
+        if task.frame not in held:
+            raise QpwbcError(f"a force task on frame '{task.frame}', which has no contact (contacts: "
+                             f"{self.describe()})", field)
+        if held[task.frame].kind != task.kind:
+            raise QpwbcError(f"{task.size} force values ask for a {task.kind} contact, but '{task.frame}' has a "
+                             f"{held[task.frame].kind} contact", field)
+
+    def check_stack(self, stack) -> None:
+        """:meth:`check_force_task` for every force task of ``stack`` (errors at ``<task>.frame``)."""
+        from .tasks import ForceTask
+
+        for task in stack.tasks:
+            if isinstance(task, ForceTask):
+                self.check_force_task(task, f"{task.name}.frame")
 
     def prepare(self, state) -> None:
         """Sample the contact frames at ``state`` (the core reads their Jacobians and drifts)."""
@@ -107,6 +154,55 @@ class Contacts:
 
     def describe(self) -> str:
         return ", ".join(f"{n} ({c.kind}, {c.frame})" for n, c in zip(self.names, self.items)) or "none"
+
+
+def _limits(contact: Contact, where: str) -> _core.ContactLimits:
+    """The core's limits of ``contact``, or a located error (``where.field``)."""
+    limits = _core.ContactLimits()
+    given = {key: getattr(contact, key) for key in ("mu", "normal", "cop", "yaw")}
+    if not contact.unilateral:
+        for key, value in {**given, "min_normal": contact.min_normal or None}.items():
+            if value is not None:
+                raise QpwbcError("a bilateral contact (a grasp) takes no limit: set unilateral", f"{where}.{key}")
+        return limits
+    limits.unilateral = True
+    limits.min_normal = require_between(contact.min_normal, f"{where}.min_normal", 0.0, np.inf)
+    if contact.mu is not None:
+        limits.mu = require_between(contact.mu, f"{where}.mu", 0.0, np.inf)
+    if not (isinstance(contact.facets, int) and not isinstance(contact.facets, bool) and contact.facets >= 3):
+        raise QpwbcError(f"expected a whole number >= 3, got {contact.facets!r}", f"{where}.facets")
+    limits.facets = contact.facets
+    point = contact.kind == "point"
+    for key in ("cop", "yaw"):
+        if point and given[key] is not None:
+            raise QpwbcError("a point contact has no centre of pressure or yaw torque", f"{where}.{key}")
+    if contact.normal is not None:
+        if not point:
+            raise QpwbcError("a surface contact's normal is its frame's z axis", f"{where}.normal")
+        normal = require_finite(contact.normal, f"{where}.normal").ravel()
+        if normal.shape != (3,) or np.linalg.norm(normal) < 1e-9:
+            raise QpwbcError(f"expected a non-zero 3-vector (world), got {contact.normal!r}", f"{where}.normal")
+        limits.has_normal, limits.normal = True, normal / np.linalg.norm(normal)
+    if contact.cop is not None:
+        cop = require_finite(contact.cop, f"{where}.cop").ravel()
+        if cop.shape != (4,):
+            raise QpwbcError(f"expected (x_min, x_max, y_min, y_max) [m], got {contact.cop!r}", f"{where}.cop")
+        if not (cop[0] < cop[1] and cop[2] < cop[3]):
+            raise QpwbcError(f"an empty rectangle: expected x_min < x_max and y_min < y_max, got {tuple(cop)}",
+                             f"{where}.cop")
+        limits.has_cop = True
+        limits.cop_x_min, limits.cop_x_max, limits.cop_y_min, limits.cop_y_max = (float(x) for x in cop)
+    if contact.yaw is not None:
+        limits.yaw = require_between(contact.yaw, f"{where}.yaw", 0.0, np.inf)
+    return limits
+
+
+def contact_reports(core_reports, names) -> list:
+    """:class:`~qpwbc.command.ConstraintReport` of each unilateral contact's core report (``names``:
+    :attr:`Contacts.limited`), named ``contact <name>``."""
+    from .command import ConstraintReport
+
+    return [ConstraintReport(f"contact {name}", r.active, r.violated, r.violation) for name, r in zip(names, core_reports)]
 
 
 def checked_contacts(contacts, robot, base) -> Contacts:

@@ -37,13 +37,15 @@ def plot_profile(result: dict, path) -> None:
 def run_figure(log, scenario):
     """``(pyplot, figure)``: against time, the task errors; the torque norm; each torque over its
     limit; each level's singularity ratio rho with its damping band (docs/theory.md section 9);
-    the momentum and CoM drift; with an actuated base a last panel: the thrusts between their
-    bounds (thrusters) or the base wrench (a box)."""
+    the momentum and CoM drift; with an actuated base a panel of the thrusts between their
+    bounds (thrusters) or the base wrench (a box); with contacts two more: each contact's force,
+    commanded and felt by the plant, and the velocity of the centre of mass."""
     from .base import checked_base
     from .constraints import TorqueLimits
 
     base = checked_base(getattr(scenario, "base", None))
-    plt, fig, axes = _figure(5 if base.kind == "free_floating" else 6, 2.3)
+    contacts = getattr(scenario, "contacts", None)
+    plt, fig, axes = _figure(5 + (base.kind != "free_floating") + 2 * (contacts is not None), 2.3)
     ax_err, ax_norm, ax_tau, ax_rho, ax_mom = axes[:5]
     t = log.arrays("t")
     for name, errors in log.task_errors.items():
@@ -82,10 +84,31 @@ def run_figure(log, scenario):
         ax.plot(t, np.linalg.norm(wrench[:, 3:], axis=1), label="|torque| [N m]")
         ax.set_ylabel("base wrench")
         ax.legend(fontsize=7)
-    if base.kind != "free_floating":
-        ax_mom.set_xlabel("")
-        axes[5].set_xlabel("time [s]")
+    if contacts is not None:
+        _contact_panels(axes[-2], axes[-1], t, log, scenario)
+    ax_mom.set_xlabel("")
+    axes[-1].set_xlabel("time [s]")
     return plt, fig
+
+
+def _contact_panels(ax_force, ax_velocity, t, log, scenario) -> None:
+    """Each contact's force components (world axes; solid: commanded, dots: the plant's) and the
+    centre of mass's velocity (the linear momentum over the mass)."""
+    forces, plant = log.arrays("forces"), log.arrays("plant_forces")
+    contacts = scenario.contacts
+    for name, rows in zip(contacts.names, contacts.rows):
+        for axis, label in zip(range(rows.start, rows.start + 3), "xyz"):
+            line, = ax_force.plot(t, forces[:, axis], lw=0.9, label=f"{name} f_{label}")
+            if plant.size:
+                ax_force.plot(t[::10], plant[::10, axis], ".", ms=2, color=line.get_color())
+    ax_force.set_ylabel("contact force [N]\n(dots: plant)")
+    ax_force.legend(fontsize=7, ncol=3, loc="upper right")
+    mass = sum(inertia.mass for inertia in scenario.robot.model.inertias)
+    velocity = log.arrays("momentum")[:, :3] / mass
+    for axis, label in enumerate("xyz"):
+        ax_velocity.plot(t, velocity[:, axis], lw=0.9, label=f"v_{label}")
+    ax_velocity.set_ylabel("CoM velocity [m/s]")
+    ax_velocity.legend(fontsize=7, loc="upper right")
 
 
 def _level_ratios(ax, t, log, scenario) -> None:

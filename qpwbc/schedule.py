@@ -265,8 +265,9 @@ class Switcher:
     """
 
     def __init__(self, stack, constraints, build: Callable, solve: Callable[[object, object], Command],
-                 base=FREE_FLOATING):
+                 base=FREE_FLOATING, contacts=None):
         self.stack, self.constraints, self._build, self._solve, self.base = stack, constraints, build, solve, base
+        self.contacts = contacts   # qpwbc.contacts.Contacts: a blend's contact forces are assessed by the engine
         self._engines: dict[Configuration, object] = {}
         self._last: tuple = (None, None)    # the configuration of the last step and its engine
         for config in stack.timeline.configurations():
@@ -319,9 +320,18 @@ class Switcher:
             for stage, value in self._declared_timings(old.timings, phase.old).items():
                 if stage not in state.timings:
                     timings[stage] = timings.get(stage, 0) + value
-            report = lambda: [c.report(state, tau, qdd) for c in self.constraints]   # noqa: E731
+            report = lambda: self._blend_reports(self.engine(phase.new), state, tau, qdd, forces)   # noqa: E731
         return Command(tau, qdd, lambda: self._declared_levels(new.levels, phase.new), timings, report, phase.s,
                        base=base, forces=forces)
+
+    def _blend_reports(self, engine, state, tau, qdd, forces) -> list:
+        """The constraint reports of a blended command: each limit's, then each unilateral contact's."""
+        from .contacts import contact_reports
+
+        reports = [c.report(state, tau, qdd) for c in self.constraints]
+        if self.contacts is not None and self.contacts.limited:
+            reports += contact_reports(engine.assess_contacts(forces), self.contacts.limited)
+        return reports
 
     def _declared_levels(self, reports: list[LevelReport], config: Configuration) -> list[LevelReport]:
         """One report per declared level, in declared order: ``reports`` (of the active levels) in place."""

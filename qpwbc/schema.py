@@ -104,8 +104,25 @@ class ComSpec(TaskBase):
     target: PositionTarget = Field(default_factory=PositionTarget)
 
 
+class ForceSpec(Strict):
+    """A desired force at a contact (no gain: the force is commanded)."""
+
+    type: Literal["force"]
+    name: str | None = Field(None, description="label in reports (default: <frame>_force)")
+    frame: str = Field(description="a frame of the scenario's contacts")
+    force: list[float] = Field(min_length=3, max_length=6, description="[N] (3: a point contact), or force [N] "
+                                                                        "and torque [N m] (6: a surface); world axes")
+    weight: float = Field(1.0, gt=0, description="weight of the task's rows inside its level")
+    mask: list[bool] | None = Field(None, description="axes kept, default all")
+    active: bool = Field(True, description="starts switched on; false: off until a schedule entry activates it")
+
+    @property
+    def label(self) -> str:
+        return self.name or f"{self.frame}_force"
+
+
 TaskSpec = Annotated[Union[FrameTaskSpec, PositionTaskSpec, OrientationTaskSpec, BaseOrientationSpec, JointsSpec,
-                           ComSpec], Field(discriminator="type")]
+                           ComSpec, ForceSpec], Field(discriminator="type")]
 
 
 class LevelSpec(Strict):
@@ -192,12 +209,20 @@ BaseSpec = Annotated[Union[FreeFloatingSpec, WrenchBoxSpec, ThrustersSpec], Fiel
 
 
 class ContactSpec(Strict):
-    """A bilateral rigid contact: the frame is held where it starts (qpwbc.contacts)."""
+    """A rigid contact: the frame is held where it starts (qpwbc.contacts)."""
 
     frame: str = Field(description="the robot's frame held fixed in the world")
     kind: Literal["surface", "point"] = Field("surface", description="surface: its whole motion held, force and "
                                                                       "torque (6 rows); point: its origin, force (3)")
     name: str | None = Field(None, description="label in reports (default: the frame's name)")
+    unilateral: bool = Field(False, description="false: a grasp (no sign on f); true: the limits below hold")
+    min_normal: float = Field(0.0, ge=0, description="n . f >= min_normal [N] (unilateral)")
+    mu: float | None = Field(None, ge=0, description="friction coefficient: a pyramid inscribed in |f_t| <= mu n . f")
+    facets: int = Field(4, ge=3, description="sides of the friction pyramid")
+    normal: Vec3 | None = Field(None, description="point contacts: the normal (world; default the frame's z axis)")
+    cop: Annotated[list[float], Field(min_length=4, max_length=4)] | None = Field(
+        None, description="surface: centre-of-pressure rectangle [x_min, x_max, y_min, y_max] in the frame's x, y [m]")
+    yaw: float | None = Field(None, ge=0, description="surface: |tau . n| <= yaw n . f [m]")
 
 
 class ScenarioSpec(Strict):
@@ -263,6 +288,6 @@ class ConstraintFileSpec(Strict):
     constraints: list[ConstraintSpec] = Field(default_factory=list)
 
 
-TAGS = {"frame", "position", "orientation", "base_orientation", "joints", "posture", "com",
+TAGS = {"frame", "position", "orientation", "base_orientation", "joints", "posture", "com", "force",
         "free_floating", "wrench_box", "thrusters",
         "torque_limits", "joint_velocity_limits", "joint_position_limits"}

@@ -34,7 +34,7 @@ class Log:
       twist in the base frame then joint velocities) [m, rad | m/s, rad/s]
     - ``tau``: the joint torques sent, held over the step (n) [N m]
     - ``task_errors``: task name -> list of ``||e||``, the norm of the task's position-level error
-      (task units: m, rad)
+      (task units: m, rad), or for a force task ``|f - f_des|`` under the command [N]
     - ``levels``: the step's list of :class:`~qpwbc.command.LevelReport`, one per priority level
     - ``constraints``: the step's list of :class:`~qpwbc.command.ConstraintReport`, one per constraint
     - ``momentum``: total spatial momentum about the world origin, world axes (linear, angular)
@@ -342,7 +342,7 @@ def record(log: Log, robot, state, controller, cmd) -> None:
     log.v.append(state.v.copy())
     log.tau.append(cmd.tau.copy())
     for task in controller.stack.tasks:
-        log.task_errors.setdefault(task.name, []).append(float(np.linalg.norm(task.compute(state).error)))
+        log.task_errors.setdefault(task.name, []).append(task.logged_error(state, cmd))
     log.levels.append(cmd.levels)
     log.constraints.append(cmd.constraints)
     log.momentum.append(state.world_momentum())

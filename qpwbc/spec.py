@@ -23,8 +23,8 @@ from .errors import QpwbcError
 from .robot import Robot, suggest
 from .sim import control_steps, unstable_gain
 from .stack import Level, Stack
-from .tasks import (BaseOrientationTask, ComTask, FrameTask, JointTask, OrientationTask, PositionTask, PostureTask,
-                    offset_position, offset_rotation)
+from .tasks import (BaseOrientationTask, ComTask, ForceTask, FrameTask, JointTask, OrientationTask, PositionTask,
+                    PostureTask, offset_position, offset_rotation)
 
 def data_dir(folder: str) -> Path:
     """Where the built-in ``tasks`` or ``constraints`` files are: the source tree's own folder when
@@ -265,8 +265,13 @@ def _targets(target) -> dict:
 FRAME_TASKS = {"frame": FrameTask, "position": PositionTask, "orientation": OrientationTask}
 
 
-def build_task(spec, robot: Robot, state0):
-    """One task object from its spec, with targets resolved against the initial state ``state0``."""
+def build_task(spec, robot: Robot, state0, contacts):
+    """One task object from its spec, with targets resolved against the initial state ``state0``
+    (a force task checked against ``contacts``)."""
+    if spec.type == "force":
+        task = ForceTask(spec.frame, spec.force, mask=spec.mask, weight=spec.weight, name=spec.name)
+        contacts.check_force_task(task, "frame")
+        return task
     gains = dict(kp=spec.kp, kd=spec.kd, mask=spec.mask, weight=spec.weight)
     if spec.type in FRAME_TASKS:
         robot.frame_id(spec.frame, "frame")
@@ -316,6 +321,13 @@ def build_base(spec, robot: Robot):
     return FREE_FLOATING
 
 
+def contact_of(spec) -> Contact:
+    """The :class:`~qpwbc.contacts.Contact` of a ``contacts:`` entry."""
+    vector = lambda value: None if value is None else tuple(value)   # noqa: E731
+    return Contact(spec.frame, spec.kind, spec.name or "", spec.unilateral, spec.mu, spec.facets, spec.min_normal,
+                   vector(spec.normal), vector(spec.cop), spec.yaw)
+
+
 def tumbling(task, spec) -> None:
     """Turn ``task``'s constant target ``p0`` into ``p(t) = c + R(w t) (p0 - c)``, ``c = p0 + centre_offset``,
     ``w = rate * axis``, with the feed-forwards ``w x (p - c)`` and ``w x (w x (p - c))``."""
@@ -363,7 +375,7 @@ def load_scenario(path=DEFAULT_SCENARIO) -> Scenario:
         raise err.located(source) from None
     try:
         base = build_base(spec.base, robot)
-        contacts = checked_contacts([Contact(c.frame, c.kind, c.name or "") for c in spec.contacts], robot, base)
+        contacts = checked_contacts([contact_of(c) for c in spec.contacts], robot, base)
     except QpwbcError as err:
         raise err.located(source) from None
     levels, names = [], set()
@@ -372,7 +384,7 @@ def load_scenario(path=DEFAULT_SCENARIO) -> Scenario:
         for j, task_spec in enumerate(level.tasks):
             where = f"levels[{i}].tasks[{j}]"
             try:
-                task = build_task(task_spec, robot, state0)
+                task = build_task(task_spec, robot, state0, contacts)
             except QpwbcError as err:  # task classes prefix fields with the task's name: drop it
                 label = task_spec.label
                 field = err.field[len(label) + 1:] if err.field.startswith(label + ".") else err.field

@@ -57,14 +57,17 @@ def contact_summary(log, robot, contacts) -> dict:
     model, data = robot.model, robot.model.createData()
     forces, plant = log.arrays("forces"), log.arrays("plant_forces")
     start, drift = {}, {name: [0.0, 0.0] for name in contacts.names}
+    normals = {name: [] for name in contacts.names}   # each step's contact normal (world)
     for q in log.q:
         pin.framesForwardKinematics(model, data, q)
-        for name, frame_id in zip(contacts.names, contacts.frame_ids):
+        for name, frame_id, item in zip(contacts.names, contacts.frame_ids, contacts.items):
             placement = data.oMf[frame_id]
             start.setdefault(name, pin.SE3(placement))
             moved = start[name].actInv(placement)
             drift[name] = [max(drift[name][0], float(np.linalg.norm(placement.translation - start[name].translation))),
                            max(drift[name][1], float(np.linalg.norm(pin.log3(moved.rotation))))]
+            normals[name].append(placement.rotation[:, 2] if item.normal is None else
+                                 np.asarray(item.normal) / np.linalg.norm(item.normal))
     result = {}
     for name, item, rows in zip(contacts.names, contacts.items, contacts.rows):
         f = forces[:, rows]
@@ -75,6 +78,15 @@ def contact_summary(log, robot, contacts) -> dict:
         if item.kind == "surface":
             entry["max_torque_Nm"] = float(np.linalg.norm(f[:, 3:], axis=1).max())
             entry["drift_rad"] = drift[name][1]
+        if item.unilateral and plant.size:   # the plant's forces against the contact (the true cone)
+            felt = plant[:, rows][:, :3]
+            normal = np.einsum("ij,ij->i", felt, np.array(normals[name]))
+            tangential = np.linalg.norm(felt - normal[:, None] * np.array(normals[name]), axis=1)
+            entry["plant_min_normal_N"] = float(normal.min())
+            if item.mu is not None:
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    use = np.where(normal > 0, tangential / (item.mu * normal), np.inf)
+                entry["plant_friction_use"] = float(use.max())   # <= 1: inside the cone
         result[name] = entry
     return result
 
@@ -134,6 +146,10 @@ def format_run(summary: dict) -> str:
         torque = f", max torque {c['max_torque_Nm']:.4g} N m" if "max_torque_Nm" in c else ""
         moved = f"{c['drift_m']:.2e} m" + (f", {c['drift_rad']:.2e} rad" if "drift_rad" in c else "")
         gap = "" if c["plant_gap"] is None else f"; plant force - command {c['plant_gap']:.2e}"
+        if "plant_min_normal_N" in c:
+            gap += f"; plant normal force >= {c['plant_min_normal_N']:.4g} N"
+        if "plant_friction_use" in c:
+            gap += f", friction {c['plant_friction_use']:.3g} of the cone"
         lines.append(f"  contact {name:<17} ({c['kind']}, {c['frame']}) max force {c['max_force_N']:.4g} N{torque}; "
                      f"moved {moved}{gap}")
     lines.append(f"  step time                 median {s['median']:.0f} us, p95 {s['p95']:.0f} us")

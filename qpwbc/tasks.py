@@ -179,6 +179,10 @@ class Task:
     def sample(self, state) -> None:
         """Copy the frame quantities this task reads into ``state``'s core sample."""
 
+    def logged_error(self, state, cmd) -> float:
+        """What a closed loop logs of the task at ``state`` under ``cmd``: ``||e||``, its position-level error."""
+        return float(np.linalg.norm(self.compute(state).error))
+
     def compute(self, state) -> TaskTerms:
         """Rows ``J qdd + drift = acc_ff + Kd (v_des - J v) + Kp e`` at ``state``, masked."""
         self.prepare(state)
@@ -390,3 +394,51 @@ class ComTask(Task):
 
     def sample(self, state) -> None:
         state.sample_com()
+
+
+class ForceTask(Task):
+    """A desired contact force at ``frame``, a level of the stack like any motion task: hybrid
+    position/force control (docs/theory.md section 11).
+
+    ``force`` [N] is 3 values (a point contact's force) or 6 (a surface contact's force, then torque
+    about the frame origin [N m]), world axes at the frame; ``mask`` keeps some of them (e.g. the
+    normal force only). The frame must be the controller's contact, of the kind the size says. The
+    rows are ``f = force`` with ``f`` read from the base rows of the dynamics (no gain: the force is
+    commanded, not regulated), so the level's residual, and :meth:`logged_error`, is ``|f - force|``.
+    """
+
+    def __init__(self, frame: str, force, mask=None, weight: float = 1.0, name: str | None = None):
+        values = require_finite(np.asarray(force, dtype=float).ravel(), f"{name or frame}.force")
+        if values.size not in (3, 6):
+            raise QpwbcError(f"expected 3 values (a point contact's force) or 6 (a surface contact's force and "
+                             f"torque), got {values.size}", f"{name or frame}.force")
+        self.size, self.frame = int(values.size), frame
+        super().__init__(name or f"{frame}_force", 0.0, 0.0, mask, weight)
+        self.target = values
+
+    @property
+    def kind(self) -> str:
+        """The contact kind the task's size asks for: ``"surface"`` (6) or ``"point"`` (3)."""
+        return "surface" if self.size == 6 else "point"
+
+    def check_target(self, value) -> np.ndarray:
+        """Finite, of the task's size [N, N m]."""
+        target = require_finite(np.asarray(value, dtype=float).ravel(), f"{self.name}.force")
+        if target.size != self.size:
+            raise QpwbcError(f"expected {self.size} values, got {target.size}", f"{self.name}.force")
+        return target
+
+    def _send_target(self, value: np.ndarray) -> None:
+        self.core.set_target(value)
+
+    def _build(self, robot):
+        self._frame_id = robot.frame_id(self.frame, f"{self.name}.frame")
+        return _core.ContactForceTask(self._settings(), self._frame_id, getattr(_core.ContactKind, self.kind))
+
+    def sample(self, state) -> None:
+        state.sample_frames((self._frame_id,))
+
+    def logged_error(self, state, cmd) -> float:
+        """``|f - force|`` over the kept axes under ``cmd`` [N]."""
+        terms = self.compute(state)
+        return float(np.linalg.norm(terms.J @ cmd.qdd + terms.drift))

@@ -8,14 +8,17 @@ contact wrench) along a closed loop of pinocchio's constrained plant.
 """
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pinocchio as pin
 import pytest
 
 from conftest import FRAMES, random_posture, random_state
-from qpwbc import (AnalyticController, Contact, Contacts, OrientationTask, PositionTask, PostureTask, QPController,
-                   QpwbcError, Stack, TorqueLimits, WrenchBox, load_scenario)
+from qpwbc import (AnalyticController, Contact, Contacts, ForceTask, OrientationTask, PositionTask, PostureTask,
+                   QPController, QpwbcError, Stack, TorqueLimits, WrenchBox, load_scenario)
 from qpwbc.sim import PinocchioPlant, simulate
+from qpwbc.stats import summarize_run
 
 KINDS = ("surface", "point")
 
@@ -151,17 +154,21 @@ def test_torque_limits_hold_with_a_contact(talos):
     assert bounded   # the limits were tight enough to matter
 
 
+def closed_loop(name: str):
+    """``(scenario, log)``: the built-in scenario ``name``'s whole run under its QP controller."""
+    scenario = load_scenario(name)
+    log = simulate(scenario.robot, scenario.controller("qp"), scenario.q0, scenario.v0, scenario.dt,
+                   scenario.duration, scenario.substeps, progress=False)
+    return scenario, log
+
+
 @pytest.fixture(scope="module")
 def handrail_run():
-    scenario = load_scenario("handrail_reach")
-    controller = scenario.controller("qp")
-    log = simulate(scenario.robot, controller, scenario.q0, scenario.v0, scenario.dt, scenario.duration,
-                   scenario.substeps, progress=False)
-    return scenario, controller, log
+    return closed_loop("handrail_reach")
 
 
 def test_handrail_closed_loop_holds_the_rail_and_reaches(handrail_run):
-    scenario, controller, log = handrail_run
+    scenario, log = handrail_run
     robot = scenario.robot
     model, data = robot.model, robot.model.createData()
     fid = model.getFrameId("gripper_left_base_link")
@@ -182,7 +189,7 @@ def test_handrail_closed_loop_holds_the_rail_and_reaches(handrail_run):
 
 def test_handrail_momentum_changes_by_the_contact_impulse(handrail_run):
     """Momentum theorem: h(t) - h(0) = integral of the rail's wrench about the world origin."""
-    scenario, controller, log = handrail_run
+    scenario, log = handrail_run
     robot, dt = scenario.robot, scenario.dt
     plant = scenario.plant()
     model, data = robot.model, robot.model.createData()
@@ -239,3 +246,177 @@ def test_contact_section_errors_name_file_and_field(tmp_path, entry, message):
     path.write_text(text)
     with pytest.raises(QpwbcError, match=str(path).replace(".", r"\.") + ": " + message):
         load_scenario(path)
+
+
+# --- unilateral contacts, friction and force tasks ------------------------------------------------
+
+WALL = "gripper_right_base_link"
+
+
+def wall_stack(robot, state, force) -> Stack:
+    torso = FRAMES[robot.name][2]
+    return Stack([[ForceTask(WALL, force, name="push")], [OrientationTask(torso, state.frame_pose(torso).rotation, kp=10)],
+                  [PostureTask(robot.safe_neutral()[7:], kp=4)]])
+
+
+def wall(mu=0.5, **limits) -> Contact:
+    return Contact(WALL, "point", "wall", unilateral=True, mu=mu, normal=(-1.0, 0.0, 0.0), **limits)
+
+
+@pytest.fixture(scope="module")
+def wall_run():
+    return closed_loop("wall_push")
+
+
+def test_wall_push_holds_the_force_and_momentum_follows_it(wall_run):
+    """The plant's contact force is the 20 N asked, inside the cone; the linear momentum falls by 20 N s
+    a second (pinocchio's centroidal momentum; the exact momentum theorem is the handrail test's) and
+    the hand stays on the wall."""
+    scenario, log = wall_run
+    robot = scenario.robot
+    plant = log.arrays("plant_forces")
+    normal = np.array([-1.0, 0.0, 0.0])
+    f_n = plant @ normal
+    tangential = np.linalg.norm(plant - np.outer(f_n, normal), axis=1)
+    assert np.all(np.abs(f_n - 20.0) < 0.01 * 20.0)          # within 1 % of the target, from the first step
+    assert np.all(tangential <= 0.5 * f_n)                    # inside the friction cone
+    model, data = robot.model, robot.model.createData()
+    momentum = []
+    for q, v in zip(log.q, log.v):
+        pin.computeCentroidalMomentum(model, data, q, v)
+        momentum.append(data.hg.linear.copy())
+    t = np.array(log.t)
+    expected = np.outer(t, 20.0 * normal)   # the commanded force held at each step's start: p(t) = p(0) + f t
+    change = np.array(momentum) - momentum[0]
+    assert np.abs(change - expected).max() < 0.01 * 20.0 * t[-1]   # 1.3e-3 measured: f drifts within a step
+    com = log.arrays("com")
+    mass = sum(inertia.mass for inertia in model.inertias)
+    assert com[-1] @ normal - com[0] @ normal == pytest.approx(0.5 * 20.0 / mass * t[-1] ** 2, rel=1e-3)
+    pin.framesForwardKinematics(model, data, scenario.q0)
+    start = data.oMf[model.getFrameId(WALL)].translation.copy()
+    pin.framesForwardKinematics(model, data, log.q[-1])
+    assert np.linalg.norm(data.oMf[model.getFrameId(WALL)].translation - start) < 1e-7
+    assert max(log.task_errors["push"]) < 1e-9
+    summary = summarize_run(log, scenario, scenario.controller("qp"))["contacts"]["wall"]
+    assert summary["plant_min_normal_N"] == pytest.approx(f_n.min(), rel=1e-12)
+    assert summary["plant_friction_use"] == pytest.approx((tangential / (0.5 * f_n)).max(), abs=1e-12)
+
+
+def test_a_force_outside_the_cone_gives_way_and_the_contact_says_so(talos):
+    """20 N into the wall with 15 N along it, mu = 0.5: the cascade keeps the force inside the cone (on
+    the inscribed pyramid's boundary), the force level is limited and ``contact wall`` is active; the
+    analytic controller sends what was asked and reports the contact violated by the excess."""
+    scenario = load_scenario("wall_push")
+    state = talos.state(scenario.q0, scenario.v0)
+    stack = wall_stack(talos, state, [-20.0, 15.0, 0.0])
+    cmd = QPController(talos, stack, contacts=[wall()]).solve(state)
+    normal = np.array([-1.0, 0.0, 0.0])
+    f_n = cmd.forces @ normal
+    tangential = np.linalg.norm(cmd.forces - f_n * normal)
+    assert f_n > 0 and tangential <= 0.5 * f_n * (1 + 1e-9)
+    assert tangential >= 0.5 * np.cos(np.pi / 4) * f_n * (1 - 1e-9)   # pushed onto the pyramid
+    assert cmd.levels[0].limited and cmd.levels[0].residual > 1.0
+    report = {c.name: c for c in cmd.constraints}["contact wall"]
+    assert report.active and not report.violated
+    analytic = AnalyticController(talos, stack, contacts=[wall()]).solve(state)
+    np.testing.assert_allclose(analytic.forces, [-20.0, 15.0, 0.0], atol=1e-9)
+    report = {c.name: c for c in analytic.constraints}["contact wall"]
+    assert report.violated
+    # the worst pyramid row: the tangent along y carries 15 N against mu cos(pi/4) 20 N
+    assert report.violation == pytest.approx(15.0 - 0.5 * np.cos(np.pi / 4) * 20.0, rel=1e-6)
+
+
+def test_unilateral_contact_agreement_when_no_row_is_active(talos):
+    """Inside its cone, a unilateral contact changes nothing: cascade and analytic agree along the wall push."""
+    scenario = load_scenario("wall_push")
+    qp, analytic = scenario.controller("qp"), scenario.controller("analytic")
+    plant = scenario.plant()
+    q, v = scenario.q0, scenario.v0
+    for k in range(100):
+        state = talos.state(q, v, k * scenario.dt)
+        cmd_qp, cmd_an = qp.solve(state), analytic.solve(state)
+        assert not any(c.active for c in cmd_qp.constraints)
+        assert rel(cmd_qp.tau, cmd_an.tau) < 1e-6 and rel(cmd_qp.forces, cmd_an.forces) < 1e-6
+        q, v = plant.step(q, v, cmd_qp.tau, scenario.dt)
+
+
+def test_centre_of_pressure_and_yaw_bounds_hold(talos):
+    """A surface contact asked for a wrench whose centre of pressure lies outside its rectangle and whose
+    yaw torque is too large: the cascade keeps both (CoP and yaw read from the forces in the frame's
+    axes, from pinocchio), the analytic controller reports the contact violated."""
+    rng = np.random.default_rng(2)
+    q, v = random_state(talos, rng)
+    state = talos.state(q, v)
+    frame = FRAMES["talos"][1]
+    cop, yaw = (-0.05, 0.08, -0.03, 0.04), 0.02
+    contact = Contact(frame, "surface", "palm", unilateral=True, mu=0.8, cop=cop, yaw=yaw, min_normal=5.0)
+    R = state.frame_pose(frame).rotation
+    asked = np.concatenate([R @ [0.0, 0.0, 30.0], R @ [3.0, 4.0, 2.0]])   # CoP (-0.13, 0.1), yaw 2 N m
+    stack = Stack([[ForceTask(frame, asked)], [PostureTask(random_posture(talos, rng))]])
+    cmd = QPController(talos, stack, contacts=[contact]).solve(state)
+    force, torque = R.T @ cmd.forces[:3], R.T @ cmd.forces[3:]
+    tol = 1e-9 * np.linalg.norm(cmd.forces)
+    assert force[2] >= 5.0 - tol
+    assert np.linalg.norm(force[:2]) <= 0.8 * force[2] + tol
+    px, py = -torque[1] / force[2], torque[0] / force[2]
+    assert cop[0] - 1e-9 <= px <= cop[1] + 1e-9 and cop[2] - 1e-9 <= py <= cop[3] + 1e-9
+    assert abs(torque[2]) <= yaw * force[2] + tol
+    assert {c.name: c for c in cmd.constraints}["contact palm"].active
+    analytic = AnalyticController(talos, stack, contacts=[contact]).solve(state)
+    assert {c.name: c for c in analytic.constraints}["contact palm"].violated
+
+
+@pytest.mark.parametrize("contact, field, message", [
+    (dict(unilateral=True, mu=-0.1), "contacts[0].mu", "expected a number in"),
+    (dict(unilateral=True, cop=(0.1, 0.05, -0.1, 0.1)), "contacts[0].cop", "an empty rectangle"),
+    (dict(unilateral=True, facets=2), "contacts[0].facets", "3"),
+    (dict(mu=0.5), "contacts[0].mu", "a bilateral contact"),
+    (dict(kind="point", unilateral=True, cop=(-0.1, 0.1, -0.1, 0.1)), "contacts[0].cop", "a point contact"),
+    (dict(unilateral=True, normal=(0, 0, 1)), "contacts[0].normal", "surface contact's normal"),
+])
+def test_contact_limit_errors_are_located(talos, contact, field, message):
+    with pytest.raises(QpwbcError, match=re.escape(field) + ": .*" + message):
+        Contacts(talos, [Contact("gripper_left_base_link", **contact)])
+
+
+def test_a_force_task_needs_its_contact(talos):
+    stack = Stack([[ForceTask("gripper_left_base_link", [0.0, 0.0, 10.0])]])
+    with pytest.raises(QpwbcError, match=r"gripper_left_base_link_force\.frame: a force task on frame 'gripper_left_base_link', "
+                                         r"which has no contact"):
+        QPController(talos, stack)
+    with pytest.raises(QpwbcError, match=r"\.frame: 3 force values ask for a point contact"):
+        AnalyticController(talos, stack, contacts=[Contact("gripper_left_base_link")])
+
+
+def test_a_force_task_without_contact_in_a_file_is_located(tmp_path):
+    text = load_scenario("wall_push").path.read_text().replace("frame: gripper_right_base_link\n        force",
+                                                               "frame: gripper_left_base_link\n        force")
+    path = tmp_path / "bad.yaml"
+    path.write_text(text)
+    with pytest.raises(QpwbcError, match=re.escape(f"{path}: levels[0].tasks[0].frame: a force task on frame "
+                                                   "'gripper_left_base_link', which has no contact")):
+        load_scenario(path)
+
+
+def test_a_task_change_blends_the_contact_forces_and_reports_them(talos):
+    """During a ramp the command's contact forces are the blend of the two configurations' (each checked
+    against pinocchio's constrained dynamics under its own torques), and the blended command's contact
+    report is that of the blended forces."""
+    scenario = load_scenario("wall_push")
+    state = talos.state(scenario.q0, scenario.v0, 0.0)
+    stack = wall_stack(talos, state, [-20.0, 6.0, 0.0])   # 6 N along the wall: inside the pyramid (7.07 N)
+    controller = AnalyticController(talos, stack, contacts=[wall()])
+    before = controller.solve(state)
+    stack.deactivate("push", ramp=0.1)
+    controller.solve(talos.state(scenario.q0, scenario.v0, 0.0))   # the ramp starts here
+    middle = talos.state(scenario.q0, scenario.v0, 0.05)
+    cmd = controller.solve(middle)
+    assert 0.0 < cmd.blend < 1.0
+    after = AnalyticController(talos, Stack([stack.levels[1].tasks, stack.levels[2].tasks]), contacts=[wall()]).solve(middle)
+    np.testing.assert_allclose(cmd.forces, (1 - cmd.blend) * before.forces + cmd.blend * after.forces, atol=1e-9)
+    qdd, forces = constrained(talos, scenario.q0, scenario.v0, cmd.tau, WALL, "point")
+    np.testing.assert_allclose(cmd.forces, forces, atol=1e-9 * np.abs(forces).max())
+    # the pyramid's facets for the normal -x: the tangents are y and z (Eigen's unitOrthogonal), 4 facets
+    normal, excess = -cmd.forces[0], np.abs(cmd.forces[1:]).max() - 0.5 * np.cos(np.pi / 4) * (-cmd.forces[0])
+    report = {c.name: c for c in cmd.constraints}["contact wall"]
+    assert report.violation == pytest.approx(max(excess, -normal, 0.0), abs=1e-9)

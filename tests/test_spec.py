@@ -57,7 +57,7 @@ def _frame_tasks(raw):
     """World-frame frame/position/orientation tasks of a task file."""
     for level in raw["levels"]:
         for task in level["tasks"]:
-            if "frame" in task and task.get("reference") is None:
+            if task["type"] in ("frame", "position", "orientation") and task.get("reference") is None:
                 yield task
 
 

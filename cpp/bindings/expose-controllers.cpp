@@ -69,6 +69,7 @@ void expose_controllers(nb::module_& m) {
       .def_ro("torque", &Command::torque, nb::rv_policy::copy)
       .def_ro("acceleration", &Command::acceleration, nb::rv_policy::copy)
       .def_ro("contact_force", &Command::contact_force, nb::rv_policy::copy)
+      .def_ro("contact_reports", &Command::contact_reports, nb::rv_policy::copy)
       // copies: a command's reports and times are read after the next step overwrote the core's
       .def_ro("levels", &Command::levels, nb::rv_policy::copy)
       .def_ro("times", &Command::times, nb::rv_policy::copy)
@@ -84,6 +85,7 @@ void expose_controllers(nb::module_& m) {
                     std::shared_ptr<const ContactSet>>(),
            "n"_a, "levels"_a, "settings"_a, "base"_a.none() = nb::none(), "contacts"_a.none() = nb::none())
       .def("solve", &AnalyticController::solve, "sample"_a, nb::rv_policy::reference_internal)
+      .def("assess_contacts", &AnalyticController::assess_contacts, "force"_a)
       .def("reset", &AnalyticController::reset);
 
   nb::enum_<FinalLevel>(m, "FinalLevel").value("inertia", FinalLevel::inertia).value("euclidean", FinalLevel::euclidean);
@@ -97,6 +99,7 @@ void expose_controllers(nb::module_& m) {
                     CascadeSettings, std::shared_ptr<const BaseActuation>, std::shared_ptr<const ContactSet>>(),
            "n"_a, "levels"_a, "limits"_a, "settings"_a, "base"_a.none() = nb::none(), "contacts"_a.none() = nb::none())
       .def("solve", &CascadeController::solve, "sample"_a, nb::rv_policy::reference_internal)
+      .def("assess_contacts", &CascadeController::assess_contacts, "force"_a)
       .def_prop_ro("limit_reports", &CascadeController::limit_reports, nb::rv_policy::copy)
       .def_prop_ro("solution", &CascadeController::solution, nb::rv_policy::reference_internal)
       .def("reset", &CascadeController::reset);

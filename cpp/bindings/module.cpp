@@ -6,9 +6,9 @@ NB_MODULE(_core, m) {
   m.attr("native_build") = bool(QPWBC_NATIVE_BUILD);
   qpwbc::bindings::expose_floating_base(m);
   qpwbc::bindings::expose_base(m);
-  qpwbc::bindings::expose_contacts(m);
   qpwbc::bindings::expose_rigid_body(m);
   qpwbc::bindings::expose_tasks(m);
+  qpwbc::bindings::expose_contacts(m);
   qpwbc::bindings::expose_limits(m);
   qpwbc::bindings::expose_controllers(m);
   qpwbc::bindings::expose_hierarchical_solver(m);
