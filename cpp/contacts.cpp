@@ -80,6 +80,7 @@ ContactDynamics::ContactDynamics(int nv, std::shared_ptr<const ContactSet> conta
   pinned_offset_.setZero(6);
   base_rows_.setZero(6, n_);
   base_bias_.setZero();
+  free_base_.setZero(6, o_);
   free_inertia_.setZero(o_, o_);
   free_llt_ = Eigen::LLT<MatrixXd>(o_);
   free_coupling_.setZero(o_, n_);
@@ -145,7 +146,8 @@ void ContactDynamics::update(const RobotSample& sample) {
   bias_.noalias() += pinned_.transpose() * base_bias_;
   bias_.noalias() += A_br.transpose() * pinned_offset_;
   if (o_ > 0) {  // eliminate the free base directions y
-    free_inertia_.noalias() = Q_2.transpose() * (A_bb * Q_2);
+    free_base_.noalias() = A_bb * Q_2;
+    free_inertia_.noalias() = Q_2.transpose() * free_base_;
     free_llt_.compute(free_inertia_);
     if (free_llt_.info() != Eigen::Success)
       throw std::runtime_error("the inertia of the base directions the contacts leave free is not positive definite");
@@ -218,12 +220,19 @@ void ContactDynamics::assess(const ConstVectorRef& force, std::vector<LimitRepor
     const int rows = contact.limits.rows(contact.size());
     if (rows == 0) continue;
     LimitReport& r = reports[report++];
-    const double tolerance = 1e-6 * (1.0 + force.segment(contacts_->offset(int(i)), contact.size()).norm());
+    const auto own = force.segment(contacts_->offset(int(i)), contact.size());
     const auto excess = limit_value_.segment(row, rows) - limit_bound_.segment(row, rows);
-    r.violation = std::max(0.0, excess.maxCoeff());
-    r.violated = r.violation > tolerance;
-    r.active = (excess.array().abs() <= tolerance).any();
     row += rows;
+    if (!own.allFinite()) {  // no finite bound holds a non-finite force
+      r.violation = std::numeric_limits<double>::infinity();
+      r.violated = true;
+      r.active = false;
+      continue;
+    }
+    const double tolerance = 1e-6 * (1.0 + own.norm());
+    r.violation = std::max(0.0, excess.maxCoeff());
+    r.violated = !(r.violation <= tolerance);
+    r.active = (excess.array().abs() <= tolerance).any();
   }
 }
 

@@ -28,6 +28,8 @@
 // the contact-consistent inertia, bias and Jacobians. No contact (nc = 0) is the free-floating
 // reduction. The contact forces follow from the base rows of the dynamics, which the elimination
 // left in range(J_cb^T):  f = R^-1 Q_1^T (A_b qdd + h_b)  (A_b, h_b: the first six rows).
+// c_c is the classical drift, so J_c qdd + c_c = d/dt (J_c v): the contact's velocity is held (zero
+// for a contact at rest, where this is pinocchio's constrained dynamics exactly).
 #pragma once
 
 #include <limits>
@@ -132,7 +134,8 @@ class ContactDynamics : public FormedSystem {
   /// last update.
   void limit_rows(Eigen::Ref<RowMatrixXd> C, VectorRef d) const;
   /// One report per unilateral contact for the forces f (nc): a row within 1e-6 (1 + |f_i|) of its
-  /// bound is active, one past it by more than that is violated (`violation`: the largest excess [N]).
+  /// bound is active, one past it by more than that is violated (`violation`: the largest excess [N];
+  /// a non-finite force is violated by inf).
   void assess(const ConstVectorRef& force, std::vector<LimitReport>& reports) const;
   const MatrixXd& contact_jacobian() const { return jacobian_; }  ///< J_c (nc x nv)
   const VectorXd& contact_drift() const { return drift_; }        ///< c_c = Jdot_c v (nc)
@@ -159,6 +162,7 @@ class ContactDynamics : public FormedSystem {
   Vector6d base_bias_;                   // A_bb k_0 + h_b
   MatrixXd pinned_rows_;                 // R^-T J_cr (nc x n)
   VectorXd pinned_drift_;                // R^-T c_c (nc)
+  MatrixXd free_base_;                   // A_bb Q_2 (6 x o)
   MatrixXd free_inertia_;                // A'_yy (o x o)
   Eigen::LLT<MatrixXd> free_llt_;
   MatrixXd free_coupling_;               // A'_yx, then A'_yy^-1 A'_yx (o x n)

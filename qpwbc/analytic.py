@@ -8,7 +8,7 @@ from . import _core
 from .base import checked_base
 from .command import Command, base_output, contact_output, level_reports
 from .contacts import checked_contacts, contact_reports
-from .errors import require_between
+from .errors import QpwbcError, require_between
 from .schedule import Switcher
 from .singularity import DEFAULT_BAND, robustness
 from .stack import Stack, checked_stack
@@ -75,7 +75,10 @@ class AnalyticController:
 
     def _solve_on(self, core, state) -> Command:
         """One core controller's command at ``state`` (tasks prepared)."""
-        result = core.solve(state.sample)
+        try:
+            result = core.solve(state.sample)
+        except RuntimeError as err:   # a contact whose reduction is degenerate at this state
+            raise QpwbcError(str(err), "AnalyticController.solve") from None
         solved = time.perf_counter_ns()
         tau, qdd, reports, times = result.torque, result.acceleration, result.levels, result.times   # copies
         base, forces, dynamics = base_output(result, self.base), contact_output(result, self.contacts), state.timings

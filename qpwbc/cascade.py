@@ -139,7 +139,7 @@ class QPController:
         """One core cascade's command at ``state`` (tasks prepared)."""
         try:
             result = core.solve(state.sample)
-        except ValueError as err:   # the solver refuses non-finite rows (a gain or target overflowed)
+        except (ValueError, RuntimeError) as err:   # non-finite rows (a gain or target overflowed), a degenerate contact
             raise QpwbcError(str(err), "QPController.solve") from None
         tau, qdd, reports, times = result.torque, result.acceleration, result.levels, result.times   # copies
         solution = core.solution

@@ -86,6 +86,8 @@ class Contacts:
             if contact.kind not in KINDS:
                 raise QpwbcError(f"expected one of {KINDS}, got {contact.kind!r}", f"{where}.kind")
             frame_id = robot.frame_id(contact.frame, f"{where}.frame")
+            if robot.model.frames[frame_id].parentJoint == 0:
+                raise QpwbcError(f"frame '{contact.frame}' is fixed to the world, not to the robot", f"{where}.frame")
             name = contact.name or contact.frame
             if name in self.names:
                 raise QpwbcError(f"two contacts are named '{name}': give them distinct names", f"{where}.name")

@@ -302,7 +302,7 @@ def plant_holds_contacts(plant, contacts) -> bool:
     if contacts is None or not contacts.size:
         return False
     held = getattr(plant, "contacts", None)
-    if held is None or held.names != contacts.names or held.frame_ids != contacts.frame_ids:
+    if held is None or (held.names, held.frame_ids, held.rows) != (contacts.names, contacts.frame_ids, contacts.rows):
         raise QpwbcError(f"the controller holds contacts ({contacts.describe()}) that the {plant.name} plant does not: "
                          "build it with the same contacts (PinocchioPlant(robot, contacts=..., q0=...))", "plant")
     return True

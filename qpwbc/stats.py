@@ -85,7 +85,7 @@ def contact_summary(log, robot, contacts) -> dict:
             entry["plant_min_normal_N"] = float(normal.min())
             if item.mu is not None:
                 with np.errstate(divide="ignore", invalid="ignore"):
-                    use = np.where(normal > 0, tangential / (item.mu * normal), np.inf)
+                    use = np.where(tangential == 0, 0.0, np.where(normal > 0, tangential / (item.mu * normal), np.inf))
                 entry["plant_friction_use"] = float(use.max())   # <= 1: inside the cone
         result[name] = entry
     return result

@@ -408,12 +408,13 @@ class ForceTask(Task):
     """
 
     def __init__(self, frame: str, force, mask=None, weight: float = 1.0, name: str | None = None):
-        values = require_finite(np.asarray(force, dtype=float).ravel(), f"{name or frame}.force")
+        name = name or f"{frame}_force"
+        values = require_finite(np.asarray(force, dtype=float).ravel(), f"{name}.force")
         if values.size not in (3, 6):
             raise QpwbcError(f"expected 3 values (a point contact's force) or 6 (a surface contact's force and "
-                             f"torque), got {values.size}", f"{name or frame}.force")
+                             f"torque), got {values.size}", f"{name}.force")
         self.size, self.frame = int(values.size), frame
-        super().__init__(name or f"{frame}_force", 0.0, 0.0, mask, weight)
+        super().__init__(name, 0.0, 0.0, mask, weight)
         self.target = values
 
     @property

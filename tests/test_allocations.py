@@ -8,7 +8,11 @@ controller's core solves 250 more states of the QP's closed loop, counted. Measu
 scenario below. Not zero, and not asserted: a step where the stack switches configuration (the new
 configuration's first solve sizes its workspaces; switch_reach: 10 QP, 26 analytic allocations in
 250 steps) and the cascade's steps after a fallback, where the solver's level list shrinks and
-grows again (tight_torque_reach, joint_limit_reach, aerial_reach: 3-6).
+grows again (tight_torque_reach, joint_limit_reach, aerial_reach: 3-6). On wall_push (a point
+contact, whose reduction eliminates free base directions) the analytic controller allocates nothing
+and the cascade 4 times in 250 steps, inside the hierarchical solver (a std::vector of its working
+set growing, at the steps where it needs 8 iterations instead of 4): asserted for the analytic
+controller only.
 """
 from __future__ import annotations
 
@@ -23,6 +27,8 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ["free_space_reach", "bench_talos", "base_reorientation", "g1_reach", "sample_humanoid_reach",
              "singular_chest", "through_singularity", "jetpack_reach", "space_grasp", "handrail_reach"]
+#: scenarios whose analytic steps allocate nothing (the cascade's solver still does, rarely: see above)
+ANALYTIC_ONLY = ["wall_push"]
 
 CHILD = r"""
 import ctypes, sys
@@ -70,7 +76,7 @@ def counter(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def counts(counter):
-    out = counter(CHILD, *SCENARIOS)
+    out = counter(CHILD, *SCENARIOS, *ANALYTIC_ONLY)
     return {name: (int(qp), int(analytic)) for name, qp, analytic in (line.split() for line in out.splitlines())}
 
 
@@ -86,3 +92,10 @@ def test_a_control_step_allocates_nothing(counts, name):
     qp, analytic = counts[name]
     print(f"\n{name}: allocations in 250 steps: qp {qp}, analytic {analytic}")
     assert (qp, analytic) == (0, 0)
+
+
+@pytest.mark.parametrize("name", ANALYTIC_ONLY)
+def test_an_analytic_step_allocates_nothing(counts, name):
+    qp, analytic = counts[name]
+    print(f"\n{name}: allocations in 250 steps: qp {qp}, analytic {analytic}")
+    assert analytic == 0

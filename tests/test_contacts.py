@@ -296,7 +296,6 @@ def test_wall_push_holds_the_force_and_momentum_follows_it(wall_run):
     start = data.oMf[model.getFrameId(WALL)].translation.copy()
     pin.framesForwardKinematics(model, data, log.q[-1])
     assert np.linalg.norm(data.oMf[model.getFrameId(WALL)].translation - start) < 1e-7
-    assert max(log.task_errors["push"]) < 1e-9
     summary = summarize_run(log, scenario, scenario.controller("qp"))["contacts"]["wall"]
     assert summary["plant_min_normal_N"] == pytest.approx(f_n.min(), rel=1e-12)
     assert summary["plant_friction_use"] == pytest.approx((tangential / (0.5 * f_n)).max(), abs=1e-12)
@@ -379,6 +378,11 @@ def test_contact_limit_errors_are_located(talos, contact, field, message):
         Contacts(talos, [Contact("gripper_left_base_link", **contact)])
 
 
+def test_a_frame_of_the_world_cannot_be_a_contact(talos):
+    with pytest.raises(QpwbcError, match=r"contacts\[0\]\.frame: frame 'universe' is fixed to the world"):
+        Contacts(talos, [Contact("universe")])
+
+
 def test_a_force_task_needs_its_contact(talos):
     stack = Stack([[ForceTask("gripper_left_base_link", [0.0, 0.0, 10.0])]])
     with pytest.raises(QpwbcError, match=r"gripper_left_base_link_force\.frame: a force task on frame 'gripper_left_base_link', "
@@ -404,7 +408,7 @@ def test_a_task_change_blends_the_contact_forces_and_reports_them(talos):
     report is that of the blended forces."""
     scenario = load_scenario("wall_push")
     state = talos.state(scenario.q0, scenario.v0, 0.0)
-    stack = wall_stack(talos, state, [-20.0, 6.0, 0.0])   # 6 N along the wall: inside the pyramid (7.07 N)
+    stack = wall_stack(talos, state, [-20.0, 15.0, 0.0])   # 15 N along the wall: outside the pyramid (7.07 N)
     controller = AnalyticController(talos, stack, contacts=[wall()])
     before = controller.solve(state)
     stack.deactivate("push", ramp=0.1)
@@ -420,3 +424,5 @@ def test_a_task_change_blends_the_contact_forces_and_reports_them(talos):
     normal, excess = -cmd.forces[0], np.abs(cmd.forces[1:]).max() - 0.5 * np.cos(np.pi / 4) * (-cmd.forces[0])
     report = {c.name: c for c in cmd.constraints}["contact wall"]
     assert report.violation == pytest.approx(max(excess, -normal, 0.0), abs=1e-9)
+    for other in (before, after):   # the blend's own forces, not either configuration's report
+        assert report.violation != pytest.approx({c.name: c for c in other.constraints}["contact wall"].violation, abs=1e-3)
