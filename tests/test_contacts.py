@@ -15,8 +15,8 @@ import pinocchio as pin
 import pytest
 
 from conftest import FRAMES, random_posture, random_state
-from qpwbc import (AnalyticController, Contact, Contacts, ForceTask, OrientationTask, PositionTask, PostureTask,
-                   QPController, QpwbcError, Stack, TorqueLimits, WrenchBox, load_scenario)
+from qpwbc import (AnalyticController, ComTask, Contact, Contacts, ForceTask, OrientationTask, PositionTask,
+                   PostureTask, QPController, QpwbcError, Stack, TorqueLimits, WrenchBox, load_scenario)
 from qpwbc.sim import PinocchioPlant, simulate
 from qpwbc.stats import summarize_run
 
@@ -426,3 +426,107 @@ def test_a_task_change_blends_the_contact_forces_and_reports_them(talos):
     assert report.violation == pytest.approx(max(excess, -normal, 0.0), abs=1e-9)
     for other in (before, after):   # the blend's own forces, not either configuration's report
         assert report.violation != pytest.approx({c.name: c for c in other.constraints}["contact wall"].violation, abs=1e-3)
+
+
+@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("name", ("talos", "sample_humanoid"))
+def test_analytic_and_cascade_agree_with_a_unilateral_contact_inside_its_limits(robots, name, kind):
+    """Random states with momentum, a unilateral contact whose rows are all inactive (a wide cone, a loose
+    CoP rectangle, a normal force bound far below): the cascade is the analytic controller, and its
+    contact report is inactive."""
+    robot, frame = robots[name], FRAMES[name][1]
+    rng = np.random.default_rng(23)
+    agreed = 0
+    for _ in range(6):
+        q, v = random_state(robot, rng)
+        state = robot.state(q, v)
+        stack = reach_stack(robot, state, rng)
+        limits = dict(unilateral=True, mu=1e3)
+        if kind == "surface":
+            limits.update(cop=(-1e3, 1e3, -1e3, 1e3), yaw=1e3)
+        contact = Contact(frame, kind, **limits)
+        analytic = AnalyticController(robot, stack, contacts=[contact]).solve(state)
+        # keep the states whose analytic force lies inside every row (the frame's z is the normal):
+        # n.f > 0 and |f| < 500 n.f, below the pyramid's 1e3 cos(pi/4) n.f and the CoP and yaw bounds 1e3 n.f
+        f_n = analytic.forces[:3] @ state.frame_pose(frame).rotation[:, 2]
+        if not (0 < 500 * f_n and np.linalg.norm(analytic.forces) < 500 * f_n):
+            continue
+        cmd = QPController(robot, stack, contacts=[contact]).solve(state)
+        assert not {c.name: c for c in analytic.constraints}[f"contact {frame}"].violated
+        assert rel(cmd.tau, analytic.tau) < 1e-6 and rel(cmd.forces, analytic.forces) < 1e-6
+        agreed += 1
+    assert agreed >= 2
+
+
+# --- standing on one foot under gravity -------------------------------------------------------------
+
+SOLE = "left_sole_link"
+SOLE_COP = (-0.09, 0.12, -0.06, 0.06)
+
+
+def sole_wrench(robot, q, force):
+    """A LOCAL_WORLD_ALIGNED wrench at the sole in the sole's own axes, from pinocchio's placement."""
+    model, data = robot.model, robot.model.createData()
+    pin.framesForwardKinematics(model, data, q)
+    R = data.oMf[model.getFrameId(SOLE)].rotation
+    return R.T @ force[:3], R.T @ force[3:]
+
+
+@pytest.fixture(scope="module")
+def one_foot_run():
+    return closed_loop("one_foot_reach")
+
+
+def test_one_foot_balance_keeps_the_centre_of_pressure_in_the_sole(one_foot_run):
+    """Under gravity on one foot: the plant's centre of pressure stays in the sole's rectangle, the
+    normal force above its bound and the force in the cone at every step; the CoM stays over the foot
+    while the right hand reaches (both from pinocchio's kinematics); the linear momentum changes by the
+    impulse of the contact force and the weight."""
+    scenario, log = one_foot_run
+    robot, dt = scenario.robot, scenario.dt
+    for q, force in zip(log.q, log.plant_forces):
+        f, tau = sole_wrench(robot, q, force)
+        assert f[2] >= 10.0 and np.linalg.norm(f[:2]) <= 0.8 * f[2]
+        px, py = -tau[1] / f[2], tau[0] / f[2]
+        assert SOLE_COP[0] <= px <= SOLE_COP[1] and SOLE_COP[2] <= py <= SOLE_COP[3]
+        assert abs(tau[2]) <= 0.05 * f[2]
+    model, data = robot.model, robot.model.createData()
+    com = np.array([pin.centerOfMass(model, data, q).copy() for q in log.q])
+    assert np.abs(com[:, :2] - com[0, :2]).max() < 1e-4
+    hand = scenario.stack.tasks[1]
+    pin.framesForwardKinematics(model, data, log.q[-1])
+    assert np.linalg.norm(data.oMf[model.getFrameId(hand.frame)].translation - hand.target) < 1e-3
+    # momentum: dp/dt = f_contact + m g, each step by the trapezoid under its own held torques
+    plant, weight = scenario.plant(), sum(i.mass for i in model.inertias) * model.gravity.linear
+    momentum = []
+    for q, v in zip(log.q, log.v):
+        pin.computeCentroidalMomentum(model, data, q, v)
+        momentum.append(data.hg.linear.copy())
+    end = [plant.contact_forces(log.q[k + 1], log.v[k + 1], log.tau[k])[:3] for k in range(len(log.q) - 1)]
+    impulse = np.cumsum(0.5 * dt * (log.arrays("plant_forces")[:-1, :3] + np.array(end)) + dt * weight, axis=0)
+    change = np.array(momentum[1:]) - momentum[0]
+    assert np.abs(change).max() > 1.0
+    assert np.abs(change - impulse).max() < 1e-3 * np.abs(change).max()   # 9.9e-5 measured (the trapezoid)
+
+
+def test_a_centre_of_mass_off_the_foot_gives_way_to_the_sole():
+    """A CoM target 0.3 m in front of the foot asks to accelerate the CoM forward, which needs the centre of
+    pressure behind it, beyond the heel (as the inverted pendulum says: xdd = g / h (x - p)): the cascade
+    keeps it on the sole's back edge, the CoM level is limited and ``contact left_foot`` active; the
+    analytic controller follows the CoM task and reports the contact violated."""
+    scenario = load_scenario("one_foot_reach")
+    robot = scenario.robot
+    state = robot.state(scenario.q0, scenario.v0)
+    com = ComTask(state.com + [0.3, 0.0, 0.0], kp=25)   # its height held too: the normal force is the weight
+    stack = Stack([[com], [PostureTask(scenario.q0[7:], kp=4)]])
+    contact = scenario.contacts.items
+    cmd = QPController(robot, stack, contacts=contact).solve(state)
+    f, tau = sole_wrench(robot, scenario.q0, cmd.forces)
+    px = -tau[1] / f[2]
+    assert px == pytest.approx(SOLE_COP[0], abs=1e-9)   # on the sole's back edge
+    assert cmd.levels[0].limited and cmd.levels[0].residual > 1.0
+    assert {c.name: c for c in cmd.constraints}["contact left_foot"].active
+    analytic = AnalyticController(robot, stack, contacts=contact).solve(state)
+    f, tau = sole_wrench(robot, scenario.q0, analytic.forces)
+    assert -tau[1] / f[2] < SOLE_COP[0]
+    assert {c.name: c for c in analytic.constraints}["contact left_foot"].violated
