@@ -147,7 +147,7 @@ void ActuatedDynamics::reduce(const ConstMatrixRef& jacobian, const ConstVectorR
     return;
   }
   // J_a = [J_b P, J_r] - J_b (P_perp C),  c_a = c - J_b (P_perp e)
-  const auto J_b = jacobian.leftCols<6>();
+  const auto J_b = jacobian.leftCols(6);  // dynamic: see ContactDynamics::update on fixed-size depth
   reduced_jacobian.leftCols(r_).noalias() = J_b * actuated_directions_;
   reduced_jacobian.rightCols(n_) = jacobian.rightCols(n_);
   reduced_jacobian.noalias() -= J_b * base_coupling_;

@@ -133,7 +133,7 @@ void ContactDynamics::update(const RobotSample& sample) {
   pinned_.noalias() = -Q_1 * pinned_rows_;
   pinned_offset_.noalias() = -Q_1 * pinned_drift_;
   // A_b N_x = A_bb K + A_br and A_b qdd_0 + h_b = A_bb k_0 + h_b, then A'_xx and h'_x
-  const auto A_bb = A.topLeftCorner<6, 6>();
+  const auto A_bb = A.topLeftCorner(6, 6);  // dynamic: Eigen multiplies a fixed 6 x 6 block coefficient by coefficient, unvectorised (4 us more)
   const auto A_br = A.topRightCorner(6, n_);
   base_rows_ = A_br;
   base_rows_.noalias() += A_bb * pinned_;
@@ -245,7 +245,7 @@ void ContactDynamics::contact_force(const ConstVectorRef& acceleration, VectorRe
 
 void ContactDynamics::reduce(const ConstMatrixRef& jacobian, const ConstVectorRef& drift,
                              Eigen::Ref<RowMatrixXd> reduced_jacobian, VectorRef reduced_drift) const {
-  const auto J_b = jacobian.leftCols<6>();
+  const auto J_b = jacobian.leftCols(6);  // dynamic: see ContactDynamics::update on fixed-size depth
   reduced_jacobian = jacobian.rightCols(n_);
   reduced_jacobian.noalias() += J_b * pinned_;
   reduced_drift = drift;
@@ -279,7 +279,7 @@ void ContactForceTask::kinematics(const RobotSample& sample, TaskRows& rows) con
   qr_.householderQ().applyThisOnTheLeft(rotation_, householder_);
   force_rows_ = rotation_.leftCols(m).transpose();
   qr_.matrixQR().topLeftCorner(m, m).triangularView<Eigen::Upper>().solveInPlace(force_rows_);  // W
-  rows.jacobian.noalias() = force_rows_ * sample.dynamics().inertia().topRows<6>();
+  rows.jacobian.noalias() = force_rows_ * sample.dynamics().inertia().topRows(6);
   rows.drift = -target_;
   rows.drift.noalias() += force_rows_ * sample.nonlinear().head<6>();
   rows.error.setZero();

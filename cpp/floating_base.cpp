@@ -34,7 +34,7 @@ bool FloatingBaseDynamics::update(const ConstMatrixRef& inertia, const ConstVect
 
 void FloatingBaseDynamics::reduce(const ConstMatrixRef& jacobian, const ConstVectorRef& drift,
                                   Eigen::Ref<RowMatrixXd> generalized_jacobian, VectorRef reduced_drift) const {
-  const auto J_b = jacobian.leftCols<6>();
+  const auto J_b = jacobian.leftCols(6);  // dynamic: see ContactDynamics::update on fixed-size depth
   generalized_jacobian = jacobian.rightCols(n_);
   generalized_jacobian.noalias() -= J_b * base_coupling_;
   reduced_drift = drift;

@@ -7,14 +7,19 @@ In one process, step by step on the same states of one closed-loop trajectory, t
   limit, only evaluates and reports them, so its torques differ from the QP's once one is active),
 - ``PlaCo``: ``update_kinematics()`` + ``DynamicsSolver.solve(False)`` (placo 0.10.2),
 
-each including its own model update, with the same tasks and limits (``tasks/bench_talos.yaml``:
+each including its own model update, with the same tasks, limits and contacts (``tasks/bench_talos.yaml``:
 Talos, 38 velocity DOF, gravity off; right hand pose / left hand position / torso orientation /
 posture; torque, velocity and joint position limits). The trajectory is closed by integrating
-the plant under the QP's torques (``qpwbc.sim.integrate``). At every state the three are timed
+the plant under the QP's torques (``scenario.plant()``). At every state the three are timed
 in rotating order (step ``k`` starts with controller ``k mod 3``) so that drift and noise spread
 evenly; the whole trajectory is measured ``--repeats`` times. A repeat stops after a step on which a
 controller took longer than ``--step-limit`` seconds (reported, and the numbers then cover the
 steps measured), so that a pathological solve cannot hang the benchmark.
+
+``--scenario tasks/one_foot_reach.yaml`` is the contact row: Talos under gravity on one foot (a
+unilateral planar contact with friction and its centre of pressure in the sole, PlaCo's
+``add_planar_contact`` of the same rectangle), its CoM held over the foot while the right hand
+reaches; the trajectory then runs on the plant that holds the foot (``scenario.plant()``).
 
 PlaCo has one hard level plus one weighted soft level, not strict priorities: qpwbc's level 0
 becomes PlaCo's hard tasks and level ``k >= 1`` a soft task of weight ``0.1 ** (k - 1)``
@@ -43,9 +48,7 @@ import numpy as np
 from tqdm import tqdm
 
 import qpwbc
-from qpwbc import AnalyticController, QPController
 from qpwbc.peers import placo_stack
-from qpwbc.sim import integrate
 from qpwbc.spec import load_scenario
 
 SCENARIO = Path(__file__).resolve().parent.parent / "tasks" / "bench_talos.yaml"
@@ -82,9 +85,9 @@ class Bench:
 
     def __init__(self, scn, solver: str = "hierarchical"):
         self.scn, self.robot = scn, scn.robot
-        self.qp = QPController(scn.robot, scn.stack, scn.constraints, solver=solver)
-        self.analytic = AnalyticController(scn.robot, scn.stack, scn.constraints)
-        self.placo = placo_stack(scn.robot, scn.stack, scn.constraints, dt=scn.dt)
+        self.qp, self.analytic = scn.controller("qp", solver), scn.controller("analytic")
+        self.placo = placo_stack(scn.robot, scn.stack, scn.constraints, dt=scn.dt, contacts=scn.contacts)
+        self.plant = scn.plant()
 
     def step(self, name: str, q, v, t: float):
         """One timed step of controller ``name`` at ``(q, v, t)``: ``(time_us, result)``."""
@@ -98,6 +101,10 @@ class Bench:
         state = self.robot.state(q, v, t)
         cmd = ctrl.solve(state)
         return (time.perf_counter_ns() - start) / 1e3, cmd
+
+    def limit_names(self) -> list[str]:
+        """The names of the QP command's constraint reports: each limit's, then each unilateral contact's."""
+        return [c.name for c in self.qp.constraints] + [f"contact {name}" for name in self.qp.contacts.limited]
 
     def warm_up(self, steps: int) -> None:
         """Untimed solves at the initial state (first-call allocations, caches)."""
@@ -116,7 +123,7 @@ class Bench:
         q, v = np.array(scn.q0, dtype=float), np.array(scn.v0, dtype=float)
         times = {name: np.zeros(steps) for name in NAMES}
         rec = {"qp_solves": np.zeros(steps, dtype=int), "fallback_solves": np.zeros(steps, dtype=int),
-               "active": {c.name: np.zeros(steps, dtype=bool) for c in self.qp.constraints},
+               "active": {name: np.zeros(steps, dtype=bool) for name in self.limit_names()},
                "placo_success": np.zeros(steps, dtype=bool), "placo_hard_residual": np.zeros(steps),
                "placo_base_torque": np.zeros(steps), "finite": np.zeros(steps, dtype=bool),
                "tau_diff_placo": np.zeros(steps), "tau_diff_analytic": np.zeros(steps),
@@ -147,7 +154,7 @@ class Bench:
                 steps = k + 1
                 break
             for _ in range(scn.substeps):
-                q, v = integrate(robot, q, v, cmd.tau, scn.dt / scn.substeps)
+                q, v = self.plant.step(q, v, cmd.tau, scn.dt / scn.substeps)
         if stopped is not None:  # keep the steps measured
             times = {name: x[:steps] for name, x in times.items()}
             rec = {key: ({n: a[:steps] for n, a in x.items()} if isinstance(x, dict) else x[:steps])

@@ -143,6 +143,39 @@ def placo_contact_torques(peer, q, v, qdd_r, frame: str, kind: str = "surface",
     return np.array(result.tau[6:]), wrench
 
 
+def _placo_contact(solver, peer, contact, name: str):
+    """placo's contact mirroring the qpwbc :class:`~qpwbc.contacts.Contact` ``contact`` (see
+    :func:`placo_stack`), held by a hard task with ``kp = kd = 0``; a located error for what placo cannot mirror."""
+    where = f"contacts.{name}"
+    if contact.min_normal or contact.yaw is not None or contact.normal is not None:
+        raise QpwbcError("placo's contacts have no min_normal, yaw bound or given normal", where)
+    pose = np.asarray(peer.get_T_world_frame(contact.frame))
+    if contact.kind == "surface":
+        task = solver.add_frame_task(contact.frame, pose)
+        task.configure(f"{name}_contact", "hard", 1.0, 1.0)
+        held = [task.position(), task.orientation()]
+    else:
+        task = solver.add_position_task(contact.frame, pose[:3, 3])
+        task.configure(f"{name}_contact", "hard", 1.0)
+        held = [task]
+    for t in held:
+        t.kp, t.kd = 0.0, 0.0
+    if contact.kind == "point":
+        placo_contact = solver.add_point_contact(task)
+    elif not contact.unilateral:
+        placo_contact = solver.add_fixed_contact(task)
+    else:
+        placo_contact = solver.add_planar_contact(task)
+        x_min, x_max, y_min, y_max = contact.cop if contact.cop is not None else (-NO_LIMIT, NO_LIMIT, -NO_LIMIT, NO_LIMIT)
+        if not (np.isclose(x_min, -x_max) and np.isclose(y_min, -y_max)):
+            raise QpwbcError("placo's planar contact centres its rectangle on the frame", f"{where}.cop")
+        placo_contact.length, placo_contact.width = float(x_max - x_min), float(y_max - y_min)
+    placo_contact.unilateral = bool(contact.unilateral)
+    if contact.mu is not None:
+        placo_contact.mu = float(contact.mu)
+    return placo_contact
+
+
 #: Stand-in for "no limit" in placo, which reads limits straight from its model (0 would mean 0).
 NO_LIMIT = 1e9
 #: Soft weight of qpwbc level ``k >= 1`` in placo: ``SOFT_WEIGHT_RATIO ** (k - 1)`` times the task weight.
@@ -194,7 +227,7 @@ def _at(value, t: float):
 
 
 def placo_stack(robot, stack, constraints=(), dt: float = 0.001, peer=None, t: float = 0.0,
-                weight_ratio: float = SOFT_WEIGHT_RATIO, torque_cost: float = 1e-6) -> PlacoStack:
+                weight_ratio: float = SOFT_WEIGHT_RATIO, torque_cost: float = 1e-6, contacts=None) -> PlacoStack:
     """A placo ``DynamicsSolver`` with the tasks of ``stack`` and the limits of ``constraints``.
 
     Priorities: placo has one hard level (equality constraints of its QP) and one weighted
@@ -208,8 +241,18 @@ def placo_stack(robot, stack, constraints=(), dt: float = 0.001, peer=None, t: f
     Tasks (the PD law ``a = kp e + kd (v_des - v) + a_ff`` is the same as qpwbc's):
     ``FrameTask`` -> ``add_frame_task`` (position and orientation sub-tasks), ``PositionTask`` ->
     ``add_position_task``, ``OrientationTask`` -> ``add_orientation_task``, ``JointTask`` /
-    ``PostureTask`` -> ``add_joints_task`` (one per distinct ``(kp, kd)`` pair). Axis masks,
-    relative frames and per-axis gains that differ within a frame task are refused.
+    ``PostureTask`` -> ``add_joints_task`` (one per distinct ``(kp, kd)`` pair), ``ComTask`` ->
+    ``add_com_task`` (its mask as placo's axes, ``"xy"`` for x and y). Other axis masks, relative
+    frames and per-axis gains that differ within a frame task are refused.
+
+    Contacts (:class:`~qpwbc.contacts.Contacts`): each is held by a hard frame (surface) or position
+    (point) task with ``kp = kd = 0`` (``J_c qdd + Jdot_c v = 0``, as qpwbc's) and placo's contact on
+    it: a bilateral surface ``add_fixed_contact``; a unilateral surface ``add_planar_contact`` with
+    ``mu``, and its centre-of-pressure rectangle as placo's ``length`` x ``width`` (placo centres it on
+    the frame: an off-centre rectangle, a ``min_normal`` or a yaw bound, which placo has not, are
+    refused); a point ``add_point_contact`` (``unilateral`` and ``mu`` as qpwbc's, its normal the
+    frame's z: a given ``normal`` is refused). placo's pyramid is its own (qpwbc's is inscribed in
+    the cone).
 
     Constraints: ``TorqueLimits`` -> ``enable_torque_limits`` with ``set_torque_limit``;
     ``JointVelocityLimits`` -> ``enable_velocity_limits`` with the peer's velocity limits
@@ -221,7 +264,7 @@ def placo_stack(robot, stack, constraints=(), dt: float = 0.001, peer=None, t: f
     import placo
 
     from .constraints import JointPositionLimits, JointVelocityLimits, TorqueLimits
-    from .tasks import FrameTask, JointTask, OrientationTask, PositionTask
+    from .tasks import ComTask, FrameTask, JointTask, OrientationTask, PositionTask
 
     peer = placo_robot(robot) if peer is None else peer
     solver = placo.DynamicsSolver(peer)
@@ -233,6 +276,13 @@ def placo_stack(robot, stack, constraints=(), dt: float = 0.001, peer=None, t: f
     for k, level in enumerate(stack.levels):
         for task in level.tasks:
             priority, weight = ("hard", 1.0) if k == 0 else ("soft", weight_ratio ** (k - 1) * task.weight)
+            if isinstance(task, ComTask):
+                com = solver.add_com_task(np.asarray(_at(task.target, t), dtype=float))
+                com.kp, com.kd = _uniform(task.kp, f"{task.name}.kp"), _uniform(task.kd, f"{task.name}.kd")
+                com.mask.set_axises("".join(axis for axis, kept in zip("xyz", task.mask) if kept))
+                com.configure(task.name, priority, weight)
+                tasks[task.name], priorities[task.name] = [com], (priority, weight)
+                continue
             if not np.all(task.mask):
                 raise QpwbcError("placo_stack does not mirror axis masks", f"{task.name}.mask")
             if getattr(task, "reference", None) is not None:
@@ -279,6 +329,9 @@ def placo_stack(robot, stack, constraints=(), dt: float = 0.001, peer=None, t: f
             else:
                 raise QpwbcError(f"placo_stack cannot mirror a {type(task).__name__}", task.name)
             tasks[task.name], priorities[task.name] = made, (priority, weight)
+
+    for item, name in zip(contacts.items if contacts is not None else (), contacts.names if contacts is not None else ()):
+        _placo_contact(solver, peer, item, name)
 
     def limit(value, enabled):
         return float(value) if enabled and np.isfinite(value) else NO_LIMIT

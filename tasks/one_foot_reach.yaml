@@ -1,6 +1,6 @@
 description: >
   Talos standing on its left foot under gravity (a unilateral surface contact: friction mu = 0.8,
-  the centre of pressure inside the sole, a bounded yaw torque), the right leg lifted. The centre
+  the centre of pressure inside the sole), the right leg lifted. The centre
   of mass is held over the foot at the top level (a CoM task is feasible now that the foot is in
   contact) while the right hand reaches forward and up; the torso orientation and a posture sit
   below.
@@ -30,10 +30,8 @@ contacts:
     frame: left_sole_link
     kind: surface
     unilateral: true
-    min_normal: 10.0
     mu: 0.8
-    cop: [-0.09, 0.12, -0.06, 0.06]
-    yaw: 0.05
+    cop: [-0.1, 0.1, -0.06, 0.06]
 levels:
   - name: balance
     tasks:

@@ -136,3 +136,16 @@ def test_contact_peer_refuses_unknown_kind(talos):
     with pytest.raises(QpwbcError, match="kind: expected one of"):
         placo_contact_torques(peer, robot.neutral(), np.zeros(robot.nv), np.zeros(robot.n), "gripper_left_base_link",
                               "line")
+
+
+def test_placo_stack_refuses_what_its_contacts_cannot_mirror():
+    """placo's planar contact centres its rectangle on the frame and has no yaw bound: both are located errors."""
+    from qpwbc import Contact, Contacts, PostureTask, Robot, Stack
+    from qpwbc.peers import placo_stack
+
+    robot = Robot.load("talos", gravity=True)
+    stack = Stack([[PostureTask(robot.safe_neutral()[7:])]])
+    for contact, message in ((Contact("left_sole_link", unilateral=True, cop=(-0.05, 0.1, -0.05, 0.05)), "centres"),
+                             (Contact("left_sole_link", unilateral=True, yaw=0.05), "yaw")):
+        with pytest.raises(QpwbcError, match=f"contacts.left_sole_link.*{message}"):
+            placo_stack(robot, stack, contacts=Contacts(robot, [contact]))
