@@ -238,6 +238,9 @@ def test_contact_errors_are_located(talos):
     ("  - {frame: gripper_left_base_link, kind: line}", r"contacts\[0\]\.kind"),
     ("  - {frame: gripper_left_base_link, mu: 0.5}", r"contacts\[0\]\.mu"),
     ("  - {frame: gripper_left_base_link}\n  - {frame: gripper_right_base_link}", r"contacts\[1\]: a second contact"),
+    ("  - {frame: gripper_left_base_link, unilateral: true, mu: -0.5}", r"contacts\[0\]\.mu: .*greater than or equal to 0"),
+    ("  - {frame: gripper_left_base_link, unilateral: true, cop: [0.1, -0.1, -0.05, 0.05]}",
+     r"contacts\[0\]\.cop: an empty rectangle"),
 ])
 def test_contact_section_errors_name_file_and_field(tmp_path, entry, message):
     text = (load_scenario("handrail_reach").path.read_text().split("contacts:")[0] + "contacts:\n" + entry + "\n" +
