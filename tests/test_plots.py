@@ -70,3 +70,27 @@ def test_run_figure_shows_each_level_ratio_against_its_band(tmp_path):
     assert bands == [0.01, 0.1]
     chest = [levels[2].ratio for levels in log.levels]
     assert list(curves[2].get_ydata()) == pytest.approx(chest)
+
+
+def test_run_figure_with_a_contact_plots_its_force_and_the_com_velocity(tmp_path):
+    """wall_push: two more panels, the contact force (commanded lines, the plant's dots) and the CoM
+    velocity, whose x line is pinocchio's CoM velocity, read back from the figure."""
+    import numpy as np
+    import pinocchio as pin
+
+    scenario = load_scenario("wall_push")
+    log = simulate(scenario.robot, scenario.controller("qp"), scenario.q0, scenario.v0, scenario.dt, 0.05,
+                   progress=False)
+    plt, fig = run_figure(log, scenario)
+    force_ax, velocity_ax = fig.axes[-2], fig.axes[-1]
+    assert labelled(fig) and "contact force" in force_ax.get_ylabel() and "CoM velocity" in velocity_ax.get_ylabel()
+    fx = force_ax.lines[0].get_ydata()
+    np.testing.assert_allclose(fx, log.arrays("forces")[:, 0])
+    model = scenario.robot.model
+    data = model.createData()
+    vcom = []
+    for q, v in zip(log.q, log.v):
+        pin.centerOfMass(model, data, q, v)
+        vcom.append(data.vcom[0][0])
+    np.testing.assert_allclose(velocity_ax.lines[0].get_ydata(), vcom, atol=1e-12)
+    plt.close(fig)
