@@ -176,7 +176,7 @@ ActuatedBase::ActuatedBase(int n, std::shared_ptr<const BaseActuation> base, std
     const int rows = contacts->limit_rows(), nc = contacts->size();
     contact_ = std::make_unique<ContactDynamics>(n + 6, std::move(contacts));
     limit_matrix_.setZero(rows, nc);
-    limit_force_.setZero(rows, n);
+    limit_force_.setZero(rows, contact_->size());
     limit_bound_.setZero(rows);
   }
   if (base_->kind() != BaseKind::free_floating) actuated_ = std::make_unique<ActuatedDynamics>(n + 6, *base_);
@@ -211,7 +211,8 @@ void ActuatedBase::contact_bounds(const ConstRowMatrixRef& U_inverse, Eigen::Ref
   if (!contact_) return;
   contact_->limit_rows(limit_matrix_, limit_bound_);
   limit_force_.noalias() = limit_matrix_ * contact_->force_map();
-  G.noalias() = limit_force_ * U_inverse.triangularView<Eigen::Upper>();
+  G.leftCols(limit_force_.cols()).noalias() = limit_force_ * U_inverse.triangularView<Eigen::Upper>();
+  G.rightCols(contact_->internal()).noalias() = -limit_matrix_ * contact_->internal_force_map();
   hi = limit_bound_;
   hi.noalias() -= limit_matrix_ * contact_->force_offset();
   lo.setConstant(-std::numeric_limits<double>::infinity());
@@ -242,6 +243,7 @@ void ActuatedBase::start(const ControlledSystem& system, VectorRef x, VectorRef 
   switch (base_->kind()) {
     case BaseKind::free_floating:
       x = system.zero_force_acceleration();
+      nu.setZero();  // contacts' internal torques: Gamma = 0
       return;
     case BaseKind::wrench_box:
       x.head(r) = Vector6d::Zero().cwiseMax(base_->wrench_lower()).cwiseMin(base_->wrench_upper());
@@ -281,7 +283,12 @@ void ActuatedBase::metric_bounds(const ControlledSystem& system, Eigen::Ref<RowM
 
 void ActuatedBase::output_force(const ControlledSystem& system, const ConstVectorRef& force, Command& command) {
   const int r = base_->actuated();
-  command.torque = force.tail(n_);
+  const JointMap* map = system.joint_map();
+  if (map) {
+    command.torque.noalias() = *map->basis * force;  // Gamma = P f, no internal torque
+  } else {
+    command.torque = force.tail(n_);
+  }
   output_contacts(command);
   if (!actuated_) return;
   command.base.wrench.noalias() = base_->actuated_directions() * force.head(r);
@@ -292,7 +299,11 @@ void ActuatedBase::output_force(const ControlledSystem& system, const ConstVecto
 void ActuatedBase::output_variables(const ControlledSystem& system, const ConstVectorRef& x, const ConstVectorRef& nu,
                                     Command& command) {
   if (!actuated_) {
-    system.force(x, command.torque);
+    if (contact_) {
+      contact_->torque(x, nu, command.torque);
+    } else {
+      system.force(x, command.torque);
+    }
     system.full_acceleration(x, command.acceleration);
     output_contacts(command);
     return;
@@ -312,7 +323,7 @@ void ActuatedBase::output_variables(const ControlledSystem& system, const ConstV
 
 void ActuatedBase::output_contacts(Command& command) const {
   if (!contact_) return;
-  contact_->contact_force(command.acceleration, command.contact_force);
+  contact_->contact_force(command.acceleration, command.torque, command.contact_force);
   assess_contacts(command.contact_force, command.contact_reports);
 }
 

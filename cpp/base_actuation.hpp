@@ -135,10 +135,11 @@ class ActuatedBase {
   ActuatedBase(int n, std::shared_ptr<const BaseActuation> base, std::shared_ptr<const ContactSet> contacts = nullptr);
 
   const BaseActuation& actuation() const { return *base_; }
-  /// r + n, the controlled system's size
-  int system_size() const { return n_ + base_->actuated(); }
-  /// k - r for thrusters (the thrust combinations that produce no wrench), else 0
-  int internal() const { return int(internal_directions_.cols()); }
+  /// r + n, the controlled system's size (with contacts e, the joints' motions the contacts leave)
+  int system_size() const { return contact_ ? contact_->size() : n_ + base_->actuated(); }
+  /// k - r for thrusters (the thrust combinations that produce no wrench), n - e internal torques
+  /// for contacts that close a chain, else 0
+  int internal() const { return contact_ ? contact_->internal() : int(internal_directions_.cols()); }
   /// r + n + (k - r): the cascade's variables (x, then nu)
   int variables() const { return system_size() + internal(); }
   /// hard rows the cascade adds: a box's 6 rows on f_b, or k thrust bounds
@@ -166,8 +167,9 @@ class ActuatedBase {
   void metric_bounds(const ControlledSystem& system, Eigen::Ref<RowMatrixXd> G_z, Eigen::Ref<RowMatrixXd> G_nu,
                      VectorRef lo, VectorRef hi) const;
   /// The cascade's contact rows in the metric coordinates z (contact_limit_rows() of them; G: rows x
-  /// system_size()): C f <= d with f = F x + f_0 and x = U^-1 z, i.e.  C F U^-1 z <= d - C f_0
-  /// (lo = -inf). Relaxable: a contact that cannot hold slips, and the least violation says by how much.
+  /// variables()): C f <= d with f = F x + F_nu nu + f_0 and x = U^-1 z, i.e.
+  /// C F U^-1 z + C F_nu nu <= d - C f_0 (lo = -inf). Relaxable: a contact that cannot hold slips, and
+  /// the least violation says by how much.
   void contact_bounds(const ConstRowMatrixRef& U_inverse, Eigen::Ref<RowMatrixXd> G, VectorRef lo, VectorRef hi);
   /// The command from the generalized forces f (system_size()) and command.acceleration, already
   /// set: Gamma = f_r, w = P f_b; thrusters get the minimum-norm allocation u = B^+ w (analytic:

@@ -29,7 +29,7 @@ CascadeController::CascadeController(int n, std::vector<std::shared_ptr<TaskLeve
       limit_reports_(limits_.size()) {
   const int rows = total_rows(limits_) + base_.rows() + base_.contact_limit_rows(), na = base_.system_size(),
             internal = base_.internal();
-  G_.setZero(rows, n_);  // the limits' columns on nu stay zero
+  G_.setZero(rows, n_);  // each limit writes its rows whole, the columns on nu included
   lower_inverse_.setZero(na, na);
   system_variables_.setZero(na);
   start_.setZero(n_);
@@ -71,21 +71,19 @@ void CascadeController::assemble(const RobotSample& sample, const ControlledSyst
   for (std::size_t k = 0; k < levels_.size(); ++k) {
     TaskLevel& level = *levels_[k];
     level.assemble(sample, system);
-    if (!level.identity(n_))  // an identity level's matrix in z is U^-1 itself (views_ below)
+    if (!level.identity(na))  // an identity level's matrix in z is U^-1 itself (views_ below)
       metric_levels_[k].leftCols(na).noalias() = level.matrix() * U_inverse.triangularView<Eigen::Upper>();
   }
   int at = 0;
   for (const auto& limit : limits_) {
     const int m = limit->rows();
-    limit->metric_bounds(sample, system, U_inverse, G_.middleRows(at, m).leftCols(na), lo_.segment(at, m),
-                         hi_.segment(at, m));
+    limit->metric_bounds(sample, system, U_inverse, G_.middleRows(at, m), lo_.segment(at, m), hi_.segment(at, m));
     at += m;
   }
   base_.metric_bounds(system, G_.middleRows(limit_rows, base_rows).leftCols(na),
                       G_.middleRows(limit_rows, base_rows).rightCols(internal), lo_.segment(limit_rows, base_rows),
                       hi_.segment(limit_rows, base_rows));
-  base_.contact_bounds(U_inverse, G_.bottomRows(contact_rows).leftCols(na), lo_.tail(contact_rows),
-                       hi_.tail(contact_rows));
+  base_.contact_bounds(U_inverse, G_.bottomRows(contact_rows), lo_.tail(contact_rows), hi_.tail(contact_rows));
   // A joint past a limit can make a row empty (lo > hi: its two viability sides disagree). Its least
   // violation, min s with lo - s <= G x <= hi + s, is at the midpoint: the row becomes that equality,
   // which level 0 then relaxes by as little as possible.
@@ -97,7 +95,7 @@ void CascadeController::assemble(const RobotSample& sample, const ControlledSyst
   views_.clear();
   for (std::size_t k = 0; k < levels_.size(); ++k) {
     const ConstRowMatrixRef matrix =
-        levels_[k]->identity(n_) ? ConstRowMatrixRef(U_inverse) : ConstRowMatrixRef(metric_levels_[k]);
+        levels_[k]->identity(na) ? ConstRowMatrixRef(U_inverse) : ConstRowMatrixRef(metric_levels_[k]);
     views_.push_back(Level{matrix, levels_[k]->target(), false, monitors_[k].band()});
   }
   if (settings_.final_level == FinalLevel::inertia) {  // f^T A_a^-1 f = ||z - z_0||^2

@@ -56,26 +56,37 @@ ContactSet::ContactSet(std::vector<Contact> contacts) : contacts_(std::move(cont
     size_ += contact.size();
     limit_rows_ += contact.limits.rows(contact.size());
   }
-  if (size_ > 6)
-    throw std::invalid_argument("the contacts have " + std::to_string(size_) +
-                                " rows: at most 6, the base's directions, can be pinned");
+  if (size_ > kMaxContactRows)
+    throw std::invalid_argument("the contacts have " + std::to_string(size_) + " rows: at most " +
+                                std::to_string(kMaxContactRows) + " are supported");
+}
+
+int ContactSet::base_rank() const {
+  int points = 0;
+  for (const Contact& contact : contacts_) {
+    if (contact.kind == ContactKind::surface) return 6;
+    ++points;
+  }
+  return points == 0 ? 0 : points == 1 ? 3 : points == 2 ? 5 : 6;
 }
 
 ContactDynamics::ContactDynamics(int nv, std::shared_ptr<const ContactSet> contacts)
-    : FormedSystem(nv - 6),
+    : FormedSystem(nv - 6 - (contacts->size() - contacts->base_rank())),
       contacts_(std::move(contacts)),
       n_(nv - 6),
       nc_(contacts_->size()),
-      o_(6 - contacts_->size()) {
+      rank_(contacts_->base_rank()),
+      o_(6 - contacts_->base_rank()),
+      nr_(contacts_->size() - contacts_->base_rank()),
+      e_(nv - 6 - (contacts_->size() - contacts_->base_rank())) {
+  if (e_ < 1) throw std::invalid_argument("the contacts leave the joints no motion");
   jacobian_.setZero(nc_, nv);
   drift_.setZero(nc_);
   base_inertia_.setZero(6, nv);
   base_nonlinear_.setZero();
-  base_qr_ = Eigen::HouseholderQR<MatrixXd>(6, nc_);
-  rotation_.setIdentity(6, 6);
-  householder_.setZero(6);
-  pinned_rows_.setZero(nc_, n_);
-  pinned_drift_.setZero(nc_);
+  svd_ = Eigen::JacobiSVD<ContactBaseBlock>(nc_, 6, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  base_inverse_.setZero(6, nc_);
+  scaled_.setZero(6, nc_);
   pinned_.setZero(6, n_);
   pinned_offset_.setZero(6);
   base_rows_.setZero(6, n_);
@@ -86,7 +97,27 @@ ContactDynamics::ContactDynamics(int nv, std::shared_ptr<const ContactSet> conta
   free_coupling_.setZero(o_, n_);
   free_bias_.setZero(o_);
   free_rows_.setZero(o_, n_);
-  force_map_.setZero(nc_, n_);
+  x_inertia_.setZero(n_, n_);
+  x_bias_.setZero(n_);
+  chain_rows_.setZero(nr_, n_);
+  chain_drift_.setZero(nr_);
+  chain_qr_ = Eigen::HouseholderQR<MatrixXd>(n_, nr_);
+  chain_rotation_.setIdentity(n_, n_);
+  chain_householder_.setZero(n_);
+  joint_basis_.setIdentity(n_, e_);
+  internal_basis_.setZero(n_, nr_);
+  joint_offset_.setZero(n_);
+  chain_force_.setZero(nc_, nr_);
+  restricted_.setZero(n_, e_);
+  base_map_.setZero(6, e_);
+  base_offset_.setZero(6);
+  force_rows_.setZero(nc_, nv);
+  force_bias_.setZero(nc_);
+  joint_force_.setZero(n_, nv);
+  chain_work_.setZero(nr_, nv);
+  motion_.setZero(nv, e_);
+  motion_offset_.setZero(nv);
+  force_map_.setZero(nc_, e_);
   force_offset_.setZero(nc_);
   axes_.resize(contacts_->contacts().size(), Eigen::Matrix3d::Identity());
   for (std::size_t i = 0; i < axes_.size(); ++i) {  // a given normal: fixed axes, tangents completing it
@@ -99,6 +130,9 @@ ContactDynamics::ContactDynamics(int nv, std::shared_ptr<const ContactSet> conta
   limit_matrix_.setZero(contacts_->limit_rows(), nc_);
   limit_bound_.setZero(contacts_->limit_rows());
   limit_value_.setZero(contacts_->limit_rows());
+  map_ = JointMap{&joint_basis_, &internal_basis_, &joint_offset_};
+  internal_torque_.setZero(nr_);
+  generalized_.setZero(e_);
 }
 
 void ContactDynamics::update(const RobotSample& sample) {
@@ -112,65 +146,108 @@ void ContactDynamics::update(const RobotSample& sample) {
     drift_.segment(at, rows) = frame.drift.head(rows);
     if (!contact.limits.has_normal) axes_[i] = frame.rotation;
   }
-  base_inertia_ = A.topRows<6>();
+  base_inertia_ = A.topRows(6);
   base_nonlinear_ = h.head<6>();
-  // J_cb^T = [Q_1 Q_2] [R; 0]
-  base_qr_.compute(jacobian_.leftCols<6>().transpose());
-  const auto R = base_qr_.matrixQR().topLeftCorner(nc_, nc_).triangularView<Eigen::Upper>();
-  const auto pivots = base_qr_.matrixQR().diagonal().head(nc_).cwiseAbs();
-  if (nc_ > 0 && !(pivots.minCoeff() > kRankTolerance * pivots.maxCoeff()))
-    throw std::runtime_error("the contacts do not pin " + std::to_string(nc_) +
-                             " independent base directions at this state (J_cb is rank deficient)");
-  rotation_.setIdentity();
-  base_qr_.householderQ().applyThisOnTheLeft(rotation_, householder_);
-  const auto Q_1 = rotation_.leftCols(nc_);
-  const auto Q_2 = rotation_.rightCols(o_);
-  // K = -Q_1 R^-T J_cr, k_0 = -Q_1 R^-T c_c
-  pinned_rows_ = jacobian_.rightCols(n_);
-  R.transpose().solveInPlace(pinned_rows_);
-  pinned_drift_ = drift_;
-  R.transpose().solveInPlace(pinned_drift_);
-  pinned_.noalias() = -Q_1 * pinned_rows_;
-  pinned_offset_.noalias() = -Q_1 * pinned_drift_;
-  // A_b N_x = A_bb K + A_br and A_b qdd_0 + h_b = A_bb k_0 + h_b, then A'_xx and h'_x
+  // J_cb = U S V^T: V_1 the pinned base directions, V_2 the free ones, U_2 the contact rows that
+  // pin a base direction twice (a closed chain)
+  base_block_ = jacobian_.leftCols(6);
+  svd_.compute(base_block_);
+  const auto& s = svd_.singularValues();
+  const bool lost = rank_ > 0 && !(s(rank_ - 1) > kRankTolerance * s(0));      // a direction it should pin
+  const bool extra = rank_ < std::min(nc_, 6) && s(rank_) > kRankTolerance * s(0);  // more than the kinds say
+  if (lost || extra)
+    throw std::runtime_error("the contacts do not pin " + std::to_string(rank_) +
+                             " independent base directions at this state (J_cb is degenerate)");
+  const auto U_1 = svd_.matrixU().leftCols(rank_), U_2 = svd_.matrixU().rightCols(nr_);
+  const auto V_1 = svd_.matrixV().leftCols(rank_), V_2 = svd_.matrixV().rightCols(o_);
+  // J_cb^+ = V_1 S_1^-1 U_1^T;  K = -J_cb^+ J_cr, k_0 = -J_cb^+ c_c
+  scaled_.noalias() = s.head(rank_).cwiseInverse().asDiagonal() * U_1.transpose();
+  base_inverse_.noalias() = V_1 * scaled_.topRows(rank_);
+  pinned_.noalias() = -base_inverse_ * jacobian_.rightCols(n_);
+  pinned_offset_.noalias() = -base_inverse_ * drift_;
+  // A_b N_x = A_bb K + A_br and A_b qdd_0 + h_b = A_bb k_0 + h_b, then A'_xx and h'_x over x = qdd_r
   const auto A_bb = A.topLeftCorner(6, 6);  // dynamic: Eigen multiplies a fixed 6 x 6 block coefficient by coefficient, unvectorised (4 us more)
   const auto A_br = A.topRightCorner(6, n_);
   base_rows_ = A_br;
   base_rows_.noalias() += A_bb * pinned_;
   base_bias_ = base_nonlinear_;
   base_bias_.noalias() += A_bb * pinned_offset_;
-  inertia_ = A.bottomRightCorner(n_, n_);
-  inertia_.noalias() += pinned_.transpose() * base_rows_;
-  inertia_.noalias() += A_br.transpose() * pinned_;
-  bias_ = h.tail(n_);
-  bias_.noalias() += pinned_.transpose() * base_bias_;
-  bias_.noalias() += A_br.transpose() * pinned_offset_;
+  x_inertia_ = A.bottomRightCorner(n_, n_);
+  x_inertia_.noalias() += pinned_.transpose() * base_rows_;
+  x_inertia_.noalias() += A_br.transpose() * pinned_;
+  x_bias_ = h.tail(n_);
+  x_bias_.noalias() += pinned_.transpose() * base_bias_;
+  x_bias_.noalias() += A_br.transpose() * pinned_offset_;
   if (o_ > 0) {  // eliminate the free base directions y
-    free_base_.noalias() = A_bb * Q_2;
-    free_inertia_.noalias() = Q_2.transpose() * free_base_;
+    free_base_.noalias() = A_bb * V_2;
+    free_inertia_.noalias() = V_2.transpose() * free_base_;
     free_llt_.compute(free_inertia_);
     if (free_llt_.info() != Eigen::Success)
       throw std::runtime_error("the inertia of the base directions the contacts leave free is not positive definite");
-    free_rows_.noalias() = Q_2.transpose() * base_rows_;  // A'_yx
+    free_rows_.noalias() = V_2.transpose() * base_rows_;  // A'_yx
     free_coupling_ = free_rows_;
     free_llt_.solveInPlace(free_coupling_);
-    free_bias_.noalias() = Q_2.transpose() * base_bias_;  // h'_y
+    free_bias_.noalias() = V_2.transpose() * base_bias_;  // h'_y
     free_llt_.solveInPlace(free_bias_);
-    inertia_.noalias() -= free_rows_.transpose() * free_coupling_;
-    bias_.noalias() -= free_rows_.transpose() * free_bias_;
-    pinned_.noalias() -= Q_2 * free_coupling_;       // B
-    pinned_offset_.noalias() -= Q_2 * free_bias_;    // b_0
+    x_inertia_.noalias() -= free_rows_.transpose() * free_coupling_;
+    x_bias_.noalias() -= free_rows_.transpose() * free_bias_;
+    pinned_.noalias() -= V_2 * free_coupling_;       // B
+    pinned_offset_.noalias() -= V_2 * free_bias_;    // b_0
+  }
+  x_inertia_.triangularView<Eigen::StrictlyUpper>() = x_inertia_.transpose();
+  // the closed chain: U_2^T (J_cr qdd_r + c_c) = 0, i.e. qdd_r = P w + q_0 with P spanning null(C_r)
+  if (nr_ > 0) {
+    chain_rows_.noalias() = U_2.transpose() * jacobian_.rightCols(n_);  // C_r
+    chain_drift_.noalias() = U_2.transpose() * drift_;                  // c_r
+    chain_qr_.compute(chain_rows_.transpose());                         // C_r^T = [P_perp P] [T; 0]
+    const auto T = chain_qr_.matrixQR().topLeftCorner(nr_, nr_).triangularView<Eigen::Upper>();
+    const auto pivots = chain_qr_.matrixQR().diagonal().cwiseAbs();
+    if (!(pivots.minCoeff() > kRankTolerance * pivots.maxCoeff()))
+      throw std::runtime_error("the contacts constrain the joints twice at this state (a degenerate closed chain)");
+    chain_rotation_.setIdentity();
+    chain_qr_.householderQ().applyThisOnTheLeft(chain_rotation_, chain_householder_);
+    internal_basis_ = chain_rotation_.leftCols(nr_);
+    joint_basis_ = chain_rotation_.rightCols(e_);
+    T.transpose().solveInPlace(chain_drift_);
+    joint_offset_.noalias() = -internal_basis_ * chain_drift_;          // q_0 = -P_perp T^-T c_r
+    chain_force_ = U_2;                                                 // U_2 T^-1
+    T.solveInPlace<Eigen::OnTheRight>(chain_force_);
+    // A_w = P^T A_x P, h_w = P^T (A_x q_0 + h_x); qdd_b = B P w + (B q_0 + b_0)
+    restricted_.noalias() = x_inertia_ * joint_basis_;
+    inertia_.noalias() = joint_basis_.transpose() * restricted_;
+    x_bias_.noalias() += x_inertia_ * joint_offset_;
+    bias_.noalias() = joint_basis_.transpose() * x_bias_;
+    base_map_.noalias() = pinned_ * joint_basis_;
+    base_offset_ = pinned_offset_;
+    base_offset_.noalias() += pinned_ * joint_offset_;
+  } else {
+    inertia_ = x_inertia_;
+    bias_ = x_bias_;
+    base_map_ = pinned_;
+    base_offset_ = pinned_offset_;
   }
   if (!factor()) throw std::runtime_error("the contact-consistent inertia A_c is not positive definite at this state");
-  // F = R^-1 Q_1^T (A_bb B + A_br), f_0 = R^-1 Q_1^T (A_bb b_0 + h_b)
-  base_rows_ = A_br;
-  base_rows_.noalias() += A_bb * pinned_;
-  force_map_.noalias() = Q_1.transpose() * base_rows_;
-  R.solveInPlace(force_map_);
-  base_bias_ = base_nonlinear_;
-  base_bias_.noalias() += A_bb * pinned_offset_;
-  force_offset_.noalias() = Q_1.transpose() * base_bias_;
-  R.solveInPlace(force_offset_);
+  // f = M qdd + m_0 - U_2 T^-1 P_perp^T Gamma, M = W A_b + U_2 T^-1 P_perp^T (A_r - J_cr^T W A_b), W = J_cb^+T
+  force_rows_.noalias() = base_inverse_.transpose() * base_inertia_;
+  force_bias_.noalias() = base_inverse_.transpose() * base_nonlinear_;
+  if (nr_ > 0) {
+    joint_force_ = A.bottomRows(n_);  // A_r - J_cr^T W A_b (n x nv), then P_perp^T of it
+    joint_force_.noalias() -= jacobian_.rightCols(n_).transpose() * force_rows_;
+    chain_work_.noalias() = internal_basis_.transpose() * joint_force_;
+    force_rows_.noalias() += chain_force_ * chain_work_;
+    x_bias_ = h.tail(n_);
+    x_bias_.noalias() -= jacobian_.rightCols(n_).transpose() * force_bias_;
+    chain_drift_.noalias() = internal_basis_.transpose() * x_bias_;
+    force_bias_.noalias() += chain_force_ * chain_drift_;
+  }
+  // F = M [B_w; P], f_0 = M [b_0w; q_0] + m_0
+  motion_.topRows(6) = base_map_;
+  motion_.bottomRows(n_) = joint_basis_;
+  motion_offset_.head<6>() = base_offset_;
+  motion_offset_.tail(n_) = joint_offset_;
+  force_map_.noalias() = force_rows_ * motion_;
+  force_offset_ = force_bias_;
+  force_offset_.noalias() += force_rows_ * motion_offset_;
 }
 
 void ContactDynamics::limit_rows(Eigen::Ref<RowMatrixXd> C, VectorRef d) const {
@@ -236,26 +313,50 @@ void ContactDynamics::assess(const ConstVectorRef& force, std::vector<LimitRepor
   }
 }
 
-void ContactDynamics::contact_force(const ConstVectorRef& acceleration, VectorRef force) const {
-  Vector6d rows = base_nonlinear_;
-  rows.noalias() += base_inertia_ * acceleration;
-  force.noalias() = rotation_.leftCols(nc_).transpose() * rows;
-  base_qr_.matrixQR().topLeftCorner(nc_, nc_).triangularView<Eigen::Upper>().solveInPlace(force);
+void ContactDynamics::contact_force(const ConstVectorRef& acceleration, const ConstVectorRef& torque,
+                                    VectorRef force) const {
+  force = force_bias_;
+  force.noalias() += force_rows_ * acceleration;
+  if (nr_ == 0) return;
+  internal_torque_.noalias() = internal_basis_.transpose() * torque;  // nu = P_perp^T Gamma
+  force.noalias() -= chain_force_ * internal_torque_;
 }
 
 void ContactDynamics::reduce(const ConstMatrixRef& jacobian, const ConstVectorRef& drift,
                              Eigen::Ref<RowMatrixXd> reduced_jacobian, VectorRef reduced_drift) const {
-  const auto J_b = jacobian.leftCols(6);  // dynamic: see ContactDynamics::update on fixed-size depth
-  reduced_jacobian = jacobian.rightCols(n_);
-  reduced_jacobian.noalias() += J_b * pinned_;
+  // J qdd + c = J_b (B_w w + b_w) + J_r (P w + q_0) + c
+  const auto J_b = jacobian.leftCols(6);  // dynamic: see update() on fixed-size depth
+  const auto J_r = jacobian.rightCols(n_);
   reduced_drift = drift;
-  reduced_drift.noalias() += J_b * pinned_offset_;
+  reduced_drift.noalias() += J_b * base_offset_;
+  if (nr_ == 0) {
+    reduced_jacobian = J_r;
+  } else {
+    reduced_jacobian.noalias() = J_r * joint_basis_;
+    reduced_drift.noalias() += J_r * joint_offset_;
+  }
+  reduced_jacobian.noalias() += J_b * base_map_;
 }
 
 void ContactDynamics::full_acceleration(const ConstVectorRef& x, VectorRef acceleration) const {
-  acceleration.head<6>() = pinned_offset_;
-  acceleration.head<6>().noalias() += pinned_ * x;
-  acceleration.tail(n_) = x;
+  acceleration.head<6>() = base_offset_;
+  acceleration.head<6>().noalias() += base_map_ * x;
+  if (nr_ == 0) {
+    acceleration.tail(n_) = x;
+  } else {
+    acceleration.tail(n_) = joint_offset_;
+    acceleration.tail(n_).noalias() += joint_basis_ * x;
+  }
+}
+
+void ContactDynamics::torque(const ConstVectorRef& x, const ConstVectorRef& internal, VectorRef torque) const {
+  force(x, generalized_);  // phi = A_w w + h_w
+  if (nr_ == 0) {
+    torque = generalized_;
+    return;
+  }
+  torque.noalias() = joint_basis_ * generalized_;
+  torque.noalias() += internal_basis_ * internal;
 }
 
 ContactForceTask::ContactForceTask(TaskSettings settings, int frame_id, ContactKind kind)

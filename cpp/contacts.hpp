@@ -8,13 +8,11 @@
 //   A qdd + h = S^T Gamma + J_c^T f,     J_c qdd + c_c = 0,
 //
 // f the contact forces (force [N], then torque about the frame origin [N m], world axes). The
-// contacts must pin independent directions of the base: J_cb (the base block of J_c, nc x 6) of
-// full row rank nc <= 6, as one surface or one point contact has (two point contacts do not: the
-// rotation about the line through them stays free, and J_cb has rank 5). Then, from the QR
-// factorisation J_cb^T = [Q_1 Q_2] [R; 0] (Q_2: 6 x o, o = 6 - nc, a basis of null(J_cb)),
-// every consistent acceleration is
+// contacts pin rank J_cb = rho base directions (J_cb: the base block of J_c, nc x 6; rho from the
+// kinds, ContactSet::base_rank). With the SVD J_cb = U S V^T (V_2: 6 x o, o = 6 - rho, the free base
+// directions), every consistent acceleration is
 //
-//   qdd = [Q_2; 0] y + [K; I] x + [k_0; 0],   K = -J_cb^+ J_cr,  k_0 = -J_cb^+ c_c,  J_cb^+ = Q_1 R^-T,
+//   qdd = [V_2; 0] y + [K; I] x + [k_0; 0],   K = -J_cb^+ J_cr,  k_0 = -J_cb^+ c_c,  J_cb^+ = V_1 S_1^-1 U_1^T,
 //
 // x = qdd_r and y the base directions the contacts leave free. Projecting the dynamics on these
 // directions removes f (J_c N = 0) and leaves S N = [0 I]: the y rows are unactuated and are
@@ -22,14 +20,24 @@
 // h' = N^T (A qdd_0 + h):
 //
 //   A_a = A'_xx - A'_xy A'_yy^-1 A'_yx,   h_a = h'_x - A'_xy A'_yy^-1 h'_y,   Gamma = A_a x + h_a,
-//   qdd_b = B x + b_0,   B = K - Q_2 A'_yy^-1 A'_yx,   b_0 = k_0 - Q_2 A'_yy^-1 h'_y,
+//   qdd_b = B x + b_0,   B = K - V_2 A'_yy^-1 A'_yx,   b_0 = k_0 - V_2 A'_yy^-1 h'_y,
 //   J qdd + c = (J_r + J_b B) x + (c + J_b b_0)   for task rows J with drift c,
 //
 // the contact-consistent inertia, bias and Jacobians. No contact (nc = 0) is the free-floating
 // reduction. The contact forces follow from the base rows of the dynamics, which the elimination
-// left in range(J_cb^T):  f = R^-1 Q_1^T (A_b qdd + h_b)  (A_b, h_b: the first six rows).
+// left in range(J_cb^T):  f = W (A_b qdd + h_b), W = J_cb^+T  (A_b, h_b: the first six rows), when rho = nc.
 // c_c is the classical drift, so J_c qdd + c_c = d/dt (J_c v): the contact's velocity is held (zero
 // for a contact at rest, where this is pinocchio's constrained dynamics exactly).
+//
+// Several contacts (rho < nc: a base direction pinned twice) close a chain: the rows U_2 constrain the
+// joints, C_r x + c_r = 0 (C_r = U_2^T J_cr), and carry a force mu = U_2^T f. With C_r^T = [P_perp P] [T; 0],
+// x = qdd_r = P w + q_0 and the controlled system is w, of size e = n - (nc - rho):
+//
+//   A_w = P^T A_x P,  h_w = P^T (A_x q_0 + h_x),  phi = P^T Gamma = A_w w + h_w,  Gamma = P phi + P_perp nu,
+//   f = W r_b + U_2 T^-1 P_perp^T (r_r - J_cr^T W r_b),   W = J_cb^+T,   r = A qdd + h - S^T Gamma,
+//
+// (A_x, h_x the one-contact system above over x); nu = P_perp^T Gamma are internal torques, which
+// move nothing (docs/theory.md section 11).
 #pragma once
 
 #include <limits>
@@ -40,6 +48,7 @@
 #include <Eigen/Cholesky>
 #include <Eigen/Core>
 #include <Eigen/QR>
+#include <Eigen/SVD>
 
 #include "controlled_system.hpp"
 #include "floating_base.hpp"
@@ -90,10 +99,15 @@ struct Contact {
   int size() const { return kind == ContactKind::surface ? 6 : 3; }
 };
 
+/// At most this many contact rows (four surface contacts); J_cb lives in storage of that capacity.
+constexpr int kMaxContactRows = 24;
+using ContactBaseBlock = Eigen::Matrix<double, Eigen::Dynamic, 6, Eigen::ColMajor, kMaxContactRows, 6>;
+
 /// The contacts a controller holds, their rows stacked in order.
 class ContactSet {
  public:
-  /// Throws std::invalid_argument if a frame id is negative, the contacts have more than six rows,
+  /// Throws std::invalid_argument if a frame id is negative, the contacts have more than
+  /// kMaxContactRows rows,
   /// or a contact's limits are out of range (a negative mu, min_normal or yaw, fewer than 3 facets,
   /// an empty CoP rectangle, a CoP or yaw bound on a point, a normal that is not unit or not on a
   /// point, any limit on a bilateral contact).
@@ -106,6 +120,8 @@ class ContactSet {
   int offset(int i) const { return offsets_[i]; }
   /// The rows C f <= d of every unilateral contact, stacked in order.
   int limit_rows() const { return limit_rows_; }
+  /// The rank of J_cb the kinds give: 6 with a surface or three points, 5 for two points, 3 for one.
+  int base_rank() const;
 
  private:
   std::vector<Contact> contacts_;
@@ -113,23 +129,30 @@ class ContactSet {
   int size_ = 0, limit_rows_ = 0;
 };
 
-/// The contact-consistent controlled system (x = qdd_r, Gamma = A_a x + h_a) of the header's
-/// comment. Workspaces are sized at construction; update() does not allocate.
+/// The contact-consistent controlled system of the header's comment. Workspaces are sized at
+/// construction; update() does not allocate.
 class ContactDynamics : public FormedSystem {
  public:
   ContactDynamics(int nv, std::shared_ptr<const ContactSet> contacts);
 
   /// The reduction at `sample`, whose contact frames must be sampled. Throws std::runtime_error if
-  /// J_cb is rank deficient (the contacts do not pin nc independent base directions) or A'_yy or
-  /// A_a is not positive definite.
+  /// J_cb does not have the rank the contacts' kinds give it (ContactSet::base_rank), if the closed
+  /// chain constrains the joints twice, or if A'_yy or A_c is not positive definite.
   void update(const RobotSample& sample);
 
   const ContactSet& contacts() const { return *contacts_; }
-  /// f (nc) for the full acceleration qdd (nv): R^-1 Q_1^T (A_b qdd + h_b).
-  void contact_force(const ConstVectorRef& acceleration, VectorRef force) const;
-  /// f = F x + f_0 over the variables x = qdd_r: F = R^-1 Q_1^T (A_bb B + A_br) (nc x n).
+  /// n - e, the internal torques nu (0 unless a contact pins a base direction twice)
+  int internal() const { return nr_; }
+  /// Gamma = P phi + P_perp nu for the variables w (size()) and internal torques nu (internal()).
+  void torque(const ConstVectorRef& x, const ConstVectorRef& internal, VectorRef torque) const;
+  /// f (nc) under the full acceleration qdd (nv) and joint torques Gamma (n).
+  void contact_force(const ConstVectorRef& acceleration, const ConstVectorRef& torque, VectorRef force) const;
+  /// f = F w + F_nu nu + f_0: F (nc x e) ...
   const MatrixXd& force_map() const { return force_map_; }
-  const VectorXd& force_offset() const { return force_offset_; }  ///< f_0 = R^-1 Q_1^T (A_bb b_0 + h_b)
+  /// ... F_nu = -U_2 T^-1 (nc x (n - e)) ...
+  const MatrixXd& internal_force_map() const { return chain_force_; }
+  /// ... and f_0 (nc).
+  const VectorXd& force_offset() const { return force_offset_; }
   /// The rows C f <= d (contacts().limit_rows() of them, C: rows x nc) in the contacts' axes at the
   /// last update.
   void limit_rows(Eigen::Ref<RowMatrixXd> C, VectorRef d) const;
@@ -140,39 +163,58 @@ class ContactDynamics : public FormedSystem {
   const MatrixXd& contact_jacobian() const { return jacobian_; }  ///< J_c (nc x nv)
   const VectorXd& contact_drift() const { return drift_; }        ///< c_c = Jdot_c v (nc)
 
-  int size() const override { return n_; }
+  int size() const override { return e_; }
   int base_size() const override { return 0; }
   void reduce(const ConstMatrixRef& jacobian, const ConstVectorRef& drift, Eigen::Ref<RowMatrixXd> reduced_jacobian,
               VectorRef reduced_drift) const override;
   void full_acceleration(const ConstVectorRef& x, VectorRef acceleration) const override;
+  const JointMap* joint_map() const override { return nr_ ? &map_ : nullptr; }
 
  private:
   std::shared_ptr<const ContactSet> contacts_;
-  int n_, nc_, o_;  // joints, contact rows, free base directions (6 - nc)
-  MatrixXd base_inertia_;                // A_b, the first six rows of A (6 x nv), at the last update
-  Vector6d base_nonlinear_;              // h_b
+  int n_, nc_, rank_, o_, nr_, e_;  // joints, contact rows, rank J_cb, free base directions, chain rows, variables
   MatrixXd jacobian_;                    // J_c
   VectorXd drift_;                       // c_c
-  Eigen::HouseholderQR<MatrixXd> base_qr_;  // of J_cb^T (6 x nc)
-  MatrixXd rotation_;                    // [Q_1 Q_2] (6 x 6)
-  VectorXd householder_;                 // workspace for Q
+  MatrixXd base_inertia_;                // A_b, the first six rows of A (6 x nv), at the last update
+  Vector6d base_nonlinear_;              // h_b
+  ContactBaseBlock base_block_;          // J_cb
+  Eigen::JacobiSVD<ContactBaseBlock> svd_;  // of J_cb (nc x 6), in fixed-capacity storage: no allocation
+  MatrixXd base_inverse_, scaled_;       // J_cb^+ = V_1 S_1^-1 U_1^T (6 x nc); S_1^-1 U_1^T
   MatrixXd pinned_;                      // K (6 x n), then B
   VectorXd pinned_offset_;               // k_0 (6), then b_0
   MatrixXd base_rows_;                   // A_bb K + A_br (6 x n)
   Vector6d base_bias_;                   // A_bb k_0 + h_b
-  MatrixXd pinned_rows_;                 // R^-T J_cr (nc x n)
-  VectorXd pinned_drift_;                // R^-T c_c (nc)
-  MatrixXd free_base_;                   // A_bb Q_2 (6 x o)
+  MatrixXd free_base_;                   // A_bb V_2 (6 x o)
   MatrixXd free_inertia_;                // A'_yy (o x o)
   Eigen::LLT<MatrixXd> free_llt_;
   MatrixXd free_coupling_;               // A'_yx, then A'_yy^-1 A'_yx (o x n)
   VectorXd free_bias_;                   // h'_y, then A'_yy^-1 h'_y (o)
   MatrixXd free_rows_;                   // A'_yx before the solve (o x n)
-  MatrixXd force_map_;                   // F (nc x n)
+  MatrixXd x_inertia_;                   // A_x over x = qdd_r (n x n)
+  VectorXd x_bias_;                      // h_x
+  MatrixXd chain_rows_;                  // C_r = U_2^T J_cr (nr x n)
+  VectorXd chain_drift_;                 // c_r = U_2^T c_c
+  Eigen::HouseholderQR<MatrixXd> chain_qr_;  // of C_r^T = [P_perp P] [T; 0]
+  MatrixXd chain_rotation_;              // [P_perp P] (n x n)
+  VectorXd chain_householder_;
+  MatrixXd joint_basis_, internal_basis_;  // P (n x e), P_perp (n x nr)
+  VectorXd joint_offset_;                // q_0 (n)
+  MatrixXd chain_force_;                 // U_2 T^-1 (nc x nr)
+  MatrixXd restricted_;                  // A_x P (n x e)
+  MatrixXd base_map_;                    // B_w = B P (6 x e)
+  VectorXd base_offset_;                 // b_w = B q_0 + b_0
+  MatrixXd force_rows_;                  // M (nc x nv)
+  VectorXd force_bias_;                  // m_0 (nc)
+  MatrixXd joint_force_, chain_work_;    // A_r - J_cr^T W A_b (n x nv); P_perp^T of it (nr x nv)
+  MatrixXd motion_;                      // [B_w; P] (nv x e)
+  VectorXd motion_offset_;               // [b_w; q_0]
+  MatrixXd force_map_;                   // F (nc x e)
   VectorXd force_offset_;                // f_0 (nc)
+  JointMap map_;
   std::vector<Eigen::Matrix3d> axes_;    // per contact [t_1 t_2 n] (world) at the last update
   mutable RowMatrixXd limit_matrix_;     // C, assess()'s workspace
   mutable VectorXd limit_bound_, limit_value_;  // d and C f
+  mutable VectorXd internal_torque_, generalized_;  // contact_force()'s nu, torque()'s phi
 };
 
 /// A desired force at a contact: the hybrid position/force control of the stack, a level like any

@@ -22,6 +22,16 @@ namespace qpwbc {
 using RowMatrixXd = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
 using ConstRowMatrixRef = Eigen::Ref<const RowMatrixXd>;
 
+/// A closed kinematic chain (contacts.hpp: a contact pinning a base direction twice) moves the
+/// joints in a subspace: qdd_r = P x + q_0, with P (n x e) and P_perp (n x (n - e)) orthonormal
+/// and complementary, and the joint torques are Gamma = P f + P_perp nu, nu the internal torques,
+/// which move nothing (the contacts take them).
+struct JointMap {
+  const Eigen::MatrixXd* basis = nullptr;     ///< P
+  const Eigen::MatrixXd* internal = nullptr;  ///< P_perp
+  const Eigen::VectorXd* offset = nullptr;    ///< q_0
+};
+
 class ControlledSystem {
  public:
   virtual ~ControlledSystem() = default;
@@ -43,6 +53,8 @@ class ControlledSystem {
   virtual const Eigen::VectorXd& actuated_bias() const = 0;                    ///< h_a
   /// x at f = 0: -A_a^-1 h_a
   virtual const Eigen::VectorXd& zero_force_acceleration() const = 0;
+  /// The joints' map, or null when they are the last n of x and f (no closed chain).
+  virtual const JointMap* joint_map() const { return nullptr; }
 };
 
 /// A controlled system that forms A_a and h_a itself and keeps them with A_a's factor

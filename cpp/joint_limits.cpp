@@ -51,10 +51,12 @@ TorqueLimit::TorqueLimit(std::string name, std::vector<int> joints, VectorXd tau
 
 void TorqueLimit::torque_bounds(const ControlledSystem& system, VectorRef lo, VectorRef hi) const {
   const VectorXd& bias = system.actuated_bias();
+  const JointMap* map = system.joint_map();
   const int r = system.base_size();
   for (int i = 0; i < rows(); ++i) {
-    lo(i) = -tau_max_(i) - bias(r + joints()[i]);
-    hi(i) = tau_max_(i) - bias(r + joints()[i]);
+    const double b = map ? map->basis->row(joints()[i]).dot(bias) : bias(r + joints()[i]);
+    lo(i) = -tau_max_(i) - b;
+    hi(i) = tau_max_(i) - b;
   }
 }
 
@@ -69,8 +71,14 @@ void TorqueLimit::bounds(const RobotSample&, const ControlledSystem& system, Eig
 void TorqueLimit::metric_bounds(const RobotSample&, const ControlledSystem& system, const ConstRowMatrixRef&,
                                 Eigen::Ref<RowMatrixXd> G, VectorRef lo, VectorRef hi) const {
   const MatrixXd& factor = system.actuated_inertia_llt().matrixLLT();  // L in its lower triangle
-  const int r = system.base_size();
+  const JointMap* map = system.joint_map();
+  const int r = system.base_size(), na = system.size();
   for (int i = 0; i < rows(); ++i) {
+    if (map) {  // Gamma_j = P_j (L z + h_a) + P_perp,j nu
+      G.row(i).head(na).noalias() = map->basis->row(joints()[i]) * factor.triangularView<Eigen::Lower>();
+      G.row(i).tail(G.cols() - na) = map->internal->row(joints()[i]);
+      continue;
+    }
     const int j = r + joints()[i];
     G.row(i).head(j + 1) = factor.row(j).head(j + 1);
     G.row(i).tail(G.cols() - j - 1).setZero();
@@ -105,8 +113,20 @@ void AccelerationLimit::bounds(const RobotSample& sample, const ControlledSystem
 void AccelerationLimit::metric_bounds(const RobotSample& sample, const ControlledSystem& system,
                                       const ConstRowMatrixRef& U_inverse, Eigen::Ref<RowMatrixXd> G, VectorRef lo,
                                       VectorRef hi) const {
-  for (int i = 0; i < rows(); ++i) G.row(i) = U_inverse.row(system.base_size() + joints()[i]);
+  const JointMap* map = system.joint_map();
+  const int na = system.size();
+  G.rightCols(G.cols() - na).setZero();
   acceleration_bounds(sample, lo, hi);
+  for (int i = 0; i < rows(); ++i) {
+    if (!map) {
+      G.row(i).head(na) = U_inverse.row(system.base_size() + joints()[i]);
+      continue;
+    }
+    // qdd_j = P_j U^-1 z + q_0,j
+    G.row(i).head(na).noalias() = map->basis->row(joints()[i]) * U_inverse.triangularView<Eigen::Upper>();
+    lo(i) -= (*map->offset)(joints()[i]);
+    hi(i) -= (*map->offset)(joints()[i]);
+  }
 }
 
 void AccelerationLimit::bounded_value(const RobotSample& sample, const ConstVectorRef&,

@@ -47,7 +47,8 @@ class JointLimit {
                       VectorRef lo, VectorRef hi) const = 0;
   /// The same rows in `system`'s metric coordinates z = U x (A_a = U^T U, `U_inverse` = U^-1; free
   /// floating: A* and x = qdd_r): the bounds are unchanged, a row becomes G U^-1, read off the
-  /// factor with no product.
+  /// factor with no product. G has system.size() columns, then one per internal variable (zero
+  /// but for a closed chain's torque rows, Gamma = P f + P_perp nu: controlled_system.hpp).
   virtual void metric_bounds(const RobotSample& sample, const ControlledSystem& system,
                              const ConstRowMatrixRef& U_inverse, Eigen::Ref<RowMatrixXd> G, VectorRef lo,
                              VectorRef hi) const = 0;

@@ -14,13 +14,14 @@ A contact is bilateral (a grasp: ``f`` has no sign) or unilateral, with a normal
 friction pyramid and, on a surface, centre-of-pressure and yaw-torque bounds (:class:`Contact`):
 the cascade holds them as rows on ``f`` (relaxable: a contact that cannot hold slips, and the
 least violation says by how much), the analytic controller reports them, and ``cmd.constraints``
-has one report per unilateral contact, ``contact <name>``. For now a controller holds one contact: its
-rows pin independent directions of the base (``J_cb``, the base block of ``J_c``, has full row
-rank), so the contact forces follow from the motion. Two contacts pin some base direction twice
-(two points leave only the rotation about the line through them) and carry internal forces that
-no motion reveals; they are refused with a located error. Both controllers then work on the
-contact-consistent system ``x = qdd_r``, ``Gamma = A_c x + h_c`` (the support-consistent
-reduction of Sentis and Khatib), and ``cmd.forces`` are the forces the command implies. Pass a
+has one report per unilateral contact, ``contact <name>``. Several contacts may pin a base
+direction twice (two feet, two points: only the rotation about the line through them is free):
+the legs then form a closed chain, the joints move in a subspace and the forces have an internal
+part the motion does not fix, carried by internal joint torques (docs/theory.md section 11; the
+analytic controller takes the least torque, the cascade moves them when a limit binds). Both controllers work on the
+contact-consistent system (``Gamma = A_c qdd_r + h_c`` with one contact; the support-consistent
+reduction of Sentis and Khatib), and ``cmd.forces`` are the forces the command implies. A force
+task needs its contact to be the only one. Pass a
 :class:`Contacts` (or a list of :class:`Contact`) as ``contacts=`` to
 :class:`~qpwbc.analytic.AnalyticController` and :class:`~qpwbc.cascade.QPController`, or declare
 them in a task file's ``contacts:`` section.
@@ -37,8 +38,8 @@ from .errors import QpwbcError, require_between, require_finite
 KINDS = ("surface", "point")
 #: rows of J_c (and of f) per kind
 ROWS = {"surface": 6, "point": 3}
-#: the most contacts a controller holds for now (see the module docstring)
-MAX_CONTACTS = 1
+#: the most contact rows a controller holds (the core's kMaxContactRows)
+MAX_ROWS = 24
 
 
 @dataclass(frozen=True)
@@ -93,10 +94,10 @@ class Contacts:
                 raise QpwbcError(f"two contacts are named '{name}': give them distinct names", f"{where}.name")
             if frame_id in self.frame_ids:
                 raise QpwbcError(f"frame '{contact.frame}' already has a contact", f"{where}.frame")
-            if i >= MAX_CONTACTS:
-                raise QpwbcError(f"a second contact: at most {MAX_CONTACTS} is supported for now (two contacts carry "
-                                 "internal forces no motion determines)", where)
             rows = ROWS[contact.kind]
+            if at + rows > MAX_ROWS:
+                raise QpwbcError(f"the contacts would have {at + rows} rows: at most {MAX_ROWS} (four surface "
+                                 "contacts)", where)
             item = _core.Contact()
             item.name, item.frame, item.kind = name, frame_id, getattr(_core.ContactKind, contact.kind)
             item.limits = _limits(contact, where)
@@ -118,6 +119,9 @@ class Contacts:
         """A located error (``field``) unless the force task ``task`` acts at one of these contacts, of
         the kind its size says (3 values: a point, 6: a surface)."""
         held = {item.frame: item for item in self.items}
+        if task.frame in held and len(self.items) > 1:
+            raise QpwbcError("a force task needs its contact to be the only one: with several, the forces have an "
+                             "internal part the motion does not fix", field)
         if task.frame not in held:
             raise QpwbcError(f"a force task on frame '{task.frame}', which has no contact (contacts: "
                              f"{self.describe()})", field)

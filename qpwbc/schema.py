@@ -237,7 +237,7 @@ class ScenarioSpec(Strict):
     base: BaseSpec = Field(default_factory=lambda: FreeFloatingSpec(kind="free_floating"),
                            description="what acts on the floating base (qpwbc.base)")
     contacts: list[ContactSpec] = Field(default_factory=list, description="rigid contacts with the world "
-                                                                            "(qpwbc.contacts); one at most for now")
+                                                                            "(qpwbc.contacts), 24 rows at most")
     levels: list[LevelSpec] = Field(min_length=1, description="priority levels, highest first")
     schedule: list[ScheduleEntry] = Field(default_factory=list, description="task changes during the run, in time order")
 

@@ -26,7 +26,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ["free_space_reach", "bench_talos", "base_reorientation", "g1_reach", "sample_humanoid_reach",
-             "singular_chest", "through_singularity", "jetpack_reach", "space_grasp", "handrail_reach"]
+             "singular_chest", "through_singularity", "jetpack_reach", "space_grasp", "handrail_reach", "stand_reach"]
 #: scenarios whose analytic steps allocate nothing (the cascade's solver still does, rarely: see above)
 ANALYTIC_ONLY = ["wall_push"]
 

@@ -113,16 +113,18 @@ def test_placo_stack_matches_qp_when_the_problems_coincide():
             assert np.abs(tau - np.asarray(result.tau)[6:]).max() <= 1e-6 * np.abs(tau).max()
 
 
-def test_the_contact_row_runs_on_one_foot(benchmark, tmp_path):
-    """``--scenario tasks/one_foot_reach.yaml``: PlaCo holds the foot with its planar contact (its hard
-    rows met, its base wrench zero), and with no contact row active the two qpwbc controllers agree."""
-    path = tmp_path / "one_foot.json"
-    assert benchmark.main(["--scenario", str(ROOT / "tasks" / "one_foot_reach.yaml"), "--steps", "5", "--repeats", "1",
+@pytest.mark.parametrize("scenario, feet", [("one_foot_reach", {"left_foot"}), ("stand_reach", {"left_foot", "right_foot"})])
+def test_the_contact_rows_run_on_one_foot_and_on_two(benchmark, tmp_path, scenario, feet):
+    """``--scenario tasks/one_foot_reach.yaml`` and ``stand_reach``: PlaCo holds the feet with its planar
+    contacts (its hard rows met, its base wrench zero), and with no contact row active the two qpwbc
+    controllers agree."""
+    path = tmp_path / f"{scenario}.json"
+    assert benchmark.main(["--scenario", str(ROOT / "tasks" / f"{scenario}.yaml"), "--steps", "5", "--repeats", "1",
                            "--warmup", "1", "--no-progress", "--json", str(path)]) == 0
     result = json.loads(path.read_text())
     z = result["sanity"]
     assert z["placo_success_steps"] == 5 and z["all_torques_finite"]
     assert z["placo_hard_residual_max"] < 1e-8 and z["placo_base_torque_max"] < 1e-8
-    assert set(z["constraint_active_steps"]) == {"contact left_foot"}
+    assert set(z["constraint_active_steps"]) == {f"contact {foot}" for foot in feet}
     assert z["any_constraint_active_steps"] == 0 and z["tau_qp_vs_analytic_max_rel"] < 1e-6
     assert result["placo"]["priorities"]["com"][0] == "hard"

@@ -221,8 +221,9 @@ def test_contact_errors_are_located(talos):
         Contacts(talos, [Contact("gripper_left_bse_link")])
     with pytest.raises(QpwbcError, match=r"contacts\[0\]\.kind: expected one of"):
         Contacts(talos, [Contact("gripper_left_base_link", "line")])
-    with pytest.raises(QpwbcError, match=r"contacts\[1\]: a second contact"):
-        Contacts(talos, [Contact("gripper_left_base_link"), Contact("gripper_right_base_link", "point")])
+    frames = ("left_sole_link", "right_sole_link", "gripper_left_base_link", "gripper_right_base_link", "torso_2_link")
+    with pytest.raises(QpwbcError, match=r"contacts\[4\]: the contacts would have 30 rows: at most 24"):
+        Contacts(talos, [Contact(frame) for frame in frames])
     with pytest.raises(QpwbcError, match=r"contacts: contacts need a free-floating base, got a wrench_box base"):
         QPController(talos, stack, base=WrenchBox(), contacts=[Contact("gripper_left_base_link")])
     with pytest.raises(QpwbcError, match=r"solver: contacts need the core's solver"):
@@ -237,7 +238,8 @@ def test_contact_errors_are_located(talos):
     ("  - {frame: gripper_left_bse_link}", r"contacts\[0\]\.frame: unknown frame"),
     ("  - {frame: gripper_left_base_link, kind: line}", r"contacts\[0\]\.kind"),
     ("  - {frame: gripper_left_base_link, mu: 0.5}", r"contacts\[0\]\.mu"),
-    ("  - {frame: gripper_left_base_link}\n  - {frame: gripper_right_base_link}", r"contacts\[1\]: a second contact"),
+    ("  - {frame: gripper_left_base_link}\n  - {frame: gripper_left_base_link, kind: point, name: palm}",
+     r"contacts\[1\]\.frame: frame 'gripper_left_base_link' already has a contact"),
     ("  - {frame: gripper_left_base_link, unilateral: true, mu: -0.5}", r"contacts\[0\]\.mu: .*greater than or equal to 0"),
     ("  - {frame: gripper_left_base_link, unilateral: true, cop: [0.1, -0.1, -0.05, 0.05]}",
      r"contacts\[0\]\.cop: an empty rectangle"),
@@ -486,29 +488,38 @@ def test_one_foot_balance_keeps_the_centre_of_pressure_in_the_sole(one_foot_run)
     while the right hand reaches (both from pinocchio's kinematics); the linear momentum changes by the
     impulse of the contact force and the weight."""
     scenario, log = one_foot_run
-    robot, dt = scenario.robot, scenario.dt
+    robot = scenario.robot
     for q, force in zip(log.q, log.plant_forces):
         f, tau = sole_wrench(robot, q, force)
         assert f[2] > 0.0 and np.linalg.norm(f[:2]) <= 0.8 * f[2]
         px, py = -tau[1] / f[2], tau[0] / f[2]
         assert SOLE_COP[0] <= px <= SOLE_COP[1] and SOLE_COP[2] <= py <= SOLE_COP[3]
-    model, data = robot.model, robot.model.createData()
+    check_balance_and_momentum(scenario, log, lambda f: f[:3])   # 9.9e-5 measured on the momentum
+
+
+def check_balance_and_momentum(scenario, log, feet_force) -> None:
+    """Shared by the standing runs: the CoM stays over the feet in x, y (1e-4 m) and the right hand
+    reaches (1e-3 m), both from pinocchio's kinematics; the linear momentum changes by the impulse of the
+    feet's force (``feet_force`` of a step's contact forces) and the weight, each step by the trapezoid
+    under its own held torques (1e-3 relative)."""
+    model, dt = scenario.robot.model, scenario.dt
+    data = model.createData()
     com = np.array([pin.centerOfMass(model, data, q).copy() for q in log.q])
     assert np.abs(com[:, :2] - com[0, :2]).max() < 1e-4
     hand = scenario.stack.tasks[1]
     pin.framesForwardKinematics(model, data, log.q[-1])
     assert np.linalg.norm(data.oMf[model.getFrameId(hand.frame)].translation - hand.target) < 1e-3
-    # momentum: dp/dt = f_contact + m g, each step by the trapezoid under its own held torques
     plant, weight = scenario.plant(), sum(i.mass for i in model.inertias) * model.gravity.linear
     momentum = []
     for q, v in zip(log.q, log.v):
         pin.computeCentroidalMomentum(model, data, q, v)
         momentum.append(data.hg.linear.copy())
-    end = [plant.contact_forces(log.q[k + 1], log.v[k + 1], log.tau[k])[:3] for k in range(len(log.q) - 1)]
-    impulse = np.cumsum(0.5 * dt * (log.arrays("plant_forces")[:-1, :3] + np.array(end)) + dt * weight, axis=0)
+    end = [feet_force(plant.contact_forces(log.q[k + 1], log.v[k + 1], log.tau[k])) for k in range(len(log.q) - 1)]
+    start = [feet_force(f) for f in log.plant_forces[:-1]]
+    impulse = np.cumsum(0.5 * dt * (np.array(start) + np.array(end)) + dt * weight, axis=0)
     change = np.array(momentum[1:]) - momentum[0]
     assert np.abs(change).max() > 1.0
-    assert np.abs(change - impulse).max() < 1e-3 * np.abs(change).max()   # 9.9e-5 measured (the trapezoid)
+    assert np.abs(change - impulse).max() < 1e-3 * np.abs(change).max()
 
 
 def test_a_centre_of_mass_off_the_foot_gives_way_to_the_sole():
@@ -532,3 +543,108 @@ def test_a_centre_of_mass_off_the_foot_gives_way_to_the_sole():
     f, tau = sole_wrench(robot, scenario.q0, analytic.forces)
     assert -tau[1] / f[2] < SOLE_COP[0]
     assert {c.name: c for c in analytic.constraints}["contact left_foot"].violated
+
+
+# --- several contacts: a closed chain and internal forces -------------------------------------------
+
+PAIRS = {"talos": (("left_sole_link", "surface"), ("right_sole_link", "surface")),
+         "sample_humanoid": (("lleg_effector_body", "surface"), ("rleg_effector_body", "surface"))}
+MIXES = (("surface", "surface"), ("point", "point"), ("surface", "point"))
+
+
+def constrained_several(robot, q, v, tau, contacts):
+    """pinocchio's ``(qdd, f)`` under ``tau`` with every ``(frame, kind)`` of ``contacts`` held."""
+    model = robot.model
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, q)
+    models = []
+    for frame, kind in contacts:
+        fid = model.getFrameId(frame)
+        models.append(pin.RigidConstraintModel(pin.ContactType.CONTACT_6D if kind == "surface" else pin.ContactType.CONTACT_3D,
+                                               model, model.frames[fid].parentJoint, model.frames[fid].placement, 0,
+                                               data.oMf[fid], pin.LOCAL_WORLD_ALIGNED))
+    data = model.createData()
+    pin.initConstraintDynamics(model, data, models)
+    qdd = pin.constraintDynamics(model, data, q, v, np.concatenate([np.zeros(6), tau]), models,
+                                 [m.createData() for m in models], pin.ProximalSettings())
+    return qdd, np.array(data.lambda_c)
+
+
+def held_state(robot, contacts, rng):
+    """``(q, v, state)``: a random state whose velocity keeps every contact frame still (``J_c v = 0``)."""
+    q, v = random_state(robot, rng)
+    J = contacts.jacobian(robot.state(q, v))
+    v = v - np.linalg.pinv(J) @ (J @ v)
+    return q, v, robot.state(q, v)
+
+
+@pytest.mark.parametrize("mix", MIXES, ids="-".join)
+@pytest.mark.parametrize("name", ("talos", "sample_humanoid"))
+def test_two_contacts_are_pinocchios_constrained_dynamics_and_both_controllers_agree(robots, name, mix):
+    """Two feet (surfaces), two points, a surface and a point: the base is pinned twice, the legs form a
+    closed chain and the forces have an internal part. Both commands are pinocchio's constrained
+    dynamics under their torques (qdd and f), RNEA holds with both contact wrenches, every contact's
+    acceleration is zero, and the cascade is the analytic controller (ranks too)."""
+    robot, rng = robots[name], np.random.default_rng(31)
+    held = [(frame, kind) for (frame, _), kind in zip(PAIRS[name], mix)]
+    contacts = Contacts(robot, [Contact(frame, kind) for frame, kind in held])
+    for _ in range(4):
+        q, v, state = held_state(robot, contacts, rng)
+        J, drift = contacts.jacobian(state), contacts.drift(state)
+        stack = reach_stack(robot, state, rng)
+        cmd_qp = QPController(robot, stack, contacts=contacts).solve(state)
+        cmd_an = AnalyticController(robot, stack, contacts=contacts).solve(state)
+        for cmd in (cmd_qp, cmd_an):
+            qdd, forces = constrained_several(robot, q, v, cmd.tau, held)
+            assert rel(cmd.qdd, qdd) < 1e-9 and rel(cmd.forces, forces) < 1e-9
+            generalized = pin.rnea(robot.model, robot.model.createData(), q, v, cmd.qdd)
+            assert rel(generalized, np.concatenate([np.zeros(6), cmd.tau]) + J.T @ cmd.forces) < 1e-9
+            assert np.abs(J @ cmd.qdd + drift).max() < 1e-9
+        assert rel(cmd_qp.tau, cmd_an.tau) < 1e-6
+        assert [lv.rank for lv in cmd_qp.levels] == [lv.rank for lv in cmd_an.levels]
+
+
+def test_two_feet_use_their_internal_forces_to_keep_torque_limits(talos):
+    """With tight torque limits on two feet the cascade keeps them (moving the internal forces, which the
+    analytic controller leaves at the least torque) and its command is still pinocchio's constrained dynamics."""
+    rng = np.random.default_rng(4)
+    held = PAIRS["talos"]
+    contacts = Contacts(talos, [Contact(frame, kind) for frame, kind in held])
+    limits, bounded = [TorqueLimits(talos, scale=0.05)], 0
+    for _ in range(4):
+        q, v, state = held_state(talos, contacts, rng)
+        cmd = QPController(talos, reach_stack(talos, state, rng), limits, contacts=contacts).solve(state)
+        assert np.all(np.abs(cmd.tau) <= 0.05 * talos.tau_max * (1 + 1e-9))   # 3.5e-10 measured: dense rows P L
+        bounded += cmd.constraints[0].active
+        qdd, forces = constrained_several(talos, q, v, cmd.tau, held)
+        assert rel(cmd.qdd, qdd) < 1e-9 and rel(cmd.forces, forces) < 1e-9
+    assert bounded
+
+
+@pytest.fixture(scope="module")
+def stand_run():
+    return closed_loop("stand_reach")
+
+
+def test_standing_on_two_feet_keeps_both_centres_of_pressure_in_their_soles(stand_run):
+    """stand_reach under gravity: at every step both plant centres of pressure lie in their soles, the
+    normal forces are positive and inside the cone; the CoM stays over the feet while the hand
+    reaches; the linear momentum changes by the impulse of both contact forces and the weight."""
+    scenario, log = stand_run
+    model = scenario.robot.model
+    data = model.createData()
+    for q, force in zip(log.q, log.plant_forces):
+        pin.framesForwardKinematics(model, data, q)
+        for k, frame in enumerate(("left_sole_link", "right_sole_link")):
+            R = data.oMf[model.getFrameId(frame)].rotation
+            f, tau = R.T @ force[6 * k:6 * k + 3], R.T @ force[6 * k + 3:6 * k + 6]
+            assert f[2] > 0.0 and np.linalg.norm(f[:2]) <= 0.8 * f[2]
+            assert -0.1 <= -tau[1] / f[2] <= 0.1 and -0.06 <= tau[0] / f[2] <= 0.06
+    check_balance_and_momentum(scenario, log, lambda f: f[:3] + f[6:9])   # 4.2e-5 measured on the momentum
+
+
+def test_a_force_task_with_two_contacts_is_refused(talos):
+    contacts = [Contact("left_sole_link"), Contact("right_sole_link")]
+    stack = Stack([[ForceTask("left_sole_link", [0, 0, 400.0, 0, 0, 0])]])
+    with pytest.raises(QpwbcError, match=r"a force task needs its contact to be the only one"):
+        QPController(talos, stack, contacts=contacts)
