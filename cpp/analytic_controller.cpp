@@ -119,7 +119,8 @@ const Command& AnalyticController::solve(const RobotSample& sample) {
     LevelWork& w = work_[k];
     const RowMatrixXd& A = level.matrix();
     const int m = level.rows(), d = n_ - controlled;
-    const bool identity = level.identity(n_), restricted = m > d && d > 0;
+    // the identity in x only for joints that are x (no closed chain: qdd_r = P x + q_0)
+    const bool identity = level.identity(n_) && !system.joint_map(), restricted = m > d && d > 0;
     if (k == 0) {
       w.projected = A;
     } else if (identity) {

@@ -172,13 +172,14 @@ class ActuatedBase {
   /// the least violation says by how much.
   void contact_bounds(const ConstRowMatrixRef& U_inverse, Eigen::Ref<RowMatrixXd> G, VectorRef lo, VectorRef hi);
   /// The command from the generalized forces f (system_size()) and command.acceleration, already
-  /// set: Gamma = f_r, w = P f_b; thrusters get the minimum-norm allocation u = B^+ w (analytic:
-  /// bounds reported, not imposed); the contact forces from the acceleration.
+  /// set: Gamma = f_r (P f in a closed chain, no internal torque), w = P f_b; thrusters get the
+  /// minimum-norm allocation u = B^+ w (analytic: bounds reported, not imposed); the contact forces
+  /// from the acceleration and the torques.
   void output_force(const ControlledSystem& system, const ConstVectorRef& force, Command& command);
-  /// The command from the cascade's variables x (system_size()) and nu (internal()): Gamma = f_r(x);
-  /// u = M f_b + N nu clamped to its bounds (box: w clamped), w = B u, and x recomputed from
-  /// (P^T w, Gamma) so that qdd is what the sent command produces: rnea(q, v, qdd) = [w; Gamma]
-  /// (+ J_c^T f with contacts, whose forces f are read from qdd).
+  /// The command from the cascade's variables x (system_size()) and nu (internal()): Gamma = f_r(x)
+  /// (P f(x) + P_perp nu in a closed chain); u = M f_b + N nu clamped to its bounds (box: w
+  /// clamped), w = B u, and x recomputed from (P^T w, Gamma) so that qdd is what the sent command
+  /// produces: rnea(q, v, qdd) = [w; Gamma] (+ J_c^T f with contacts, f read from qdd and Gamma).
   void output_variables(const ControlledSystem& system, const ConstVectorRef& x, const ConstVectorRef& nu,
                         Command& command);
 

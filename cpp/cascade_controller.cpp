@@ -68,10 +68,12 @@ void CascadeController::assemble(const RobotSample& sample, const ControlledSyst
   lower_inverse_.setIdentity();
   llt.matrixL().solveInPlace(lower_inverse_);  // column-major L^-1: the same numbers as row-major U^-1
   const Eigen::Map<const RowMatrixXd> U_inverse(lower_inverse_.data(), na, na);
+  // a level is the identity in x only for joints that are x (no closed chain: qdd_r = P x + q_0)
+  const bool joints_are_x = system.joint_map() == nullptr;
   for (std::size_t k = 0; k < levels_.size(); ++k) {
     TaskLevel& level = *levels_[k];
     level.assemble(sample, system);
-    if (!level.identity(na))  // an identity level's matrix in z is U^-1 itself (views_ below)
+    if (!(joints_are_x && level.identity(na)))  // an identity level's matrix in z is U^-1 itself (views_ below)
       metric_levels_[k].leftCols(na).noalias() = level.matrix() * U_inverse.triangularView<Eigen::Upper>();
   }
   int at = 0;
@@ -95,7 +97,7 @@ void CascadeController::assemble(const RobotSample& sample, const ControlledSyst
   views_.clear();
   for (std::size_t k = 0; k < levels_.size(); ++k) {
     const ConstRowMatrixRef matrix =
-        levels_[k]->identity(na) ? ConstRowMatrixRef(U_inverse) : ConstRowMatrixRef(metric_levels_[k]);
+        joints_are_x && levels_[k]->identity(na) ? ConstRowMatrixRef(U_inverse) : ConstRowMatrixRef(metric_levels_[k]);
     views_.push_back(Level{matrix, levels_[k]->target(), false, monitors_[k].band()});
   }
   if (settings_.final_level == FinalLevel::inertia) {  // f^T A_a^-1 f = ||z - z_0||^2

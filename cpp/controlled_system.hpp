@@ -10,8 +10,9 @@
 //
 // and qdd (nv) an affine function of x. Free floating (r = 0): A_a = A*, h_a = h*, J_a = J* = J Sbar
 // (floating_base.hpp). Six-axis actuated base (r = 6, P = I): A_a = A, h_a = h, J_a = J, x = qdd.
-// A contact with the world (r = 0, contacts.hpp): x = qdd_r, A_a = A_c, h_a = h_c, the
-// contact-consistent system whose accelerations keep the contact.
+// Contacts with the world (r = 0, contacts.hpp): A_a = A_c, h_a = h_c, the contact-consistent
+// system whose accelerations keep the contacts; x = qdd_r and f = Gamma, or, when the contacts
+// close a chain, qdd_r = P x + q_0 and Gamma = P f + P_perp nu (joint_map() below).
 #pragma once
 
 #include <Eigen/Cholesky>
@@ -36,7 +37,7 @@ class ControlledSystem {
  public:
   virtual ~ControlledSystem() = default;
 
-  /// r + n, the number of actuated generalized forces (and of variables x)
+  /// r + n, the number of actuated generalized forces (and of variables x); e < n in a closed chain
   virtual int size() const = 0;
   /// r, how many of them act on the base (0: free floating)
   virtual int base_size() const = 0;

@@ -15,8 +15,8 @@ import pinocchio as pin
 import pytest
 
 from conftest import FRAMES, random_posture, random_state
-from qpwbc import (AnalyticController, ComTask, Contact, Contacts, ForceTask, OrientationTask, PositionTask,
-                   PostureTask, QPController, QpwbcError, Stack, TorqueLimits, WrenchBox, load_scenario)
+from qpwbc import (AnalyticController, ComTask, Contact, Contacts, ForceTask, JointTask, OrientationTask,
+                   PositionTask, PostureTask, QPController, QpwbcError, Stack, TorqueLimits, WrenchBox, load_scenario)
 from qpwbc.sim import PinocchioPlant, simulate
 from qpwbc.stats import summarize_run
 
@@ -648,3 +648,21 @@ def test_a_force_task_with_two_contacts_is_refused(talos):
     stack = Stack([[ForceTask("left_sole_link", [0, 0, 400.0, 0, 0, 0])]])
     with pytest.raises(QpwbcError, match=r"a force task needs its contact to be the only one"):
         QPController(talos, stack, contacts=contacts)
+
+
+def test_a_joint_task_over_as_many_joints_as_the_chain_moves_is_not_the_identity(talos):
+    """Two feet leave e = 26 joint motions: a JointTask over 26 joints has e rows, but its matrix in the
+    chain's coordinates is E P, not I. Both controllers take the general path: they agree, and the
+    commands are pinocchio's constrained dynamics."""
+    rng = np.random.default_rng(12)
+    contacts = Contacts(talos, [Contact(frame, kind) for frame, kind in PAIRS["talos"]])
+    q, v, state = held_state(talos, contacts, rng)
+    names = talos.joint_names[:26]
+    hand = PositionTask.from_state(state, FRAMES["talos"][0], offset=[0.1, 0.0, 0.1], kp=30)
+    stack = Stack([[hand], [JointTask(names, random_posture(talos, rng)[:26], kp=5)]])
+    cmd_qp = QPController(talos, stack, contacts=contacts).solve(state)
+    cmd_an = AnalyticController(talos, stack, contacts=contacts).solve(state)
+    assert rel(cmd_qp.tau, cmd_an.tau) < 1e-6
+    for cmd in (cmd_qp, cmd_an):
+        qdd, forces = constrained_several(talos, q, v, cmd.tau, PAIRS["talos"])
+        assert rel(cmd.qdd, qdd) < 1e-9 and rel(cmd.forces, forces) < 1e-9
