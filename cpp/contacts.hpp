@@ -160,8 +160,6 @@ class ContactDynamics : public FormedSystem {
   /// bound is active, one past it by more than that is violated (`violation`: the largest excess [N];
   /// a non-finite force is violated by inf).
   void assess(const ConstVectorRef& force, std::vector<LimitReport>& reports) const;
-  const MatrixXd& contact_jacobian() const { return jacobian_; }  ///< J_c (nc x nv)
-  const VectorXd& contact_drift() const { return drift_; }        ///< c_c = Jdot_c v (nc)
 
   int size() const override { return e_; }
   int base_size() const override { return 0; }

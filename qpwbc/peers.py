@@ -113,32 +113,18 @@ def placo_contact_torques(peer, q, v, qdd_r, frame: str, kind: str = "surface",
     ``peer.state.q``/``.qd``; raises :class:`QpwbcError` for an unknown ``kind`` and
     ``RuntimeError`` if the QP fails.
     """
-    from .contacts import KINDS
+    from .contacts import KINDS, Contact
 
     if kind not in KINDS:
         raise QpwbcError(f"expected one of {KINDS}, got {kind!r}", "kind")
     solver = _joint_level_solver(peer, q, v, qdd_r)
     if torque_cost is not None:
         solver.torque_cost = float(torque_cost)
-    pose = np.asarray(peer.get_T_world_frame(frame))
-    if kind == "surface":
-        task = solver.add_frame_task(frame, pose)
-        task.configure("contact", "hard", 1.0, 1.0)
-        held = [task.position(), task.orientation()]
-        contact = solver.add_fixed_contact(task)
-    else:
-        task = solver.add_position_task(frame, pose[:3, 3])
-        task.configure("contact", "hard", 1.0)
-        held = [task]
-        contact = solver.add_point_contact(task)
-    for t in held:
-        t.kp, t.kd = 0.0, 0.0
-    contact.unilateral = False
-    contact.weight_forces = contact.weight_moments = contact.weight_tangentials = 0.0
+    contact = _placo_contact(solver, peer, Contact(frame, kind), "contact")
     result = _solved(solver)
     wrench = np.array(contact.wrench, dtype=float)
     if kind == "surface":
-        R = pose[:3, :3]
+        R = np.asarray(peer.get_T_world_frame(frame))[:3, :3]
         wrench = np.concatenate([R @ wrench[:3], R @ wrench[3:]])
     return np.array(result.tau[6:]), wrench
 
@@ -171,6 +157,7 @@ def _placo_contact(solver, peer, contact, name: str):
             raise QpwbcError("placo's planar contact centres its rectangle on the frame", f"{where}.cop")
         placo_contact.length, placo_contact.width = float(x_max - x_min), float(y_max - y_min)
     placo_contact.unilateral = bool(contact.unilateral)
+    placo_contact.weight_forces = placo_contact.weight_moments = placo_contact.weight_tangentials = 0.0  # placo's defaults
     if contact.mu is not None:
         placo_contact.mu = float(contact.mu)
     return placo_contact

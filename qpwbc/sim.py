@@ -111,18 +111,18 @@ class ConstrainedDynamics:
         return np.array(self.data.lambda_c)
 
 
-def plant_acceleration(robot, q, v, tau, wrench=None, contacts: ConstrainedDynamics | None = None) -> np.ndarray:
+def plant_acceleration(robot, q, v, tau, wrench=None, constrained: ConstrainedDynamics | None = None) -> np.ndarray:
     """``qdd = ABA(q, v, [w; Gamma])``: forward dynamics under the base wrench ``w`` (base frame; zero if ``None``),
-    or with ``contacts`` their constrained dynamics."""
-    if contacts is not None:
-        return contacts.acceleration(q, v, tau)
+    or with contacts held their ``constrained`` dynamics."""
+    if constrained is not None:
+        return constrained.acceleration(q, v, tau)
     return pin.aba(robot.model, robot.data, q, v, np.concatenate([np.zeros(6) if wrench is None else wrench, tau]))
 
 
 def integrate(robot, q, v, tau, h: float, integrator: str = "rk4", wrench=None,
-              contacts: ConstrainedDynamics | None = None):
+              constrained: ConstrainedDynamics | None = None):
     """One step of length ``h`` [s] under constant torques (and base wrench ``w``, constant in the base frame),
-    with ``contacts`` held (:class:`ConstrainedDynamics`) if given.
+    with contacts held (``constrained``, a :class:`ConstrainedDynamics`) if given.
 
     ``euler``: semi-implicit, ``v+ = v + h qdd``, ``q+ = q (+) h v+`` (first order). ``rk4``:
     Runge-Kutta-Munthe-Kaas on ``(q, v)``, stages ``q (+) c h v_i`` (pinocchio's exp map), the
@@ -130,15 +130,15 @@ def integrate(robot, q, v, tau, h: float, integrator: str = "rk4", wrench=None,
     """
     model = robot.model
     if integrator == "euler":
-        v_next = v + h * plant_acceleration(robot, q, v, tau, wrench, contacts)
+        v_next = v + h * plant_acceleration(robot, q, v, tau, wrench, constrained)
         return pin.integrate(model, q, h * v_next), v_next
-    a1 = plant_acceleration(robot, q, v, tau, wrench, contacts)
+    a1 = plant_acceleration(robot, q, v, tau, wrench, constrained)
     v2 = v + 0.5 * h * a1
-    a2 = plant_acceleration(robot, pin.integrate(model, q, 0.5 * h * v), v2, tau, wrench, contacts)
+    a2 = plant_acceleration(robot, pin.integrate(model, q, 0.5 * h * v), v2, tau, wrench, constrained)
     v3 = v + 0.5 * h * a2
-    a3 = plant_acceleration(robot, pin.integrate(model, q, 0.5 * h * v2), v3, tau, wrench, contacts)
+    a3 = plant_acceleration(robot, pin.integrate(model, q, 0.5 * h * v2), v3, tau, wrench, constrained)
     v4 = v + h * a3
-    a4 = plant_acceleration(robot, pin.integrate(model, q, h * v3), v4, tau, wrench, contacts)
+    a4 = plant_acceleration(robot, pin.integrate(model, q, h * v3), v4, tau, wrench, constrained)
     step = h / 6 * (v + 2 * v2 + 2 * v3 + v4)
     # Munthe-Kaas correction on the base's SE(3): without it the scheme is second order there
     step[:6] += h * h / 12 * pin.Motion(v[:6]).cross(pin.Motion(v4[:6])).vector
