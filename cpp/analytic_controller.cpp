@@ -99,7 +99,7 @@ LevelSpectrum AnalyticController::invert(const MatrixXd* basis, double band, Lev
   return spectrum;
 }
 
-const Command& AnalyticController::solve(const RobotSample& sample) {
+const Command& AnalyticController::solve(RobotSample& sample) {
   Stopwatch watch;
   StageTimes& times = command_.times;
   times.tasks = 0.0;

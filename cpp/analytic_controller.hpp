@@ -59,7 +59,7 @@ class AnalyticController {
                      std::shared_ptr<const ContactSet> contacts = nullptr);
 
   /// Torques (and base wrench, thrusts) for `sample`; the levels are assembled at `sample` first.
-  const Command& solve(const RobotSample& sample);
+  const Command& solve(RobotSample& sample);
   const AnalyticSettings& settings() const { return settings_; }
   /// Forget the level monitors' history (their hysteresis).
   void reset();

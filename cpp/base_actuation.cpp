@@ -227,7 +227,7 @@ int ActuatedBase::rows() const {
   return 0;
 }
 
-const ControlledSystem& ActuatedBase::update(const RobotSample& sample) {
+const ControlledSystem& ActuatedBase::update(RobotSample& sample) {
   if (contact_) {
     contact_->update(sample);
     return *contact_;

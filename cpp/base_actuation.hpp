@@ -153,7 +153,7 @@ class ActuatedBase {
 
   /// The controlled system at `sample` (throws std::runtime_error if the actuated or contact
   /// reduction is not positive definite, or the contacts are rank deficient).
-  const ControlledSystem& update(const RobotSample& sample);
+  const ControlledSystem& update(RobotSample& sample);
   /// The cascade's start point: Gamma = 0 with the base at w_0 = clamp(0, w_lo, w_hi) (box) or
   /// u = u_min (thrusters): x = A_a^-1 (f_0 - h_a) (system_size()) and nu = N^T u_min (internal()).
   /// It satisfies every hard base row.

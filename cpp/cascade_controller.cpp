@@ -60,7 +60,7 @@ void CascadeController::reset() {
   for (LevelMonitor& monitor : monitors_) monitor.reset();
 }
 
-void CascadeController::assemble(const RobotSample& sample, const ControlledSystem& system) {
+void CascadeController::assemble(RobotSample& sample, const ControlledSystem& system) {
   const int na = system.size(), internal = base_.internal(), base_rows = base_.rows(),
             contact_rows = base_.contact_limit_rows(), limit_rows = int(G_.rows()) - base_rows - contact_rows;
   const auto& llt = system.actuated_inertia_llt();  // A_a = L L^T = U^T U
@@ -127,7 +127,7 @@ bool CascadeController::holds_hard_rows(const VectorXd& z) const {
   return true;
 }
 
-const Command& CascadeController::solve(const RobotSample& sample) {
+const Command& CascadeController::solve(RobotSample& sample) {
   Stopwatch watch;
   StageTimes& times = command_.times;
   const ControlledSystem& system = base_.update(sample);

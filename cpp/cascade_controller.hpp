@@ -56,7 +56,7 @@ class CascadeController {
                     std::shared_ptr<const ContactSet> contacts = nullptr);
 
   /// Torques for `sample`: levels and limits are assembled at `sample`, then solved.
-  const Command& solve(const RobotSample& sample);
+  const Command& solve(RobotSample& sample);
   /// One report per limit, for the last command.
   const std::vector<LimitReport>& limit_reports() const { return limit_reports_; }
   /// The solver's account of the last call (relaxation, active rows, the cap).
@@ -73,7 +73,7 @@ class CascadeController {
   CascadeSettings& settings() { return settings_; }
 
  private:
-  void assemble(const RobotSample& sample, const ControlledSystem& system);
+  void assemble(RobotSample& sample, const ControlledSystem& system);
   /// Whether z satisfies every non-relaxable row (torque and base limits) to the solver's feasibility tolerance.
   bool holds_hard_rows(const VectorXd& z) const;
 

@@ -135,12 +135,12 @@ ContactDynamics::ContactDynamics(int nv, std::shared_ptr<const ContactSet> conta
   generalized_.setZero(e_);
 }
 
-void ContactDynamics::update(const RobotSample& sample) {
+void ContactDynamics::update(RobotSample& sample) {
   const MatrixXd& A = sample.dynamics().inertia();  // symmetric
   const VectorXd& h = sample.nonlinear();
   for (std::size_t i = 0; i < contacts_->contacts().size(); ++i) {
     const Contact& contact = contacts_->contacts()[i];
-    const FrameSample& frame = sample.frame(contact.frame);
+    const FrameSample& frame = sample.sample_frame(contact.frame);
     const int at = contacts_->offset(int(i)), rows = contact.size();
     jacobian_.middleRows(at, rows) = frame.jacobian.topRows(rows);
     drift_.segment(at, rows) = frame.drift.head(rows);

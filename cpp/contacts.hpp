@@ -135,10 +135,10 @@ class ContactDynamics : public FormedSystem {
  public:
   ContactDynamics(int nv, std::shared_ptr<const ContactSet> contacts);
 
-  /// The reduction at `sample`, whose contact frames must be sampled. Throws std::runtime_error if
+  /// The reduction at `sample` (its contact frames sampled first). Throws std::runtime_error if
   /// J_cb does not have the rank the contacts' kinds give it (ContactSet::base_rank), if the closed
   /// chain constrains the joints twice, or if A'_yy or A_c is not positive definite.
-  void update(const RobotSample& sample);
+  void update(RobotSample& sample);
 
   const ContactSet& contacts() const { return *contacts_; }
   /// n - e, the internal torques nu (0 unless a contact pins a base direction twice)
@@ -230,6 +230,7 @@ class ContactForceTask : public Task {
 
   void set_target(const ConstVectorRef& force);
   int frame_id() const { return frame_id_; }
+  void sample_inputs(RobotSample& sample) const override { sample.sample_frame(frame_id_); }
 
  protected:
   void kinematics(const RobotSample& sample, TaskRows& rows) const override;

@@ -17,7 +17,7 @@ bool TaskLevel::identity(int n) const {
   return tasks_.size() == 1 && tasks_.front()->weight() == 1.0 && tasks_.front()->identity(n);
 }
 
-void TaskLevel::assemble(const RobotSample& sample, const ControlledSystem& system) {
+void TaskLevel::assemble(RobotSample& sample, const ControlledSystem& system) {
   const int n = system.size();
   if (matrix_.rows() != rows_ || matrix_.cols() != n) {
     matrix_.resize(rows_, n);
@@ -28,6 +28,7 @@ void TaskLevel::assemble(const RobotSample& sample, const ControlledSystem& syst
   int at = 0;
   for (std::size_t i = 0; i < tasks_.size(); ++i) {
     TaskRows& rows = task_rows_[i];
+    tasks_[i]->sample_inputs(sample);
     tasks_[i]->compute(sample, rows);
     const int m = rows.rows;
     auto A = matrix_.middleRows(at, m);

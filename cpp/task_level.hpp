@@ -30,8 +30,9 @@ class TaskLevel {
   /// Whether A = I_n: one task of weight 1 whose J* is the identity (a posture).
   bool identity(int n) const;
 
-  /// Compute every task's rows at `sample` and the level's A and b over `system`'s variables.
-  void assemble(const RobotSample& sample, const ControlledSystem& system);
+  /// Sample what the tasks read at `sample`, compute every task's rows and the level's A and b
+  /// over `system`'s variables.
+  void assemble(RobotSample& sample, const ControlledSystem& system);
   const RowMatrixXd& matrix() const { return matrix_; }  ///< A (rows x system size)
   const VectorXd& target() const { return target_; }  ///< b (rows)
   /// || J qdd + drift - acc || over the level's rows, unweighted, for the full qdd (nv).

@@ -82,6 +82,11 @@ void FrameTask::set_target(const ConstMatrixRef& rotation, const ConstVectorRef&
   target_translation_ = translation;
 }
 
+void FrameTask::sample_inputs(RobotSample& sample) const {
+  sample.sample_frame(frame_id_);
+  if (reference_id_ >= 0) sample.sample_frame(reference_id_);
+}
+
 void FrameTask::kinematics(const RobotSample& sample, TaskRows& rows) const {
   const FrameSample& f = sample.frame(frame_id_);
   Eigen::Matrix3d rotation;

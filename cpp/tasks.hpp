@@ -48,7 +48,10 @@ class Task {
   void set_feedforward(const ConstVectorRef& velocity, const ConstVectorRef& acceleration);
   void clear_feedforward() { has_feedforward_ = false; }
 
-  /// The masked rows at `sample` into `rows` (resized on first use).
+  /// Samples at `sample` what compute() reads: its frames or the CoM (RobotSample keeps each once
+  /// per state, so tasks sharing a frame sample it once).
+  virtual void sample_inputs(RobotSample& /*sample*/) const {}
+  /// The masked rows at `sample`, whose inputs are sampled, into `rows` (resized on first use).
   void compute(const RobotSample& sample, TaskRows& rows) const;
 
  protected:
@@ -76,6 +79,7 @@ class FrameTask : public Task {
   void set_target(const ConstMatrixRef& rotation, const ConstVectorRef& translation);
   int frame_id() const { return frame_id_; }
   int reference_id() const { return reference_id_; }
+  void sample_inputs(RobotSample& sample) const override;
 
  protected:
   void kinematics(const RobotSample& sample, TaskRows& rows) const override;
@@ -118,6 +122,7 @@ class ComTask : public Task {
   explicit ComTask(TaskSettings settings);
 
   void set_target(const ConstVectorRef& target);
+  void sample_inputs(RobotSample& sample) const override { sample.sample_com(); }
 
  protected:
   void kinematics(const RobotSample& sample, TaskRows& rows) const override;

@@ -70,7 +70,6 @@ class AnalyticController:
     def solve(self, state) -> Command:
         """Torques ``Gamma_N`` for ``state``; ``cmd.levels`` has each level's rank and residual."""
         self.robot.check_state(state)
-        self.contacts.prepare(state)
         return self._switch.solve(state)
 
     def _solve_on(self, core, state) -> Command:
@@ -81,10 +80,10 @@ class AnalyticController:
             raise QpwbcError(str(err), "AnalyticController.solve") from None
         solved = time.perf_counter_ns()
         tau, qdd, reports, times = result.torque, result.acceleration, result.levels, result.times   # copies
-        base, forces, dynamics = base_output(result, self.base), contact_output(result, self.contacts), state.timings
+        base, forces, clock = base_output(result, self.base), contact_output(result, self.contacts), state.clock
         contacts = result.contact_reports if self.contacts.limited else []   # a copy
         copied = (time.perf_counter_ns() - solved) / 1e3
-        return Command(tau, qdd, lambda: level_reports(reports), lambda: analytic_timings(dynamics, times, copied),
+        return Command(tau, qdd, lambda: level_reports(reports), lambda: analytic_timings(clock.timings(), times, copied),
                        lambda: [c.report(state, tau, qdd) for c in self.constraints] +
                        contact_reports(contacts, self.contacts.limited), base=base, forces=forces)
 

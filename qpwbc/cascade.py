@@ -132,7 +132,6 @@ class QPController:
         """Torques for ``state``; ``cmd.levels`` reports rank, residual, whether a bound was active and
         whether one cost the level accuracy; ``cmd.constraints`` one report per constraint."""
         self.robot.check_state(state)
-        self.contacts.prepare(state)
         return self._switch.solve(state)
 
     def _solve_on(self, core, state) -> Command:
@@ -143,11 +142,11 @@ class QPController:
             raise QpwbcError(str(err), "QPController.solve") from None
         tau, qdd, reports, times = result.torque, result.acceleration, result.levels, result.times   # copies
         solution = core.solution
-        outcome = SolveOutcome(solution.levels[0].limited, solution.iterations, solution.capped_level >= 0,
+        outcome = SolveOutcome(solution.relaxed, solution.iterations, solution.capped_level >= 0,
                                result.fallback != 0)
-        limit_reports, names, dynamics = core.limit_reports, self.robot.joint_names, state.timings
+        limit_reports, names, clock = core.limit_reports, self.robot.joint_names, state.clock
         contacts = result.contact_reports if self.contacts.limited else []   # a copy
-        return Command(tau, qdd, lambda: level_reports(reports, "QR pivot"), lambda: cascade_timings(dynamics, times, outcome),
+        return Command(tau, qdd, lambda: level_reports(reports, "QR pivot"), lambda: cascade_timings(clock.timings(), times, outcome),
                        lambda: [ConstraintReport(r.name, r.active, r.violated, r.violation, [names[i] for i in r.joints])
                                 for r in limit_reports] + contact_reports(contacts, self.contacts.limited),
                        base=base_output(result, self.base), forces=contact_output(result, self.contacts))

@@ -137,20 +137,13 @@ class Contacts:
             if isinstance(task, ForceTask):
                 self.check_force_task(task, f"{task.name}.frame")
 
-    def prepare(self, state) -> None:
-        """Sample the contact frames at ``state`` (the core reads their Jacobians and drifts)."""
-        if self.frame_ids:
-            state.sample_frames(self.frame_ids)
-
     def jacobian(self, state) -> np.ndarray:
         """``J_c`` (nc x nv) at ``state``: each contact's LOCAL_WORLD_ALIGNED frame Jacobian rows."""
-        self.prepare(state)
         return np.vstack([state.frame_jacobian(f)[:s.stop - s.start] for f, s in zip(self.frame_ids, self.rows)]
                          or [np.zeros((0, state.robot.nv))])
 
     def drift(self, state) -> np.ndarray:
         """``Jdot_c v`` (nc) at ``state``: the contact frames' classical accelerations at ``qdd = 0``."""
-        self.prepare(state)
         return np.concatenate([state.frame_drift(f)[:s.stop - s.start] for f, s in zip(self.frame_ids, self.rows)]
                               or [np.zeros(0)])
 

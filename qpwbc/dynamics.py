@@ -10,6 +10,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 from functools import cached_property
+from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -25,6 +26,29 @@ class Workspace:
 
     sample: _core.RobotSample
     data: pin.Data | None = None
+
+
+class DynamicsClock(NamedTuple):
+    """When a :class:`State` was computed (``perf_counter_ns``: start, arrays ready, done) and the core's
+    ``stages`` (its ``SampleTimes``): what a command keeps to report the state's stages without
+    keeping the state (and its pooled workspace) alive."""
+
+    start: int
+    tick: int
+    now: int
+    stages: _core.SampleTimes
+
+    @property
+    def dynamics(self) -> float:
+        """The whole state's computation [us]."""
+        return (self.now - self.start) / 1e3
+
+    def timings(self) -> dict[str, float]:
+        """``input`` (the arrays, a workspace from the pool), the core's ``crba``, ``nle``, ``kinematics``
+        and ``factorisation``, and their sum ``dynamics`` [us]."""
+        stages = self.stages
+        return {"input": (self.tick - self.start) / 1e3, "crba": stages.crba, "nle": stages.nle,
+                "kinematics": stages.kinematics, "factorisation": stages.factorisation, "dynamics": self.dynamics}
 
 
 class State:
@@ -44,11 +68,12 @@ class State:
     ``updateFramePlacements``, then factors
     ``A_bb`` and ``A*`` once (Cholesky; no inverse of ``A`` is formed). Because the joint
     acceleration is zero, frame accelerations are the drifts ``Jdot v``. A frame's LOCAL_WORLD_ALIGNED Jacobian, drift, twist
-    and placement (:meth:`sample_frames`) and the centre-of-mass quantities (:meth:`sample_com`)
-    are read from that state in the core on first use. The workspace (core sample) is borrowed
+    and placement (:meth:`frame_jacobian` and its siblings) and the centre-of-mass quantities
+    (:attr:`com` and its siblings) are computed from that state in the core on first use; a
+    controller's core samples the frames its tasks and contacts read itself. The workspace (core sample) is borrowed
     from the robot's pool for the state's lifetime, so a later state does not change this one.
     ``timings`` has the stages ``input``, ``crba``, ``nle``, ``kinematics``, ``factorisation``
-    and their sum ``dynamics`` [us].
+    and their sum ``dynamics`` [us] (a dict built when first read).
     """
 
     def __init__(self, robot, q, v, t: float = 0.0):
@@ -59,24 +84,21 @@ class State:
         self._workspace = robot.acquire_workspace()
         self.sample = sample = self._workspace.sample
         self.n = robot.n
-        self.timings = timings = {}
-        #: per-step values other modules compute once from this state (constraint bounds)
-        self.cache = {}
 
-        tick = time.perf_counter_ns()
-        timings["input"] = (tick - start) / 1e3       # q and v as arrays, a workspace from the pool
+        tick = time.perf_counter_ns()   # q and v as arrays, a workspace from the pool: the stage "input"
         try:
             positive_definite = sample.update(q, v)   # checks their values too (finite, unit quaternion)
         except ValueError as err:
             robot.check_configuration(q, v)   # names the field and what was wrong
             raise QpwbcError(str(err), "q, v") from None   # refused within rounding of Python's check
-        now = time.perf_counter_ns()
-        stages = sample.times
-        timings["crba"], timings["nle"] = stages.crba, stages.nle
-        timings["kinematics"], timings["factorisation"] = stages.kinematics, stages.factorisation
-        timings["dynamics"] = (now - start) / 1e3
+        self.clock = DynamicsClock(start, tick, time.perf_counter_ns(), sample.times)
         if not positive_definite:
             raise np.linalg.LinAlgError("the inertia A_bb or A* is not positive definite")
+
+    @cached_property
+    def timings(self) -> dict[str, float]:
+        """The stages of this state's computation [us] (:meth:`DynamicsClock.timings`)."""
+        return self.clock.timings()
 
     def __del__(self):
         workspace = getattr(self, "_workspace", None)
@@ -84,21 +106,6 @@ class State:
             self.robot.release_workspace(workspace)
 
     # --- what the core holds -------------------------------------------------------------------
-    def sample_frames(self, frame_ids) -> None:
-        """Compute, in the core, the LOCAL_WORLD_ALIGNED Jacobian, drift, twist and placement of each
-        frame at this state (each frame once per state). :class:`QpwbcError` for an unknown id."""
-        try:
-            self.sample.sample_frames(frame_ids)
-        except (IndexError, TypeError):
-            for frame_id in frame_ids:   # locate the bad id
-                self._frame(frame_id)
-            raise
-
-    def sample_com(self) -> None:
-        """Compute, in the core, the CoM, its Jacobian and drift and the centroidal momentum at this
-        state (once per state)."""
-        self.sample.sample_com()
-
     def _frame(self, frame_id: int):
         """The core's sample of a frame (``jacobian``, ``drift``, ``velocity``, ``rotation``,
         ``translation``), computed on first use."""

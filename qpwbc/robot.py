@@ -9,6 +9,8 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from . import _core
+from .dynamics import State, Workspace
 from .errors import QpwbcError, require_finite
 
 #: Robots shipped by example-robot-data, by the name users type.
@@ -138,8 +140,6 @@ class Robot:
         """``model`` (gravity included) copied once into the core, where every state's rigid-body
         quantities are computed: pinocchio's text archive, loaded by pinocchio's C++ library.
         Later changes to ``robot.model`` are not seen by the core."""
-        from . import _core
-
         try:
             return _core.RigidBodyModel(model.saveToString())
         except (RuntimeError, ValueError) as err:
@@ -199,9 +199,6 @@ class Robot:
         makes :data:`WORKSPACE_BATCH` at once: a control loop holds the last step's state while it
         computes the next, and its second step then finds one ready."""
         if not self._workspaces:
-            from . import _core
-            from .dynamics import Workspace
-
             self._workspaces.extend(Workspace(_core.RobotSample(self.rigid_body)) for _ in range(WORKSPACE_BATCH))
         return self._workspaces.pop()
 
@@ -274,8 +271,6 @@ class Robot:
 
     def state(self, q, v, t: float = 0.0):
         """All per-step dynamics quantities at ``(q, v)`` and time ``t`` [s]: see :class:`State`."""
-        from .dynamics import State
-
         if not isinstance(t, (int, float, np.floating, np.integer)) or not math.isfinite(t):
             raise QpwbcError(f"expected a finite time [s], got {t!r}", "t")
         return State(self, q, v, t)

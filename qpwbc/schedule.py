@@ -299,7 +299,7 @@ class Switcher:
         solved = time.perf_counter_ns()
         cmd = new if old is None and phase.new.complete else self._declared(old, new, phase, state)
         end = time.perf_counter_ns()
-        own = (prepared, (end - solved) / 1e3, (end - start) / 1e3 + state.timings["dynamics"])
+        own = (prepared, (end - solved) / 1e3, (end - start) / 1e3 + state.clock.dynamics)
         cmd.amend_timings(lambda timings: add_own_stages(timings, *own))
         return cmd
 
@@ -348,9 +348,9 @@ class Switcher:
 
 
 def add_own_stages(timings: dict, prepared: float, bookkeeping: float, total: float) -> None:
-    """Add a :class:`Switcher` step's own time [us] to ``timings``: ``prepared`` (the tasks' targets and
-    frames) to ``tasks``, ``bookkeeping`` (the blend, the reports' order) to ``output``; ``total`` is the
-    whole step, the state's dynamics included."""
+    """Add a :class:`Switcher` step's own time [us] to ``timings``: ``prepared`` (the tasks' targets) to
+    ``tasks``, ``bookkeeping`` (the blend, the reports' order) to ``output``; ``total`` is the whole
+    step, the state's dynamics included."""
     timings["tasks"] = timings.get("tasks", 0.0) + prepared
     timings["output"] = timings.get("output", 0.0) + bookkeeping
     timings["total"] = total

@@ -167,17 +167,13 @@ class Task:
                                       self._feedforward(self.target_acceleration, t))
 
     def prepare(self, state) -> None:
-        """Bind to ``state.robot`` if needed, sample the frames the task reads and, for a
-        time-varying task, send the core its target at ``state.t``."""
+        """Bind to ``state.robot`` if needed and, for a time-varying task, send the core its target at
+        ``state.t`` (the core samples the frames a task reads itself)."""
         if self._robot is not state.robot:
             self.bind(state.robot)
-        self.sample(state)
         if self.time_varying:
             self._send_target(self.target_at(state.t))
             self._send_feedforward(state.t)
-
-    def sample(self, state) -> None:
-        """Copy the frame quantities this task reads into ``state``'s core sample."""
 
     def logged_error(self, state, cmd) -> float:
         """What a closed loop logs of the task at ``state`` under ``cmd``: ``||e||``, its position-level error."""
@@ -247,9 +243,6 @@ class FrameTask(Task):
         ref_id = -1 if self.reference is None else robot.frame_id(self.reference, f"{self.name}.reference")
         self._frame_ids = (frame_id,) if ref_id < 0 else (frame_id, ref_id)
         return _core.FrameTask(self._settings(), frame_id, ref_id, self.first_row, self.size)
-
-    def sample(self, state) -> None:
-        state.sample_frames(self._frame_ids)
 
     def check_target(self, target) -> pin.SE3:
         """A target value as an SE3, checked (subclasses accept a position or a rotation)."""
@@ -392,9 +385,6 @@ class ComTask(Task):
     def _build(self, robot):
         return _core.ComTask(self._settings())
 
-    def sample(self, state) -> None:
-        state.sample_com()
-
 
 class ForceTask(Task):
     """A desired contact force at ``frame``, a level of the stack like any motion task: hybrid
@@ -435,9 +425,6 @@ class ForceTask(Task):
     def _build(self, robot):
         self._frame_id = robot.frame_id(self.frame, f"{self.name}.frame")
         return _core.ContactForceTask(self._settings(), self._frame_id, getattr(_core.ContactKind, self.kind))
-
-    def sample(self, state) -> None:
-        state.sample_frames((self._frame_id,))
 
     def logged_error(self, state, cmd) -> float:
         """``|f - force|`` over the kept axes under ``cmd`` [N]."""

@@ -45,7 +45,6 @@ for name in sys.argv[1:]:
         state = s.robot.state(q, v, k * s.dt)
         phase = s.stack.phase(state.t)
         s.stack.prepare(state)
-        controllers["qp"].contacts.prepare(state)
         for key, controller in controllers.items():
             core = controller._switch.engine(phase.new)
             counter.qpwbc_count_start()

@@ -78,7 +78,6 @@ def test_state_equals_python_pinocchio(robot):
         pin.forwardKinematics(model, data, q, v, np.zeros(model.nv))
         pin.computeJointJacobians(model, data)
         pin.updateFramePlacements(model, data)
-        state.sample_frames(frames)
         for frame in frames:
             assert rel(state.frame_jacobian(frame), pin.getFrameJacobian(model, data, frame, LWA)) < 1e-14
             drift = pin.getFrameClassicalAcceleration(model, data, frame, LWA).vector
@@ -113,8 +112,6 @@ def test_frame_ids_outside_the_model_raise(talos):
     for bad in (-1, talos.model.nframes):
         with pytest.raises(QpwbcError):
             state.frame_placement(bad)
-        with pytest.raises(QpwbcError):
-            state.sample_frames([bad])
 
 
 def test_core_model_rejects_what_is_not_a_floating_model():

@@ -103,7 +103,10 @@ void expose_hierarchical_solver(nb::module_& m) {
       .def_ro("levels", &Solution::levels, "[0] least violation, [k] the k-th level given")
       .def_ro("relaxation", &Solution::relaxation, nb::rv_policy::reference_internal,
               "G x - clamp(G x, lo, hi) on relaxable rows, 0 elsewhere")
-      .def_ro("iterations", &Solution::iterations);
+      .def_ro("iterations", &Solution::iterations)
+      .def_prop_ro(
+          "relaxed", [](const Solution& s) { return !s.levels.empty() && s.levels[0].limited; },
+          "the least-violation level relaxed a bound (levels[0].limited, without copying the levels)");
 
   nb::class_<PyLevel>(m, "Level",
                       "min ||A x - b||^2; identity=True means A = I (A may be None); band > 0 damps the level in the "

@@ -25,16 +25,6 @@ void expose_tasks(nb::module_& m) {
            "the frame's LOCAL_WORLD_ALIGNED Jacobian, drift, twist and placement at this state (sampled once)")
       .def("sample_com", &RobotSample::sample_com, nb::rv_policy::reference_internal,
            "the CoM, its Jacobian, drift and the centroidal momentum at this state (sampled once)")
-      .def(
-          "sample_frames",
-          [](RobotSample& sample, nb::iterable frame_ids) {
-            for (nb::handle frame_id : frame_ids) {
-              int id;
-              if (!nb::try_cast(frame_id, id)) throw nb::type_error("frame ids must be integers");
-              sample.sample_frame(id);
-            }
-          },
-          "frame_ids"_a, "sample_frame for each id (one call, no list built)")
       .def("has_frame", &RobotSample::has_frame, "frame_id"_a)
       .def("frame", &RobotSample::frame, "frame_id"_a, nb::rv_policy::reference_internal)
       .def_prop_ro("has_com", &RobotSample::has_com)
@@ -81,7 +71,13 @@ void expose_tasks(nb::module_& m) {
       .def_prop_ro("rows", &Task::rows)
       .def("set_feedforward", &Task::set_feedforward, "velocity"_a, "acceleration"_a)
       .def("clear_feedforward", &Task::clear_feedforward)
-      .def("compute", &Task::compute, "sample"_a, "rows"_a);
+      .def(
+          "compute",
+          [](const Task& task, RobotSample& sample, TaskRows& rows) {
+            task.sample_inputs(sample);
+            task.compute(sample, rows);
+          },
+          "sample"_a, "rows"_a, "the rows at `sample` (sampling the frames or CoM the task reads)");
   nb::class_<FrameTask, Task>(m, "FrameTask")
       .def(nb::init<TaskSettings, int, int, int, int>(), "settings"_a, "frame_id"_a, "reference_id"_a,
            "first_row"_a, "row_count"_a)
@@ -103,7 +99,7 @@ void expose_tasks(nb::module_& m) {
       .def_prop_ro("rows", &TaskLevel::rows)
       .def("identity", &TaskLevel::identity, "n"_a)
       .def(
-          "assemble", [](TaskLevel& level, const RobotSample& sample) { level.assemble(sample, sample.dynamics()); },
+          "assemble", [](TaskLevel& level, RobotSample& sample) { level.assemble(sample, sample.dynamics()); },
           "sample"_a, "assemble over the free-floating reduction (x = qdd_r)")
       .def_prop_ro("matrix", &TaskLevel::matrix, nb::rv_policy::copy)
       .def_prop_ro("target", &TaskLevel::target, nb::rv_policy::copy)
