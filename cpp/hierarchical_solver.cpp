@@ -69,6 +69,9 @@ void HierarchicalSolver::reserve(int rows, int level_rows, int levels) {
     pinned_.assign(rows, 0);
     weak_tried_.assign(rows, 0);
     in_objective_.assign(rows, 0);
+    crossed_.assign(rows, 0);
+    crossed_rows_.reserve(rows);
+    crossings_.reserve(2 * rows);
     equality_rows_.reserve(rows);
     seed_.reserve(rows + n_);
     sorted_.reserve(rows + n_);
@@ -414,6 +417,65 @@ bool HierarchicalSolver::lv_consistent(const Bounds& bounds, const Eigen::Ref<co
   return true;
 }
 
+double HierarchicalSolver::lv_line_search(const Bounds& bounds, const Eigen::Ref<const Eigen::VectorXd>& gx,
+                                          const Eigen::Ref<const Eigen::VectorXd>& gd, double dx_norm, double alpha_max,
+                                          int& crossed) {
+  // f(alpha) = 1/2 ||s(x + alpha dx)||^2 is C^1, its slope f' = a + b alpha piecewise linear and
+  // nondecreasing: a row violated on side s adds (g_j - bound) gd_j + alpha gd_j^2, and a or b change
+  // only where a row meets a bound, where its term is zero (so f' stays continuous)
+  double a = 0.0, b = 0.0;
+  crossings_.clear();
+  for (int j = 0; j < m_; ++j) {
+    if (!bounds.relaxable[j] || kind_[j] == kFree || position_[j] >= 0) continue;
+    const double g = gx[j], dg = gd[j];
+    const int state = in_objective_[j];  // +1 above hi, -1 below lo, 2 a relaxable equality, 0 inside
+    if (state != 0) {
+      a += (g - (state == 2 ? lo_[j] : bound_of(j, state))) * dg;
+      b += dg * dg;
+    }
+    if (state == 2 || std::abs(dg) <= kMoving * row_norm_[j] * dx_norm) continue;  // no bound to cross
+    const int up = dg > 0.0 ? 1 : -1;  // the bound it moves towards
+    if (state == -up) crossings_.push_back({std::max(0.0, (bound_of(j, -up) - g) / dg), j, -up, -1});
+    if (state != up && std::isfinite(bound_of(j, up)))
+      crossings_.push_back({std::max(0.0, (bound_of(j, up) - g) / dg), j, up, 1});
+  }
+  std::sort(crossings_.begin(), crossings_.end(),
+            [](const Crossing& p, const Crossing& q) { return p.alpha < q.alpha || (p.alpha == q.alpha && p.row < q.row); });
+  crossed = 0;
+  double alpha = 0.0;
+  for (const Crossing& c : crossings_) {
+    const double end = std::min(c.alpha, alpha_max);
+    if (a + b * end >= 0.0) return b > 0.0 ? std::max(alpha, -a / b) : alpha;  // the minimiser lies before it
+    if (c.alpha >= alpha_max) return alpha_max;
+    const double dg = gd[c.row], at_zero = (gx[c.row] - bound_of(c.row, c.side)) * dg;
+    a += c.enter * at_zero;
+    b += c.enter * dg * dg;
+    alpha = c.alpha;
+    ++crossed;
+  }
+  if (a + b * alpha_max >= 0.0) return b > 0.0 ? std::max(alpha, -a / b) : alpha;
+  return alpha_max;
+}
+
+bool HierarchicalSolver::lv_cross(int crossed) {
+  // a crossing's code: +-2 entering / leaving the violation above hi, +-1 below lo
+  auto code = [](const Crossing& c) { return static_cast<std::int8_t>(c.enter * (c.side > 0 ? 2 : 1)); };
+  bool steady = true;
+  for (int i = 0; i < crossed; ++i) steady = steady && crossed_[crossings_[i].row] != -code(crossings_[i]);
+  for (int j : crossed_rows_) crossed_[j] = 0;
+  crossed_rows_.clear();
+  for (int i = 0; i < crossed; ++i) {
+    const Crossing& c = crossings_[i];
+    if (c.enter > 0)
+      lv_enter_objective({c.row, c.side});
+    else
+      lv_leave_objective(c.row);
+    if (crossed_[c.row] == 0) crossed_rows_.push_back(c.row);
+    crossed_[c.row] = code(c);
+  }
+  return steady;
+}
+
 bool HierarchicalSolver::least_violation(const Bounds& bounds) {
   LevelSolution& report = solution_.levels[0];
   const int m = m_;
@@ -434,6 +496,9 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
   std::fill(skip_.begin(), skip_.begin() + m, 0);
   std::fill(pinned_.begin(), pinned_.begin() + m, 0);
   pins_ = 0;
+  for (int j : crossed_rows_) crossed_[j] = 0;
+  crossed_rows_.clear();
+  bool bulk = true;  // bulk steps until the path zigzags (see below)
   last_ = Change{};
   degenerate_steps_ = 0;
   // the gradient scale the multipliers are measured against: sum_V |violation at x_start| ||G_i||
@@ -512,6 +577,58 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
           if (in_objective_[j]) lv_leave_objective(j);
           // back to the working set and point of before a drop; after a change of the objective, a new step
           at_optimum_of_working_set = last.was_held;
+          continue;
+        }
+      }
+      // a bulk step: to the minimiser of ||s||^2 along the line, across every breakpoint before it
+      // at once, unless a non-relaxable row blocks it first. Once a row crosses back over the bound
+      // it crossed at the step before (the path zigzags about a kink of ||s||^2, where the least
+      // violation may hold it exactly), the walk below takes over: one breakpoint a step, a row
+      // moved straight back held on its bound
+      if (bulk) {
+        double alpha_hard = 1.0;
+        int blocking = -1, blocking_side = 0;
+        for (int j = 0; j < m; ++j) {  // the ratio test below, on the non-relaxable rows
+          if (kind_[j] != kInequality || bounds.relaxable[j] || position_[j] >= 0 || skip_[j]) continue;
+          const double g = gd[j], threshold = kMoving * row_norm_[j] * dx_norm;
+          double a;
+          int s;
+          if (g > threshold && hi_[j] < kInf) {
+            a = (hi_[j] - gx[j]) / g;
+            s = 1;
+          } else if (g < -threshold && lo_[j] > -kInf) {
+            a = (lo_[j] - gx[j]) / g;
+            s = -1;
+          } else {
+            continue;
+          }
+          a = std::max(a, 0.0);
+          if (blocking < 0 ? a < 1.0 : a < alpha_hard - kTie) {
+            blocking = j;
+            alpha_hard = a;
+            blocking_side = s;
+          } else if (blocking >= 0 && a < alpha_hard) {
+            alpha_hard = a;
+          }
+        }
+        int crossed = 0;
+        const double alpha = lv_line_search(bounds, gx, gd, dx_norm, alpha_hard, crossed);
+        if (crossed > 0) {  // otherwise no breakpoint comes first: the walk's step is the same
+          y += alpha * dy;
+          x += alpha * dx;
+          gx += alpha * gd;
+          degenerate_steps_ = alpha > 0.0 ? 0 : degenerate_steps_ + 1;
+          if (alpha > 0.0) unpin();
+          bulk = lv_cross(crossed);
+          if (blocking >= 0 && alpha >= alpha_hard) {
+            auto v = row_w_.head(nz);
+            lv_row(bounds, blocking, v);
+            if (!hold({blocking, blocking_side}, v)) {
+              skip_[blocking] = 1;
+              continue;
+            }
+          }
+          for (int i = 0; i < m; ++i) skip_[i] = 0;
           continue;
         }
       }

@@ -47,7 +47,13 @@
 // its working rows the non-relaxable rows at a bound, and a relaxable row that the step moves
 // straight back across the breakpoint it just crossed: the least violation has it exactly on its
 // bound (||s||^2 is C^1 there), so it is held there and pinned like a row that left by rounding; a
-// held relaxable row leaves by either sign of its multiplier, inwards or to be relaxed.
+// held relaxable row leaves by either sign of its multiplier, inwards or to be relaxed. Its steps
+// start in bulk: ||s||^2 along a step is convex, piecewise quadratic, with a continuous piecewise-
+// linear slope, so the step goes straight to its minimiser on the line, across every breakpoint
+// before it (the first non-relaxable row it meets still blocks it). Once a row crosses back over the
+// bound it crossed at the bulk step before, the path zigzags about a kink where the least violation
+// may hold a row exactly on its bound, and level 0 walks from there on, one breakpoint a step.
+// (On random hard Talos states the bulk steps save a quarter to a third of level 0's iterations.)
 #pragma once
 
 #include <Eigen/Cholesky>
@@ -192,6 +198,12 @@ class HierarchicalSolver {
     int dir = 0;           // sign of side * G_j dx that the change expects: -1 into the bounds, +1 out (relaxed)
     bool was_held = false; // it left the working set (the point is the optimum of the set with it)
   };
+  struct Crossing {  // where a relaxable row meets a bound along a least-violation step
+    double alpha;
+    int row;
+    int side;   // the bound (+1 hi, -1 lo)
+    int enter;  // +1: the row leaves its bounds there (joins the objective), -1: it comes back inside
+  };
   struct NullSpace {  // Z: identity, or columns [offset, offset + cols) of buffer z_[buffer]
     bool identity = true;
     int buffer = 0, offset = 0, cols = 0;
@@ -234,6 +246,13 @@ class HierarchicalSolver {
   void lv_enter_objective(const Held& h);
   void lv_leave_objective(int j);
   bool lv_consistent(const Bounds& bounds, const Eigen::Ref<const Eigen::VectorXd>& gx, double slack) const;
+  /// The minimiser on [0, alpha_max] of ||s||^2 along the step (G dx = gd from G x = gx), and in
+  /// crossings_ the first `crossed` breakpoints before it, in order (see least_violation).
+  double lv_line_search(const Bounds& bounds, const Eigen::Ref<const Eigen::VectorXd>& gx,
+                        const Eigen::Ref<const Eigen::VectorXd>& gd, double dx_norm, double alpha_max, int& crossed);
+  /// The objective rows after crossing the first `crossed` of crossings_; false if a row crossed back
+  /// over the bound it crossed at the previous bulk step (the path zigzags about a kink).
+  bool lv_cross(int crossed);
   void remove_held(int position);
   /// The canonical working set sorted_ with row `out` (which the canonical point pushes past a
   /// bound) held too, if that keeps every held row; otherwise sorted_ and the working set stay.
@@ -306,6 +325,9 @@ class HierarchicalSolver {
   // least violation: objective rows V and their targets
   std::vector<Held> lv_objective_;     // ascending rows; side 0 for an equality (target lo = hi)
   std::vector<std::int8_t> in_objective_;  // per row: +1 above hi, -1 below lo, 2 equality, 0 not relaxed
+  std::vector<Crossing> crossings_;    // the breakpoints along the current step, sorted
+  std::vector<std::int8_t> crossed_;   // per row: side * enter of its crossing at the last bulk step, 0 if none
+  std::vector<int> crossed_rows_;      // the rows whose crossed_ is set
   int lv_rank_ = 0;
   double lv_gradient_scale_ = 0.0;
   double lv_sigma_min_ = 0.0, lv_sigma_max_ = 0.0;
