@@ -164,11 +164,11 @@ const Command& AnalyticController::solve(RobotSample& sample) {
     const MatrixXd& factor = w.factor();
     w.weights.noalias() = factor.transpose() * w.residual;
     w.force.noalias() = factor * w.weights;
-    tau.noalias() += w.projected.transpose() * w.force;
+    w.step.noalias() = w.projected.transpose() * w.force;  // J|p^T F_k
+    tau += w.step;
     if (needs_inverse) {
       joint_acceleration_.noalias() += w.inertia_inv_jt * w.force;
     } else {
-      w.step.noalias() = w.projected.transpose() * w.force;
       llt.solveInPlace(w.step);
       joint_acceleration_ += w.step;
     }

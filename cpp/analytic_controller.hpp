@@ -92,7 +92,8 @@ class AnalyticController {
     VectorXd residual;           // b_k - A_k qdd_r(Gamma_{k-1})
     VectorXd weights;            // factor^T residual
     VectorXd force;              // F_k
-    VectorXd step;               // J_k|p^T F_k, solved in place into its acceleration
+    VectorXd step;               // J_k|p^T F_k (its torque), solved in place into its acceleration when
+                                 // inertia_inv_jt is not formed
     VectorXd householder;        // workspace applying Y's reflectors
     bool damped = false;         // lambda_k > 0 at this level
     Eigen::SelfAdjointEigenSolver<MatrixXd> eigen;

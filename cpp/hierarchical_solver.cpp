@@ -273,12 +273,12 @@ bool HierarchicalSolver::feasible(const Eigen::Ref<const Eigen::VectorXd>& gx, d
 }
 
 int HierarchicalSolver::ratio_test(const Eigen::Ref<const Eigen::VectorXd>& gx, const Eigen::Ref<const Eigen::VectorXd>& gd,
-                                   double dx_norm, double& alpha, int& side) const {
+                                   double dx_norm, double& alpha, int& side, const Bounds* hard_only) const {
   int best = -1;
   alpha = 1.0;
   side = 0;
   for (int j = 0; j < m_; ++j) {
-    if (kind_[j] != kInequality || position_[j] >= 0 || skip_[j]) continue;
+    if (kind_[j] != kInequality || position_[j] >= 0 || skip_[j] || (hard_only && hard_only->relaxable[j])) continue;
     const double g = gd[j], threshold = kMoving * row_norm_[j] * dx_norm;
     double a;
     int s;
@@ -587,30 +587,8 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
       // moved straight back held on its bound
       if (bulk) {
         double alpha_hard = 1.0;
-        int blocking = -1, blocking_side = 0;
-        for (int j = 0; j < m; ++j) {  // the ratio test below, on the non-relaxable rows
-          if (kind_[j] != kInequality || bounds.relaxable[j] || position_[j] >= 0 || skip_[j]) continue;
-          const double g = gd[j], threshold = kMoving * row_norm_[j] * dx_norm;
-          double a;
-          int s;
-          if (g > threshold && hi_[j] < kInf) {
-            a = (hi_[j] - gx[j]) / g;
-            s = 1;
-          } else if (g < -threshold && lo_[j] > -kInf) {
-            a = (lo_[j] - gx[j]) / g;
-            s = -1;
-          } else {
-            continue;
-          }
-          a = std::max(a, 0.0);
-          if (blocking < 0 ? a < 1.0 : a < alpha_hard - kTie) {
-            blocking = j;
-            alpha_hard = a;
-            blocking_side = s;
-          } else if (blocking >= 0 && a < alpha_hard) {
-            alpha_hard = a;
-          }
-        }
+        int blocking_side = 0;
+        const int blocking = ratio_test(gx, gd, dx_norm, alpha_hard, blocking_side, &bounds);
         int crossed = 0;
         const double alpha = lv_line_search(bounds, gx, gd, dx_norm, alpha_hard, crossed);
         if (crossed > 0) {  // otherwise no breakpoint comes first: the walk's step is the same

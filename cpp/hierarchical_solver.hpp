@@ -273,8 +273,10 @@ class HierarchicalSolver {
   double bound_of(int j, int side) const { return side > 0 ? hi_[j] : lo_[j]; }
   bool feasible(const Eigen::Ref<const Eigen::VectorXd>& gx, double slack) const;
   Held most_violated(const Eigen::Ref<const Eigen::VectorXd>& gx) const;  // {-1, 0} if none beyond the slack
+  /// The first row the step meets (ties to the lowest) and its step length alpha <= 1; with
+  /// `hard_only`, among the rows its bounds may not relax.
   int ratio_test(const Eigen::Ref<const Eigen::VectorXd>& gx, const Eigen::Ref<const Eigen::VectorXd>& gd, double dx_norm,
-                 double& alpha, int& side) const;
+                 double& alpha, int& side, const Bounds* hard_only = nullptr) const;
   Eigen::Ref<const Eigen::MatrixXd> z_block(const NullSpace& z) const;
 
   int n_;

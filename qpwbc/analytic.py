@@ -79,7 +79,8 @@ class AnalyticController:
         except RuntimeError as err:   # a contact whose reduction is degenerate at this state
             raise QpwbcError(str(err), "AnalyticController.solve") from None
         solved = time.perf_counter_ns()
-        tau, qdd, reports, times = result.torque, result.acceleration, result.levels, result.times   # copies
+        tau, qdd = result.torque.copy(), result.acceleration.copy()   # views of the core's buffers
+        reports, times = result.levels, result.times   # copies
         base, forces, clock = base_output(result, self.base), contact_output(result, self.contacts), state.clock
         contacts = result.contact_reports if self.contacts.limited else []   # a copy
         copied = (time.perf_counter_ns() - solved) / 1e3

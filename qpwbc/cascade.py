@@ -140,7 +140,8 @@ class QPController:
             result = core.solve(state.sample)
         except (ValueError, RuntimeError) as err:   # non-finite rows (a gain or target overflowed), a degenerate contact
             raise QpwbcError(str(err), "QPController.solve") from None
-        tau, qdd, reports, times = result.torque, result.acceleration, result.levels, result.times   # copies
+        tau, qdd = result.torque.copy(), result.acceleration.copy()   # views of the core's buffers
+        reports, times = result.levels, result.times   # copies
         solution = core.solution
         outcome = SolveOutcome(solution.relaxed, solution.iterations, solution.capped_level >= 0,
                                result.fallback != 0)

@@ -146,24 +146,27 @@ class Command:
             self.base_active, self.base_violation = base.active, base.violation
         self._level_reports, self._levels = levels, None
         self._report, self._constraints = report, None
+        self._own_stages = None
 
     @property
     def timings(self) -> dict[str, float]:
         """Per stage [us], and the counts of :data:`qpwbc.profiling.COUNTS` (a dict, built on first read)."""
         if callable(self._timings):
             self._timings = self._timings()
+        if self._own_stages is not None:
+            prepared, bookkeeping, total = self._own_stages
+            self._own_stages = None
+            timings = self._timings
+            timings["tasks"] = timings.get("tasks", 0.0) + prepared
+            timings["output"] = timings.get("output", 0.0) + bookkeeping
+            timings["total"] = total
         return self._timings
 
-    def amend_timings(self, amend: Callable[[dict[str, float]], None]) -> None:
-        """Have ``amend`` update the timings in place when they are first read (a wrapper's own stages)."""
-        build = self._timings
-
-        def amended() -> dict[str, float]:
-            timings = build() if callable(build) else build
-            amend(timings)
-            return timings
-
-        self._timings = amended
+    def add_own_stages(self, prepared: float, bookkeeping: float, total: float) -> None:
+        """A wrapper's own time [us], added when the timings are first read: ``prepared`` (the tasks'
+        targets) to ``tasks``, ``bookkeeping`` (a blend, the reports' order) to ``output``; ``total`` is
+        the whole step, the state's dynamics included."""
+        self._own_stages = (prepared, bookkeeping, total)
 
     @property
     def levels(self) -> list[LevelReport]:

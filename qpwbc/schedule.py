@@ -299,8 +299,7 @@ class Switcher:
         solved = time.perf_counter_ns()
         cmd = new if old is None and phase.new.complete else self._declared(old, new, phase, state)
         end = time.perf_counter_ns()
-        own = (prepared, (end - solved) / 1e3, (end - start) / 1e3 + state.clock.dynamics)
-        cmd.amend_timings(lambda timings: add_own_stages(timings, *own))
+        cmd.add_own_stages(prepared, (end - solved) / 1e3, (end - start) / 1e3 + state.clock.dynamics)
         return cmd
 
     def _declared(self, old: Command | None, new: Command, phase: Phase, state) -> Command:
@@ -346,11 +345,3 @@ class Switcher:
         return {f"level[{levels[int(stage[6:-1])]}]" if stage.startswith("level[") else stage: value
                 for stage, value in timings.items() if stage != "total"}
 
-
-def add_own_stages(timings: dict, prepared: float, bookkeeping: float, total: float) -> None:
-    """Add a :class:`Switcher` step's own time [us] to ``timings``: ``prepared`` (the tasks' targets) to
-    ``tasks``, ``bookkeeping`` (the blend, the reports' order) to ``output``; ``total`` is the whole
-    step, the state's dynamics included."""
-    timings["tasks"] = timings.get("tasks", 0.0) + prepared
-    timings["output"] = timings.get("output", 0.0) + bookkeeping
-    timings["total"] = total

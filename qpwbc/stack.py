@@ -70,6 +70,7 @@ class Stack:
             raise QpwbcError("a stack needs at least one level", "Stack(levels)")
         if isinstance(inactive, str):
             raise QpwbcError(f"expected a list of task names, got '{inactive}'", "Stack(inactive)")
+        self._tasks = tuple(task for level in self.levels for task in level.tasks)   # what prepare() visits
         declared = [k for k, level in enumerate(self.levels) for _ in level.tasks]
         self.timeline = Timeline(Configuration.start([task.name for task in self.tasks], declared, inactive,
                                                      "Stack(inactive)"))
@@ -79,7 +80,7 @@ class Stack:
     @property
     def tasks(self) -> list[Task]:
         """Every task, highest level first."""
-        return [task for level in self.levels for task in level.tasks]
+        return list(self._tasks)
 
     def bind(self, robot) -> list[_core.TaskLevel]:
         """The core levels over ``robot``, highest first."""
@@ -121,8 +122,8 @@ class Stack:
         return self._fixed[config]
 
     def prepare(self, state) -> None:
-        """Every task ready for ``state``: frames sampled, time-varying targets sent (see :meth:`Task.prepare`)."""
-        for task in self.tasks:
+        """Every task ready for ``state``: bound to its robot, time-varying targets sent (see :meth:`Task.prepare`)."""
+        for task in self._tasks:
             task.prepare(state)
 
     def __len__(self) -> int:

@@ -66,8 +66,10 @@ void expose_controllers(nb::module_& m) {
       .def_ro("violation", &BaseCommand::violation);
   nb::class_<Command>(m, "Command")
       .def_ro("base", &Command::base)
-      .def_ro("torque", &Command::torque, nb::rv_policy::copy)
-      .def_ro("acceleration", &Command::acceleration, nb::rv_policy::copy)
+      // views of the controller's buffers, overwritten by its next step: copy what you keep (a view
+      // and its copy cost about half of a copied conversion)
+      .def_ro("torque", &Command::torque, nb::rv_policy::reference_internal)
+      .def_ro("acceleration", &Command::acceleration, nb::rv_policy::reference_internal)
       .def_ro("contact_force", &Command::contact_force, nb::rv_policy::copy)
       .def_ro("contact_reports", &Command::contact_reports, nb::rv_policy::copy)
       // copies: a command's reports and times are read after the next step overwrote the core's
