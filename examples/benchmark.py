@@ -308,10 +308,11 @@ def run(argv=None) -> dict:
     bench = Bench(scn, args.solver)
     bench.warm_up(args.warmup)
     runs = []
-    for r in range(args.repeats):   # a stopped repeat shortens the ones after it (same states)
-        runs.append(bench.trajectory(steps, offset=r, progress=not args.no_progress,
-                                     desc=f"repeat {r + 1}/{args.repeats}", step_limit_us=limit_us))
-        steps = len(runs[-1]["times"]["qp"])
+    with qpwbc.quiet_garbage_collector():   # a full collection inside a step would walk every object loaded
+        for r in range(args.repeats):   # a stopped repeat shortens the ones after it (same states)
+            runs.append(bench.trajectory(steps, offset=r, progress=not args.no_progress,
+                                         desc=f"repeat {r + 1}/{args.repeats}", step_limit_us=limit_us))
+            steps = len(runs[-1]["times"]["qp"])
     summary = summarize(runs, bench, args)
     if args.json:
         Path(args.json).write_text(json.dumps(summary, indent=1))

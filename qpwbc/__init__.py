@@ -25,7 +25,7 @@ from .command import Command, ConstraintReport, LevelReport
 from .contacts import Contact, Contacts
 from .constraints import JointPositionLimits, JointVelocityLimits, TorqueLimits
 from .errors import QpwbcError
-from .robot import Robot, single_threaded_blas
+from .robot import Robot, quiet_garbage_collector, single_threaded_blas
 from .spec import Scenario, load_constraints, load_scenario
 from .stack import Level, Stack
 from .tasks import (BaseOrientationTask, ComTask, ForceTask, FrameTask, JointTask, OrientationTask, PositionTask,
@@ -33,7 +33,7 @@ from .tasks import (BaseOrientationTask, ComTask, ForceTask, FrameTask, JointTas
 
 __all__ = [
     "AnalyticController", "QPController", "Command", "ConstraintReport", "LevelReport", "TorqueLimits", "JointPositionLimits", "JointVelocityLimits",
-    "QpwbcError", "Robot", "Scenario", "load_constraints", "load_scenario", "single_threaded_blas", "Level", "Stack", "BaseOrientationTask", "ComTask", "FrameTask", "JointTask",
+    "QpwbcError", "Robot", "Scenario", "load_constraints", "load_scenario", "single_threaded_blas", "quiet_garbage_collector", "Level", "Stack", "BaseOrientationTask", "ComTask", "FrameTask", "JointTask",
     "OrientationTask", "PositionTask", "PostureTask", "Task", "TaskTerms", "FreeFloating", "WrenchBox", "Thrusters",
     "Thruster", "Contact", "Contacts", "ForceTask",
 ]

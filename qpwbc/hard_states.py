@@ -16,6 +16,7 @@ import pinocchio as pin
 from tqdm import tqdm
 
 from .constraints import TorqueLimits
+from .robot import quiet_garbage_collector
 from .stats import timing_stats
 
 PAST = 0.05           # [rad] beyond the limit
@@ -51,14 +52,15 @@ def torque_excess(constraints, tau) -> float:
 
 def time_controller(make_controller, robot, states, constraints) -> dict:
     """Cold first step of a fresh controller, then every step [us]; torque-bound excess; finiteness."""
-    controller = make_controller()
     times, excess, finite = [], -np.inf, True
-    for q, v in states:
-        start = time.perf_counter_ns()
-        cmd = controller.solve(robot.state(q, v))
-        times.append((time.perf_counter_ns() - start) / 1e3)
-        excess = max(excess, torque_excess(constraints, cmd.tau))
-        finite &= bool(np.isfinite(cmd.tau).all())
+    with quiet_garbage_collector():   # collected before the controller is built: its first step stays its own
+        controller = make_controller()
+        for q, v in states:
+            start = time.perf_counter_ns()
+            cmd = controller.solve(robot.state(q, v))
+            times.append((time.perf_counter_ns() - start) / 1e3)
+            excess = max(excess, torque_excess(constraints, cmd.tau))
+            finite &= bool(np.isfinite(cmd.tau).all())
     return {"cold_us": times[0], **{f"{key}_us": value for key, value in timing_stats(times[1:] or times).items()},
             "p99_us": float(np.percentile(times, 99)), "torque_excess": excess, "finite": finite}
 

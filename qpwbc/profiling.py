@@ -12,6 +12,7 @@ import time
 import numpy as np
 from tqdm import tqdm
 
+from .robot import quiet_garbage_collector
 from .stats import timing_stats
 
 #: stages that partition a control step (``qp`` and ``fallback`` run inside the levels)
@@ -111,11 +112,12 @@ def _states(scenario, count: int | None, seed: int, progress: bool):
 def profile_controller(controller, robot, states, progress: bool = True, desc: str = "") -> Profiler:
     """Time ``robot.state`` + ``controller.solve`` on every state; the profiler of the run."""
     profiler = Profiler()
-    for q, v, t in tqdm(states, desc=desc, disable=not progress, leave=False, unit="step"):
-        cmd = controller.solve(robot.state(q, v, t))
-        tick = time.perf_counter_ns()
-        profiler.add(cmd)
-        cmd.timings["profiling"] = (time.perf_counter_ns() - tick) / 1e3
+    with quiet_garbage_collector():
+        for q, v, t in tqdm(states, desc=desc, disable=not progress, leave=False, unit="step"):
+            cmd = controller.solve(robot.state(q, v, t))
+            tick = time.perf_counter_ns()
+            profiler.add(cmd)
+            cmd.timings["profiling"] = (time.perf_counter_ns() - tick) / 1e3
     return profiler
 
 

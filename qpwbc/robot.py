@@ -2,6 +2,8 @@
 from __future__ import annotations
 
 import difflib
+import gc
+from contextlib import contextmanager
 import math
 import weakref
 from pathlib import Path
@@ -38,6 +40,25 @@ def single_threaded_blas():
     from threadpoolctl import threadpool_limits
 
     return threadpool_limits(limits=1, user_api="blas")
+
+
+@contextmanager
+def quiet_garbage_collector():
+    """A context for a control loop: collect once, move every live object into the permanent
+    generation (``gc.freeze``) for the loop, and give them back to the collector after it.
+
+    A step allocates and frees a few dozen Python objects. When the cyclic collector runs inside
+    one, a full pass walks every object the process holds, and with a dozen robots loaded that
+    took 2-3 ms here, inside whichever step was running (``qpwbc profile --hard``: one 0.72 ms
+    step became 3.1 ms). Inside the context a collection walks only what the loop created. Enter
+    it once the controllers are built; the CLI's timing loops and the benchmark do.
+    """
+    gc.collect()
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
 
 
 def example_robot_data_dir() -> Path:

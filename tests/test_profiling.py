@@ -77,3 +77,23 @@ def test_profile_command_json(tmp_path):
         assert {"total", "qp_solves", "warm_starts", "active_set_changes", "steps", "tasks"} <= set(stats)
         assert set(stats["total"]) == {"median", "p95", "max"}
     assert "level[0]" in run.stdout and "total median" in run.stdout
+
+
+def test_quiet_garbage_collector_freezes_what_lives_and_collects_what_the_loop_makes():
+    """Inside the context every object alive at entry sits in the permanent generation (a collection
+    walks none of them), a cycle the loop makes is still collected, and the objects go back after."""
+    import gc
+
+    from qpwbc import quiet_garbage_collector
+
+    before = gc.get_freeze_count()
+    with quiet_garbage_collector():
+        frozen = gc.get_freeze_count()
+        assert frozen - before > 1000   # the interpreter's, pinocchio's and qpwbc's objects
+        assert len(gc.get_objects()) < frozen   # none of them is left for a collection to walk
+        cycle = []
+        cycle.append(cycle)
+        del cycle
+        assert gc.collect() >= 1   # the loop's own garbage is found
+        assert gc.get_freeze_count() == frozen   # and nothing frozen was walked into the young generations
+    assert gc.get_freeze_count() == before
