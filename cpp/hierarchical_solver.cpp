@@ -1124,6 +1124,23 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
               seed_.end());
   for (const Held& h : held_) position_[h.row] = -1;
   held_.clear();
+  // no row to seed the working set with: when the unconstrained point keeps every row it is the
+  // level's point, as the loop below would find it in its first step (one iteration, no row held)
+  if (seed_.empty() && iterations_left_ > 0) {
+    gtrial.noalias() = bounds.G * x_ls_.head(n);
+    if (feasible(gtrial, 0.0)) {
+      --iterations_left_;
+      ++report.iterations;
+      w.setZero();
+      x = x_ls_.head(n);
+      gx = gtrial;
+      report.finished = true;
+      previous_level_.clear();
+      memory.clear();
+      z_cur_ = next;
+      return true;
+    }
+  }
   ws_.reset(d);
   held_sorted_fresh_ = true;
   // nothing of the level above may steer this one: per-level marks start clean
