@@ -1141,8 +1141,7 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
       return true;
     }
   }
-  ws_.reset(d);
-  held_sorted_fresh_ = true;
+  // (the working set starts empty in build_working_set, on every path below)
   // nothing of the level above may steer this one: per-level marks start clean
   std::fill(weak_tried_.begin(), weak_tried_.begin() + m, 0);
   std::fill(skip_.begin(), skip_.begin() + m, 0);
