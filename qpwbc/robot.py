@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import difflib
 import gc
-from contextlib import contextmanager
 import math
+from contextlib import contextmanager
 import weakref
 from pathlib import Path
 

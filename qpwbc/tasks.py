@@ -211,7 +211,6 @@ class FrameTask(Task):
         self.frame, self.reference = frame, reference
         super().__init__(name or frame, kp, kd, mask, weight, **feedforward)
         self.target = target
-        self._frame_ids = ()
 
     @classmethod
     def from_state(cls, state, frame: str, position=None, offset=None, rotation=None, rotation_offset=None,
@@ -241,7 +240,6 @@ class FrameTask(Task):
     def _build(self, robot):
         frame_id = robot.frame_id(self.frame, f"{self.name}.frame")
         ref_id = -1 if self.reference is None else robot.frame_id(self.reference, f"{self.name}.reference")
-        self._frame_ids = (frame_id,) if ref_id < 0 else (frame_id, ref_id)
         return _core.FrameTask(self._settings(), frame_id, ref_id, self.first_row, self.size)
 
     def check_target(self, target) -> pin.SE3:
@@ -423,8 +421,8 @@ class ForceTask(Task):
         self.core.set_target(value)
 
     def _build(self, robot):
-        self._frame_id = robot.frame_id(self.frame, f"{self.name}.frame")
-        return _core.ContactForceTask(self._settings(), self._frame_id, getattr(_core.ContactKind, self.kind))
+        frame_id = robot.frame_id(self.frame, f"{self.name}.frame")
+        return _core.ContactForceTask(self._settings(), frame_id, getattr(_core.ContactKind, self.kind))
 
     def logged_error(self, state, cmd) -> float:
         """``|f - force|`` over the kept axes under ``cmd`` [N]."""

@@ -1,4 +1,5 @@
 """Profiler: stage times partition the measured step; JSON fields; every backend agrees with proxsuite."""
+import gc
 import json
 import subprocess
 import sys
@@ -7,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from qpwbc import QPController, TorqueLimits, load_scenario
+from qpwbc import QPController, TorqueLimits, load_scenario, quiet_garbage_collector
 from qpwbc.backends import available_solvers
 from qpwbc.profiling import Profiler, profile_scenario
 
@@ -82,10 +83,6 @@ def test_profile_command_json(tmp_path):
 def test_quiet_garbage_collector_freezes_what_lives_and_collects_what_the_loop_makes():
     """Inside the context every object alive at entry sits in the permanent generation (a collection
     walks none of them), a cycle the loop makes is still collected, and the objects go back after."""
-    import gc
-
-    from qpwbc import quiet_garbage_collector
-
     before = gc.get_freeze_count()
     with quiet_garbage_collector():
         frozen = gc.get_freeze_count()
