@@ -521,6 +521,7 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
   held_.clear();
   ws_.reset(nz);
   bool at_optimum_of_working_set = false;
+  bool warm_point = false;  // y is the warm start's: lv_eqp of the ascending sets, and nothing changed since
 
   // warm start: last call's held and relaxed rows, if their solution is consistent here
   if (settings_.warm_start && (!memory_[0].empty() || !memory_objective_.empty()) && iterations_left_ > 0) {
@@ -543,7 +544,7 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
       y = y_star;
       x = x_trial;
       gx = gtrial;
-      at_optimum_of_working_set = true;
+      at_optimum_of_working_set = warm_point = true;
     } else {  // back to the cold start
       lv_initial_objective(bounds);
       for (const Held& h : held_) position_[h.row] = -1;
@@ -558,6 +559,7 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
       if (iterations_left_ <= 0) break;
       --iterations_left_;
       ++report.iterations;
+      warm_point = false;
       y_star = y;
       lv_eqp_through(bounds, y_star);  // a step in the null space of the held rows
       dy = y_star - y;
@@ -727,8 +729,14 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
     sorted_.clear();
     for (const Held& h : held_) sorted_.push_back({canonical_row(bounds, h.row), h.side});
     std::sort(sorted_.begin(), sorted_.end(), by_row);
-    lv_build_working_set(bounds, sorted_, false);
-    lv_eqp(bounds, y_star);
+    bool same = warm_point && sorted_.size() == held_.size();
+    for (std::size_t i = 0; same && i < sorted_.size(); ++i) same = sorted_[i].row == held_[i].row;
+    if (same) {  // the warm start factorised these sets afresh, in this order: its point is the canonical one
+      y_star = y;
+    } else {
+      lv_build_working_set(bounds, sorted_, false);
+      lv_eqp(bounds, y_star);
+    }
     // one step of iterative refinement of the held rows (see refine)
     auto lv_refine = [&]() {
       to_x(y_star, dx);
@@ -1112,22 +1120,16 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
   level_direction(w, dx);
   x_ls_.head(n) = x + dx;
   w.head(r) = -beta_.head(r);  // the start point x_{k-1}: e = -beta, f = 0
-
-  // --- seed: last call's working set at this level and the rows the level above left held
-  seed_.clear();
-  if (settings_.warm_start)
-    for (const Held& h : memory) seed_.push_back(h);
-  for (const Held& h : previous_level_) seed_.push_back(h);
-  std::sort(seed_.begin(), seed_.end(),
-            [](const Held& a, const Held& b) { return a.row < b.row || (a.row == b.row && a.side < b.side); });
-  seed_.erase(std::unique(seed_.begin(), seed_.end(), [](const Held& a, const Held& b) { return a.row == b.row; }),
-              seed_.end());
-  for (const Held& h : held_) position_[h.row] = -1;
+  for (const Held& h : held_) position_[h.row] = -1;  // the level above's rows are no longer held
   held_.clear();
-  // no row to seed the working set with: when the unconstrained point keeps every row it is the
-  // level's point, as the loop below would find it in its first step (one iteration, no row held)
-  if (seed_.empty() && iterations_left_ > 0) {
+
+  // the unconstrained point, when it keeps every row, is the level's optimum whatever the seeds:
+  // the minimum-norm least squares in the null space of the levels above (one iteration, no row
+  // held). The seeded loop below would end there too, after holding and dropping its seeds.
+  lvl_ls_within_slack_ = true;
+  if (iterations_left_ > 0) {
     gtrial.noalias() = bounds.G * x_ls_.head(n);
+    lvl_ls_within_slack_ = feasible(gtrial, kBoundSlack);
     if (feasible(gtrial, 0.0)) {
       --iterations_left_;
       ++report.iterations;
@@ -1141,6 +1143,15 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
       return true;
     }
   }
+  // --- seed: last call's working set at this level and the rows the level above left held
+  seed_.clear();
+  if (settings_.warm_start)
+    for (const Held& h : memory) seed_.push_back(h);
+  for (const Held& h : previous_level_) seed_.push_back(h);
+  std::sort(seed_.begin(), seed_.end(),
+            [](const Held& a, const Held& b) { return a.row < b.row || (a.row == b.row && a.side < b.side); });
+  seed_.erase(std::unique(seed_.begin(), seed_.end(), [](const Held& a, const Held& b) { return a.row == b.row; }),
+              seed_.end());
   // (the working set starts empty in build_working_set, on every path below)
   // nothing of the level above may steer this one: per-level marks start clean
   std::fill(weak_tried_.begin(), weak_tried_.begin() + m, 0);
@@ -1268,6 +1279,10 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
       if (weak < 0 || iterations_left_ <= 0) {
         converged = true;
         break;
+      }
+      if (held == 1 && !lvl_ls_within_slack_) {  // without it the point is x_LS, which breaks a row
+        weak_tried_[held_[weak].row] = 1;
+        continue;
       }
       --iterations_left_;
       ++report.iterations;

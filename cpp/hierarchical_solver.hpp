@@ -19,7 +19,8 @@
 // w = (e, f):  x = x_LS + Z_{k-1} V_1 T^-1 e + Z_k f,  objective ||e||^2,  x_LS the level's
 // unconstrained minimum-norm solution (an identity level has T = I, V = I: no factorisation).
 //
-// The inequalities are handled by a primal active-set method started from the feasible x_{k-1}:
+// A level whose unconstrained point x_LS keeps every row ends there, before any seed is tried.
+// Otherwise the inequalities are handled by a primal active-set method started from the feasible x_{k-1}:
 // the working rows in w coordinates are kept as an updated QR (WorkingSetQr: a Householder append,
 // Givens removal); the equality-constrained step is minimum-norm, so a full-rank level needs no
 // other factorisation. Each step lies in the null space of the held rows (dw = Q2 u: the held rows
@@ -312,6 +313,7 @@ class HierarchicalSolver {
   // the current level: T (from cod_, or identity; T_lambda in tri_damped_ when damped), x_LS, Zt = [Z V_1 | Z_k]
   bool lvl_identity_ = false;
   bool lvl_damped_ = false;
+  bool lvl_ls_within_slack_ = true;    // x_LS keeps every row to kBoundSlack (tested before the seeds)
   Eigen::MatrixXd tri_factor_;         // T, dense upper (n x n buffer)
   Eigen::MatrixXd tri_inverse_;        // T^-1 (n x n buffer)
   Eigen::MatrixXd tri_damped_;         // T^T T + lambda^2 I and its Cholesky factor (n x n buffer)
