@@ -6,6 +6,7 @@
 #include <utility>
 
 #include "stopwatch.hpp"
+#include "triangular_inverse.hpp"
 
 namespace qpwbc {
 
@@ -32,7 +33,7 @@ void AnalyticController::reset() {
 
 namespace {
 /// Q F (`basis` = Q), or F itself when the level is not restricted (`basis` null).
-void in_basis(const MatrixXd* basis, const MatrixXd& factor, MatrixXd& out) {
+void in_basis(const MatrixXd* basis, const RowMatrixXd& factor, MatrixXd& out) {
   if (basis) {
     out.noalias() = *basis * factor;
   } else {
@@ -51,8 +52,8 @@ LevelSpectrum AnalyticController::invert(const MatrixXd* basis, double band, Lev
   work.decomposed_llt.compute(S);
   bool every_kept = false;
   if (size && work.decomposed_llt.info() == Eigen::Success) {
-    work.inverse_factor.setIdentity(size, size);
-    work.decomposed_llt.matrixU().solveInPlace(work.inverse_factor);  // R^-1, with S^-1 = R^-1 R^-T
+    work.inverse_factor.resize(size, size);
+    upper_triangular_inverse(work.decomposed_llt.matrixLLT().transpose(), work.inverse_factor);  // R^-1: S^-1 = R^-1 R^-T
     spectrum = LevelSpectrum{size, S.trace(), work.inverse_factor.squaredNorm()};
     // s_min >= 1 / tr S^-1 and s_max <= tr S
     every_kept = 1.0 / spectrum.inverse_trace >
@@ -67,8 +68,7 @@ LevelSpectrum AnalyticController::invert(const MatrixXd* basis, double band, Lev
       work.damped_matrix = S;
       work.damped_matrix.diagonal().array() += lambda2;
       work.decomposed_llt.compute(work.damped_matrix);
-      work.inverse_factor.setIdentity(size, size);
-      work.decomposed_llt.matrixU().solveInPlace(work.inverse_factor);
+      upper_triangular_inverse(work.decomposed_llt.matrixLLT().transpose(), work.inverse_factor);
       in_basis(basis, work.inverse_factor, work.damped_factor);
     }
   } else {

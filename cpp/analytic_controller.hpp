@@ -83,7 +83,7 @@ class AnalyticController {
     MatrixXd range_basis;        // Q (m x d), restricted tasks
     MatrixXd range_projection;   // Q^T L_k (d x m)
     MatrixXd gram_factor;        // L^-1 G for the posture's restricted matrix (n x d)
-    MatrixXd inverse_factor;     // R^-1 of S = R^T R
+    RowMatrixXd inverse_factor;  // R^-1 of S = R^T R
     MatrixXd kept;               // Q U_r diag(s^-1/2) (m x r)
     MatrixXd damped_factor;      // Q U_r diag((s + lambda^2)^-1/2), or Q R_lambda^-1 (m x r)
     MatrixXd damped_matrix;      // S + lambda^2 I

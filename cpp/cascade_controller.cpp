@@ -5,6 +5,7 @@
 #include <utility>
 
 #include "stopwatch.hpp"
+#include "triangular_inverse.hpp"
 
 namespace qpwbc {
 
@@ -30,7 +31,7 @@ CascadeController::CascadeController(int n, std::vector<std::shared_ptr<TaskLeve
   const int rows = total_rows(limits_) + base_.rows() + base_.contact_limit_rows(), na = base_.system_size(),
             internal = base_.internal();
   G_.setZero(rows, n_);  // each limit writes its rows whole, the columns on nu included
-  lower_inverse_.setZero(na, na);
+  upper_inverse_.setZero(na, na);
   system_variables_.setZero(na);
   start_.setZero(n_);
   for (const auto& level : levels_) monitors_.emplace_back(settings.robustness.for_level(level->band()));
@@ -65,9 +66,8 @@ void CascadeController::assemble(RobotSample& sample, const ControlledSystem& sy
             contact_rows = base_.contact_limit_rows(), limit_rows = int(G_.rows()) - base_rows - contact_rows;
   const auto& llt = system.actuated_inertia_llt();  // A_a = L L^T = U^T U
   const auto U = llt.matrixU();
-  lower_inverse_.setIdentity();
-  llt.matrixL().solveInPlace(lower_inverse_);  // column-major L^-1: the same numbers as row-major U^-1
-  const Eigen::Map<const RowMatrixXd> U_inverse(lower_inverse_.data(), na, na);
+  upper_triangular_inverse(llt.matrixLLT().transpose(), upper_inverse_);  // U = L^T: row i of U is column i of L
+  const RowMatrixXd& U_inverse = upper_inverse_;
   // a level is the identity in x only for joints that are x (no closed chain: qdd_r = P x + q_0)
   const bool joints_are_x = system.joint_map() == nullptr;
   for (std::size_t k = 0; k < levels_.size(); ++k) {

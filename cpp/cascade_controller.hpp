@@ -87,7 +87,7 @@ class CascadeController {
   std::vector<LimitReport> limit_reports_;
   std::vector<LevelMonitor> monitors_;
   // per-step workspaces
-  MatrixXd lower_inverse_;                   // L^-1 = U^-T (lower); its storage, read row-major, is U^-1
+  RowMatrixXd upper_inverse_;                // U^-1
   RowMatrixXd G_;                            // [G U^-1, G_nu], on (z, nu)
   std::vector<RowMatrixXd> metric_levels_;   // [A_k U^-1, 0]
   VectorXd lo_, hi_;

@@ -1,6 +1,7 @@
 #include "hierarchical_solver.hpp"
 
 #include "stopwatch.hpp"
+#include "triangular_inverse.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -48,7 +49,8 @@ HierarchicalSolver::HierarchicalSolver(int n, int max_rows, const SolverSettings
                   &held_norm_, &x_start_})
     v->resize(k);
   tmp_matrix_.resize(n, n);
-  for (auto* m : {&tri_factor_, &tri_inverse_, &tri_damped_}) m->resize(n, n);
+  for (auto* m : {&tri_factor_, &tri_damped_}) m->resize(n, n);
+  tri_inverse_.resize(n, n);
   ws_.reserve(n);
   held_.reserve(n);
   reserve(std::max(max_rows, 0), n, 1);
@@ -837,8 +839,7 @@ void HierarchicalSolver::damp(double band, LevelSolution& report) {
   auto T = tri_factor_.topLeftCorner(r, r);
   T = cod_.triangular();
   auto inverse = tri_inverse_.topLeftCorner(r, r);
-  inverse.setIdentity();
-  T.triangularView<Eigen::Upper>().solveInPlace(inverse);
+  upper_triangular_inverse(T, inverse);
   report.spectrum = LevelSpectrum{r, T.squaredNorm(), inverse.squaredNorm()};
   report.damping = band > 0.0 ? report.spectrum.damping(band) : 0.0;
   lvl_damped_ = report.damping > 0.0;

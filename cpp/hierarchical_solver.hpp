@@ -315,7 +315,7 @@ class HierarchicalSolver {
   bool lvl_damped_ = false;
   bool lvl_ls_within_slack_ = true;    // x_LS keeps every row to kBoundSlack (tested before the seeds)
   Eigen::MatrixXd tri_factor_;         // T, dense upper (n x n buffer)
-  Eigen::MatrixXd tri_inverse_;        // T^-1 (n x n buffer)
+  RowMatrixXd tri_inverse_;            // T^-1 (n x n buffer)
   Eigen::MatrixXd tri_damped_;         // T^T T + lambda^2 I and its Cholesky factor (n x n buffer)
   int lvl_dim_ = 0, lvl_rank_ = 0;
   NullSpace lvl_zt_;
