@@ -321,6 +321,23 @@ void ActuatedBase::output_variables(const ControlledSystem& system, const ConstV
   finish(system, command);
 }
 
+void ActuatedBase::resend(const ControlledSystem& system, Command& command) {
+  if (actuated_) {
+    finish(system, command);
+    return;
+  }
+  const JointMap* map = system.joint_map();
+  if (map) {
+    x_.noalias() = map->basis->transpose() * command.torque;
+  } else {
+    x_ = command.torque;
+  }
+  x_ -= system.actuated_bias();
+  system.actuated_inertia_llt().solveInPlace(x_);
+  system.full_acceleration(x_, command.acceleration);
+  output_contacts(command);
+}
+
 void ActuatedBase::output_contacts(Command& command) const {
   if (!contact_) return;
   contact_->contact_force(command.acceleration, command.torque, command.contact_force);

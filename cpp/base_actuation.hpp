@@ -182,6 +182,9 @@ class ActuatedBase {
   /// produces: rnea(q, v, qdd) = [w; Gamma] (+ J_c^T f with contacts, f read from qdd and Gamma).
   void output_variables(const ControlledSystem& system, const ConstVectorRef& x, const ConstVectorRef& nu,
                         Command& command);
+  /// qdd (and the contact forces) from the command as it stands, after its torques moved:
+  /// x = A_a^-1 ([P^T w; phi] - h_a), phi = Gamma, or P^T Gamma in a closed chain (Gamma = P phi + P_perp nu).
+  void resend(const ControlledSystem& system, Command& command);
 
  private:
   /// The contact forces from command.acceleration, and their reports.

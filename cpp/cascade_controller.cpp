@@ -150,6 +150,10 @@ const Command& CascadeController::solve(RobotSample& sample) {
   const int na = system.size();
   system_variables_ = system.actuated_inertia_llt().matrixU().solve(z->head(na));  // x = U^-1 z
   base_.output_variables(system, system_variables_, z->tail(base_.internal()), command_);
+  // the torque box exactly: what rounding left outside it goes onto the bound, and qdd follows
+  bool moved = false;
+  for (const auto& limit : limits_) moved = limit->hold_torques(command_.torque) || moved;
+  if (moved) base_.resend(system, command_);
   // levels[0] of the solution is the least violation; levels[k + 1] the k-th task level
   const bool solved = command_.fallback == Fallback::none;
   for (std::size_t k = 0; k < levels_.size(); ++k) {

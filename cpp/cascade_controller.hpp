@@ -24,7 +24,10 @@
 // the zero-torque fallback. The base's rows are hard, never relaxed: a box w_lo <= f_b <= w_hi, or
 // u_min <= u <= u_max. With no limit active the result is the analytic controller's
 // (analytic_controller.hpp), damping included. A relaxable row left empty by a state past a limit
-// (lo > hi) is held at its midpoint, where its least violation lies.
+// (lo > hi) is held at its midpoint, where its least violation lies. The torques sent are inside
+// their boxes exactly: the solver holds a torque row in z to its feasibility tolerance, and the way
+// back through x = U^-1 z adds the rounding of U^-1 (1e-10 relative on hard states); a torque that
+// ends outside goes onto its bound, and qdd (and the contact forces) follow the torques sent.
 #pragma once
 
 #include <memory>

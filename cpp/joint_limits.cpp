@@ -93,6 +93,17 @@ void TorqueLimit::bounded_value(const RobotSample&, const ConstVectorRef& torque
   hi = tau_max_;
 }
 
+bool TorqueLimit::hold_torques(VectorRef torque) const {
+  bool moved = false;
+  for (int i = 0; i < rows(); ++i) {
+    double& value = torque(joints()[i]);
+    const double held = std::min(std::max(value, -tau_max_(i)), tau_max_(i));
+    moved = moved || held != value;
+    value = held;
+  }
+  return moved;
+}
+
 void TorqueLimit::quantity(const RobotSample& sample, const ConstVectorRef& torque, const ConstVectorRef& acceleration,
                            VectorRef value, VectorRef lo, VectorRef hi) const {
   bounded_value(sample, torque, acceleration, value, lo, hi);

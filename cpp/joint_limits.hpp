@@ -60,6 +60,10 @@ class JointLimit {
   /// limits: the torque, the next-step velocity, the worse of the position and the next one.
   virtual void quantity(const RobotSample& sample, const ConstVectorRef& torque, const ConstVectorRef& acceleration,
                         VectorRef value, VectorRef lo, VectorRef hi) const = 0;
+  /// Puts the command's joint torques (n) back inside a torque box that rounding left them outside
+  /// of; true if one moved. The cascade holds its hard rows to the solver's feasibility tolerance
+  /// (a larger excess falls back); only TorqueLimit has torques to move.
+  virtual bool hold_torques(VectorRef /*torque*/) const { return false; }
   /// Active: a bounded value within 1e-6 (relative) of a bound; violated: the quantity past a
   /// limit by more than 1e-6.
   void report(const RobotSample& sample, const ConstVectorRef& torque, const ConstVectorRef& acceleration,
@@ -85,6 +89,9 @@ class TorqueLimit : public JointLimit {
                      VectorRef value, VectorRef lo, VectorRef hi) const override;
   void quantity(const RobotSample& sample, const ConstVectorRef& torque, const ConstVectorRef& acceleration,
                 VectorRef value, VectorRef lo, VectorRef hi) const override;
+  /// Gamma_j <- clamp(Gamma_j, -tau_max, tau_max): a torque held on its bound in the metric coordinates
+  /// z comes back through x = U^-1 z with the rounding of U^-1 (1e-10 relative on hard states).
+  bool hold_torques(VectorRef torque) const override;
 
  private:
   /// -tau_max - h_a,r+j <= (A_a x)_{r+j} <= tau_max - h_a,r+j  (free floating: h*_j, A* qdd_r)

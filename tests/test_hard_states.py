@@ -32,10 +32,32 @@ def test_hard_states_keep_the_torque_box(name):
         assert np.sum(past > PAST - 1e-9) == LIMITED_JOINTS            # the state is as advertised
         cmd = controller.solve(robot.state(q, v))
         assert np.isfinite(cmd.tau).all() and np.isfinite(cmd.qdd).all()
-        assert np.all(np.abs(cmd.tau[bounded]) <= robot.tau_max[bounded] * (1 + 1e-8))
+        assert np.all(np.abs(cmd.tau[bounded]) <= robot.tau_max[bounded] * (1 + 1e-12))
         wrench = pin.rnea(robot.model, robot.model.createData(), q, v, cmd.qdd)
         np.testing.assert_allclose(wrench[6:], cmd.tau, rtol=0, atol=1e-8 * (1 + np.abs(cmd.tau).max()))
         assert np.abs(wrench[:6]).max() <= 1e-8 * (1 + np.abs(cmd.tau).max())
+
+
+@pytest.mark.parametrize("name", ["handrail_reach", "stand_reach"])
+def test_hard_states_with_contacts_keep_the_torque_box(name):
+    """With contacts too: the torque box to 1e-12, and the command is still the contact dynamics
+    (rnea(q, v, qdd) = S^T tau + J_c^T f, J_c qdd + Jdot_c v = 0), with the torques moved onto their
+    bounds where rounding had left them outside."""
+    scenario = load_scenario(name)
+    robot = scenario.robot
+    limits = load_constraints("model_limits", robot, scenario.dt)
+    controller = scenario.controller("qp", "hierarchical", limits)
+    bounded = np.isfinite(robot.tau_max)
+    for q, v in hard_states(scenario, 8, seed=5):
+        state = robot.state(q, v)
+        cmd = controller.solve(state)
+        assert np.isfinite(cmd.tau).all() and np.isfinite(cmd.qdd).all()
+        assert np.all(np.abs(cmd.tau[bounded]) <= robot.tau_max[bounded] * (1 + 1e-12))
+        J, drift = scenario.contacts.jacobian(state), scenario.contacts.drift(state)
+        generalized = pin.rnea(robot.model, robot.model.createData(), q, v, cmd.qdd)
+        expected = np.concatenate([np.zeros(6), cmd.tau]) + J.T @ cmd.forces
+        assert np.abs(generalized - expected).max() <= 1e-9 * (1 + np.abs(expected).max())
+        assert np.abs(J @ cmd.qdd + drift).max() <= 1e-9
 
 
 def test_profile_hard_reports_both_controllers(tmp_path):
@@ -46,4 +68,4 @@ def test_profile_hard_reports_both_controllers(tmp_path):
     entry = json.loads(out.read_text())["scenarios"]["joint_limit_reach"]
     for label in ("qp", "analytic"):
         assert entry[label]["finite"] and entry[label]["max_us"] >= entry[label]["median_us"] > 0
-    assert entry["qp"]["torque_excess"] <= 1e-8
+    assert entry["qp"]["torque_excess"] <= 1e-12
