@@ -6,13 +6,13 @@ position from ``qd + dt qdd`` and ``q + dt qd + dt^2 qdd / 2``, the limits from 
 (``robot.tau_max``, ``qd_max``, ``q_min``, ``q_max``), the reachable joint-acceleration range
 under a torque box from ``scipy.optimize.linprog`` on ``A*`` and ``h*`` rebuilt from ``crba``.
 
-Measured (proxsuite, this machine):
+Measured (this machine):
 
 - inactive constraints: QP vs analytic torques agree to 2.4e-13 relative (Talos), 4e-14 (sample
   humanoid), with no QP call;
-- largest torque-bound excess ``|tau| / tau_max - 1``: 1.2e-10 (far reach), 6e-12 (closed loop),
-  up to 2e-7 on the least-violation path (its relaxed bounds widen the torque rows by their
-  ``margin`` too); base wrench ``|rnea[:6]| <= 2e-12`` when saturated;
+- torque bounds: ``|tau| <= tau_max`` exactly (asserted to ``TORQUE_TOL``, issue 10's 1e-12): the
+  cascade puts a torque that rounding left outside its box (up to 1.2e-10 relative before) onto its
+  bound and recomputes qdd from the torques sent; base wrench ``|rnea[:6]| <= 2e-12`` when saturated;
 - position limit, closed loop (RK4 plant): the elbow stops 1.8e-7 rad inside ``q_max`` and never
   crosses it (largest ``q - q_max`` = -1.4e-7 rad);
 - velocity limit, closed loop: ``|qd| - 0.5 <= 4e-13`` rad/s with the semi-implicit Euler plant
@@ -48,6 +48,7 @@ from qpwbc.sim import integrate, simulate
 DT = 0.002
 ELBOW = "arm_right_4_joint"   # Talos right elbow, range [-2.356, 0] rad, 17.86 N m, 4.58 rad/s
 TOL = 1e-6
+TORQUE_TOL = 1e-12            # |tau_i| <= tau_max_i (1 + TORQUE_TOL) on every path of the cascade
 RECOVERY_STEPS = {0.2: 10}    # measured: steps until the elbow is back inside q_max, per torque scale
 
 
@@ -237,7 +238,7 @@ def check_saturated_command(robot, q, v, cmd, tau_max):
     """Bounds hold, some bound is reached, and the command is a free-floating motion (RNEA, ABA)."""
     ratio = np.abs(cmd.tau) / tau_max
     assert np.all(np.isfinite(cmd.tau)) and np.all(np.isfinite(cmd.qdd))
-    assert np.all(ratio <= 1 + TOL), ratio.max()
+    assert np.all(ratio <= 1 + TORQUE_TOL), ratio.max()
     assert ratio.max() >= 1 - TOL
     wrench = rnea(robot, q, v, cmd.qdd)
     scale = 1.0 + np.abs(wrench).max()
@@ -331,7 +332,7 @@ def test_position_limit_stops_the_elbow_in_closed_loop(talos):
     assert np.all(np.isfinite(tau))
     assert excess.max() <= TOL, excess.max()
     assert -excess[-1] < 1e-4                                           # it ends at the limit
-    assert np.all(np.abs(tau) <= robot.tau_max * (1 + TOL))
+    assert np.all(np.abs(tau) <= robot.tau_max * (1 + TORQUE_TOL))
     assert log.arrays("v")[:, 6 + i].max() > 2.0                       # it did come in fast
     assert any(report_step[0].active for report_step in log.constraints)
     assert not any(report_step[0].violated for report_step in log.constraints)
@@ -361,7 +362,7 @@ def test_velocity_limit_holds_in_closed_loop(talos):
         speeds = []
         for _ in range(steps):
             cmd = ctrl.solve(robot.state(q, v))
-            assert np.all(np.isfinite(cmd.tau)) and np.all(np.abs(cmd.tau) <= robot.tau_max * (1 + TOL))
+            assert np.all(np.isfinite(cmd.tau)) and np.all(np.abs(cmd.tau) <= robot.tau_max * (1 + TORQUE_TOL))
             q, v = integrate(robot, q, v, cmd.tau, DT, integrator)
             speeds.append(v[6 + i])
         speeds = np.abs(speeds)
@@ -417,7 +418,7 @@ def test_recovery_from_outside_a_position_limit(talos, scale):
         cmd = ctrl.solve(robot.state(q, v))
         assert np.all(np.isfinite(cmd.tau)) and np.all(np.isfinite(cmd.qdd))
         worst = max(worst, float(np.max(np.abs(cmd.tau) / tau_max - 1)))
-        assert np.all(np.abs(cmd.tau) <= tau_max * (1 + TOL))
+        assert np.all(np.abs(cmd.tau) <= tau_max * (1 + TORQUE_TOL))
         position = report(cmd, "joint_position_limits")
         is_outside = q[iq] > robot.q_max[i] + TOL
         if is_outside:
@@ -612,10 +613,10 @@ def test_disabled_joint_is_not_bounded(talos):
     for disabled in ((ELBOW,), ()):
         limits = TorqueLimits(robot, scale=0.01, disabled=disabled)
         cmd = QPController(robot, stack, constraints=[limits]).solve(state)
-        assert np.all(np.abs(cmd.tau[others]) <= tau_max[others] * (1 + TOL))
+        assert np.all(np.abs(cmd.tau[others]) <= tau_max[others] * (1 + TORQUE_TOL))
         torque = report(cmd, "torque_limits")
         if disabled:
             assert abs(cmd.tau[i]) > 2 * tau_max[i]
             assert ELBOW not in torque.joints and not torque.violated
         else:
-            assert abs(cmd.tau[i]) <= tau_max[i] * (1 + TOL) and ELBOW in torque.joints
+            assert abs(cmd.tau[i]) <= tau_max[i] * (1 + TORQUE_TOL) and ELBOW in torque.joints
