@@ -74,7 +74,7 @@ void CascadeController::assemble(RobotSample& sample, const ControlledSystem& sy
     TaskLevel& level = *levels_[k];
     level.assemble(sample, system);
     if (!(joints_are_x && level.identity(na)))  // an identity level's matrix in z is U^-1 itself (views_ below)
-      metric_levels_[k].leftCols(na).noalias() = level.matrix() * U_inverse.triangularView<Eigen::Upper>();
+      metric_levels_[k].leftCols(na).noalias() = level.matrix() * U_inverse;  // dense: its lower zeros are stored
   }
   int at = 0;
   for (const auto& limit : limits_) {
