@@ -105,6 +105,7 @@ const Command& AnalyticController::solve(RobotSample& sample) {
   times.tasks = 0.0;
   const ControlledSystem& system = base_.update(sample);
   const auto& llt = system.actuated_inertia_llt();
+  const RowMatrixXd& U_inverse = system.actuated_inverse_factor();  // A* = U^T U
   VectorXd& tau = generalized_force_;
   tau.setZero();
   nullspace_.setIdentity();
@@ -129,7 +130,10 @@ const Command& AnalyticController::solve(RobotSample& sample) {
       w.projected.noalias() = A * nullspace_;
     }
     const bool needs_inverse = k < last || !(restricted && identity);
-    if (needs_inverse) w.inertia_inv_jt = llt.solve(w.projected.transpose());
+    if (needs_inverse) {  // two products with the system's U^-1 rather than two triangular solves
+      w.metric_rows.noalias() = w.projected * U_inverse;
+      w.inertia_inv_jt.noalias() = U_inverse * w.metric_rows.transpose();
+    }
     const MatrixXd* basis = nullptr;
     if (!restricted) {
       report.decomposed.noalias() = w.projected * w.inertia_inv_jt;
@@ -140,8 +144,8 @@ const Command& AnalyticController::solve(RobotSample& sample) {
       w.null_basis.bottomRows(d).setIdentity();
       w.controlled_qr.householderQ().applyThisOnTheLeft(w.null_basis, w.householder);
       if (identity) {  // Q = Y and Q^T L Q = (L^-1 G)^T (L^-1 G), G = N^T Y, A* = L L^T
-        w.gram_factor.noalias() = nullspace_.transpose() * w.null_basis;
-        llt.matrixL().solveInPlace(w.gram_factor);
+        w.null_rows.noalias() = nullspace_.transpose() * w.null_basis;
+        w.gram_factor.noalias() = U_inverse.transpose() * w.null_rows;
         report.decomposed.noalias() = w.gram_factor.transpose() * w.gram_factor;
         basis = &w.null_basis;
       } else {  // Q: orthonormal basis of range(A Y)

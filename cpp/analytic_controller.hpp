@@ -76,13 +76,15 @@ class AnalyticController {
   /// and a step allocates nothing; a level reallocates only when its rank or restriction changes.
   struct LevelWork {
     MatrixXd projected;          // J_k|p (m x n)
-    MatrixXd inertia_inv_jt;     // A*^-1 J_k|p^T (n x m)
+    RowMatrixXd metric_rows;     // J_k|p U^-1 (m x n), A* = U^T U
+    MatrixXd inertia_inv_jt;     // A*^-1 J_k|p^T = U^-1 (J_k|p U^-1)^T (n x m)
     MatrixXd task_inertia;       // L_k = J_k|p A*^-1 J_k|p^T (m x m), restricted tasks
     MatrixXd null_basis;         // Y (n x d), restricted levels
     MatrixXd range_rows;         // A_k Y (m x d)
     MatrixXd range_basis;        // Q (m x d), restricted tasks
     MatrixXd range_projection;   // Q^T L_k (d x m)
-    MatrixXd gram_factor;        // L^-1 G for the posture's restricted matrix (n x d)
+    MatrixXd null_rows;          // G = N^T Y for the posture's restricted matrix (n x d)
+    MatrixXd gram_factor;        // L^-1 G = U^-T G (n x d)
     RowMatrixXd inverse_factor;  // R^-1 of S = R^T R
     MatrixXd kept;               // Q U_r diag(s^-1/2) (m x r)
     MatrixXd damped_factor;      // Q U_r diag((s + lambda^2)^-1/2), or Q R_lambda^-1 (m x r)

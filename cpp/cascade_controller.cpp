@@ -5,7 +5,6 @@
 #include <utility>
 
 #include "stopwatch.hpp"
-#include "triangular_inverse.hpp"
 
 namespace qpwbc {
 
@@ -31,7 +30,6 @@ CascadeController::CascadeController(int n, std::vector<std::shared_ptr<TaskLeve
   const int rows = total_rows(limits_) + base_.rows() + base_.contact_limit_rows(), na = base_.system_size(),
             internal = base_.internal();
   G_.setZero(rows, n_);  // each limit writes its rows whole, the columns on nu included
-  upper_inverse_.setZero(na, na);
   system_variables_.setZero(na);
   start_.setZero(n_);
   for (const auto& level : levels_) monitors_.emplace_back(settings.robustness.for_level(level->band()));
@@ -66,8 +64,7 @@ void CascadeController::assemble(RobotSample& sample, const ControlledSystem& sy
             contact_rows = base_.contact_limit_rows(), limit_rows = int(G_.rows()) - base_rows - contact_rows;
   const auto& llt = system.actuated_inertia_llt();  // A_a = L L^T = U^T U
   const auto U = llt.matrixU();
-  upper_triangular_inverse(llt.matrixLLT().transpose(), upper_inverse_);  // U = L^T: row i of U is column i of L
-  const RowMatrixXd& U_inverse = upper_inverse_;
+  const RowMatrixXd& U_inverse = system.actuated_inverse_factor();
   // a level is the identity in x only for joints that are x (no closed chain: qdd_r = P x + q_0)
   const bool joints_are_x = system.joint_map() == nullptr;
   for (std::size_t k = 0; k < levels_.size(); ++k) {

@@ -90,7 +90,6 @@ class CascadeController {
   std::vector<LimitReport> limit_reports_;
   std::vector<LevelMonitor> monitors_;
   // per-step workspaces
-  RowMatrixXd upper_inverse_;                // U^-1
   RowMatrixXd G_;                            // [G U^-1, G_nu], on (z, nu)
   std::vector<RowMatrixXd> metric_levels_;   // [A_k U^-1, 0]
   VectorXd lo_, hi_;

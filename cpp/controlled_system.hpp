@@ -18,6 +18,8 @@
 #include <Eigen/Cholesky>
 #include <Eigen/Core>
 
+#include "triangular_inverse.hpp"
+
 namespace qpwbc {
 
 using RowMatrixXd = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
@@ -51,6 +53,9 @@ class ControlledSystem {
                                  Eigen::Ref<Eigen::VectorXd> acceleration) const = 0;
   virtual const Eigen::MatrixXd& actuated_inertia() const = 0;                ///< A_a, symmetric
   virtual const Eigen::LLT<Eigen::MatrixXd>& actuated_inertia_llt() const = 0;  ///< A_a = L L^T
+  /// U^-1 for A_a = U^T U (U = L^T; upper triangular, its zeros stored): A_a^-1 = U^-1 U^-T, the
+  /// cascade's metric coordinates z = U x, and the analytic controller's solves as products
+  virtual const RowMatrixXd& actuated_inverse_factor() const = 0;
   virtual const Eigen::VectorXd& actuated_bias() const = 0;                    ///< h_a
   /// x at f = 0: -A_a^-1 h_a
   virtual const Eigen::VectorXd& zero_force_acceleration() const = 0;
@@ -68,6 +73,7 @@ class FormedSystem : public ControlledSystem {
   }
   const Eigen::MatrixXd& actuated_inertia() const override { return inertia_; }
   const Eigen::LLT<Eigen::MatrixXd>& actuated_inertia_llt() const override { return llt_; }
+  const RowMatrixXd& actuated_inverse_factor() const override { return inverse_factor_; }
   const Eigen::VectorXd& actuated_bias() const override { return bias_; }
   const Eigen::VectorXd& zero_force_acceleration() const override { return zero_force_acceleration_; }
 
@@ -76,15 +82,17 @@ class FormedSystem : public ControlledSystem {
   explicit FormedSystem(int size)
       : inertia_(Eigen::MatrixXd::Zero(size, size)),
         llt_(size),
+        inverse_factor_(RowMatrixXd::Zero(size, size)),
         bias_(Eigen::VectorXd::Zero(size)),
         zero_force_acceleration_(Eigen::VectorXd::Zero(size)) {}
 
   /// Once inertia_ (its lower triangle) and bias_ are formed: A_a made exactly symmetric, its
-  /// factor, and x at f = 0. False if A_a is not positive definite.
+  /// factor and U^-1, and x at f = 0. False if A_a is not positive definite.
   bool factor() {
     inertia_.triangularView<Eigen::StrictlyUpper>() = inertia_.transpose();
     llt_.compute(inertia_);
     if (llt_.info() != Eigen::Success) return false;
+    upper_triangular_inverse(llt_.matrixLLT().transpose(), inverse_factor_);
     zero_force_acceleration_ = -bias_;  // in place: `-llt.solve(b)` would allocate a temporary
     llt_.solveInPlace(zero_force_acceleration_);
     return true;
@@ -92,6 +100,7 @@ class FormedSystem : public ControlledSystem {
 
   Eigen::MatrixXd inertia_;      // A_a
   Eigen::LLT<Eigen::MatrixXd> llt_;
+  RowMatrixXd inverse_factor_;   // U^-1
   Eigen::VectorXd bias_;         // h_a
   Eigen::VectorXd zero_force_acceleration_;
 };

@@ -10,6 +10,7 @@ FloatingBaseDynamics::FloatingBaseDynamics(int nv)
       base_bias_(6),
       joint_inertia_(nv - 6, nv - 6),
       joint_inertia_llt_(nv - 6),
+      joint_inverse_factor_(RowMatrixXd::Zero(nv - 6, nv - 6)),
       joint_bias_(nv - 6),
       zero_torque_acceleration_(nv - 6) {}
 
@@ -27,6 +28,7 @@ bool FloatingBaseDynamics::update(const ConstMatrixRef& inertia, const ConstVect
   joint_bias_.noalias() -= A_br.transpose() * base_bias_;
   joint_inertia_llt_.compute(joint_inertia_);
   if (joint_inertia_llt_.info() != Eigen::Success) return false;
+  upper_triangular_inverse(joint_inertia_llt_.matrixLLT().transpose(), joint_inverse_factor_);
   zero_torque_acceleration_ = -joint_bias_;  // in place: `-llt.solve(b)` would allocate a temporary
   joint_inertia_llt_.solveInPlace(zero_torque_acceleration_);
   return true;

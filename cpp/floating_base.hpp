@@ -50,6 +50,7 @@ class FloatingBaseDynamics : public ControlledSystem {
   void force(const ConstVectorRef& x, VectorRef force) const override { torque(x, force); }
   const MatrixXd& actuated_inertia() const override { return joint_inertia_; }
   const Eigen::LLT<MatrixXd>& actuated_inertia_llt() const override { return joint_inertia_llt_; }
+  const RowMatrixXd& actuated_inverse_factor() const override { return joint_inverse_factor_; }
   const VectorXd& actuated_bias() const override { return joint_bias_; }
   const VectorXd& zero_force_acceleration() const override { return zero_torque_acceleration_; }
 
@@ -72,6 +73,7 @@ class FloatingBaseDynamics : public ControlledSystem {
   VectorXd base_bias_;
   MatrixXd joint_inertia_;
   Eigen::LLT<MatrixXd> joint_inertia_llt_;
+  RowMatrixXd joint_inverse_factor_;  // U^-1, A* = U^T U
   VectorXd joint_bias_;
   VectorXd zero_torque_acceleration_;
 };
