@@ -162,11 +162,9 @@ const Solution& HierarchicalSolver::solve(const std::vector<Level>& levels, cons
     Stopwatch watch;
     prepare(bounds, x_start);
     x_ = x_start;
+    previous_level_.clear();  // least_violation leaves its final rows at a bound there, as the first level's seed
     bool running = least_violation(bounds);
-    if (running) {
-      equality_null_space(bounds, true);
-      previous_level_.clear();
-    }
+    if (running) equality_null_space(bounds, true);
     solution_.levels[0].time_us = watch.lap();
     for (int k = 1; k <= p && running; ++k) {
       running = solve_level(k, levels[k - 1], bounds);
@@ -809,7 +807,18 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
     lo_[j] = std::min(lo_[j], g);
     hi_[j] = std::max(hi_[j], g);
   }
+  // the first level's seed, as a level passes its working set down: the rows held at their bound,
+  // and the relaxable rows the least violation left on a bound (it moved them there from outside)
   for (const Held& h : held_) position_[h.row] = -1;
+  previous_level_ = held_;
+  for (int j = 0; j < m; ++j) {
+    if (!bounds.relaxable[j] || kind_[j] != kInequality) continue;
+    if (std::abs(gx[j] - hi_[j]) <= kActiveTol * scale_of(hi_[j])) {
+      previous_level_.push_back({j, 1});
+    } else if (std::abs(gx[j] - lo_[j]) <= kActiveTol * scale_of(lo_[j])) {
+      previous_level_.push_back({j, -1});
+    }
+  }
   held_.clear();
   for (int j = 0; j < m; ++j) in_objective_[j] = 0;
   return converged;

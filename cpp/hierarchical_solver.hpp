@@ -35,7 +35,8 @@
 // directions): it is held again and pinned, it may not leave by its multiplier until the point moves.
 //
 // Warm start: a level first tries the previous call's working set at that level together with the
-// rows the level above held; if that point is not feasible it starts exactly as a cold call would.
+// rows the level above held (for the first level: the rows level 0 held, and the relaxable rows it
+// left on a bound); if that point is not feasible it starts exactly as a cold call would.
 // Determinism: the level's final point is recomputed from its final working set in ascending row
 // order with a fresh factorisation (one step of iterative refinement; a row that this fresh point
 // pushes past a bound it touches is held too), minimum-norm in the directions the level leaves
