@@ -808,7 +808,7 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
     hi_[j] = std::max(hi_[j], g);
   }
   // the first level's seed, as a level passes its working set down: the rows held at their bound,
-  // and the relaxable rows the least violation left on a bound (it moved them there from outside)
+  // and the relaxable rows that sit on a bound at the least-violation point
   for (const Held& h : held_) position_[h.row] = -1;
   previous_level_ = held_;
   for (int j = 0; j < m; ++j) {
