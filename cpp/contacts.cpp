@@ -84,7 +84,11 @@ ContactDynamics::ContactDynamics(int nv, std::shared_ptr<const ContactSet> conta
   drift_.setZero(nc_);
   base_inertia_.setZero(6, nv);
   base_nonlinear_.setZero();
-  svd_ = Eigen::JacobiSVD<ContactBaseBlock>(nc_, 6, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  base_qr_ = Eigen::ColPivHouseholderQR<ContactBaseBlock>(nc_, 6);
+  base_range_.setIdentity(nc_, nc_);
+  row_space_.setZero(6, rank_);
+  row_qr_ = Eigen::HouseholderQR<Eigen::Matrix<double, 6, Eigen::Dynamic, Eigen::ColMajor, 6, 6>>(6, rank_);
+  base_rotation_.setIdentity();
   base_inverse_.setZero(6, nc_);
   scaled_.setZero(6, nc_);
   pinned_.setZero(6, n_);
@@ -148,20 +152,28 @@ void ContactDynamics::update(RobotSample& sample) {
   }
   base_inertia_ = A.topRows(6);
   base_nonlinear_ = h.head<6>();
-  // J_cb = U S V^T: V_1 the pinned base directions, V_2 the free ones, U_2 the contact rows that
-  // pin a base direction twice (a closed chain)
+  // J_cb = U_1 T^T V_1^T: V_1 the pinned base directions, V_2 the free ones, U_2 the contact rows
+  // that pin a base direction twice (a closed chain); the pivots |R_ii| estimate its singular values
   base_block_ = jacobian_.leftCols(6);
-  svd_.compute(base_block_);
-  const auto& s = svd_.singularValues();
-  const bool lost = rank_ > 0 && !(s(rank_ - 1) > kRankTolerance * s(0));      // a direction it should pin
-  const bool extra = rank_ < std::min(nc_, 6) && s(rank_) > kRankTolerance * s(0);  // more than the kinds say
+  base_qr_.compute(base_block_);
+  const auto& R = base_qr_.matrixQR();
+  auto pivot = [&R](int i) { return std::abs(R(i, i)); };
+  const bool lost = rank_ > 0 && !(pivot(rank_ - 1) > kRankTolerance * pivot(0));      // a direction it should pin
+  const bool extra = rank_ < std::min(nc_, 6) && pivot(rank_) > kRankTolerance * pivot(0);  // more than the kinds say
   if (lost || extra)
     throw std::runtime_error("the contacts do not pin " + std::to_string(rank_) +
                              " independent base directions at this state (J_cb is degenerate)");
-  const auto U_1 = svd_.matrixU().leftCols(rank_), U_2 = svd_.matrixU().rightCols(nr_);
-  const auto V_1 = svd_.matrixV().leftCols(rank_), V_2 = svd_.matrixV().rightCols(o_);
-  // J_cb^+ = V_1 S_1^-1 U_1^T;  K = -J_cb^+ J_cr, k_0 = -J_cb^+ c_c
-  scaled_.noalias() = s.head(rank_).cwiseInverse().asDiagonal() * U_1.transpose();
+  base_range_ = base_qr_.householderQ();
+  row_space_ = R.topRows(rank_).transpose().triangularView<Eigen::Lower>();  // R_1^T, then Pi R_1^T
+  row_space_ = base_qr_.colsPermutation() * row_space_;
+  row_qr_.compute(row_space_);
+  base_rotation_ = row_qr_.householderQ();
+  const auto U_1 = base_range_.leftCols(rank_), U_2 = base_range_.rightCols(nr_);
+  const auto V_1 = base_rotation_.leftCols(rank_), V_2 = base_rotation_.rightCols(o_);
+  // J_cb^+ = V_1 T^-T U_1^T;  K = -J_cb^+ J_cr, k_0 = -J_cb^+ c_c
+  scaled_.topRows(rank_) = U_1.transpose();
+  row_qr_.matrixQR().topLeftCorner(rank_, rank_).triangularView<Eigen::Upper>().transpose().solveInPlace(
+      scaled_.topRows(rank_));
   base_inverse_.noalias() = V_1 * scaled_.topRows(rank_);
   pinned_.noalias() = -base_inverse_ * jacobian_.rightCols(n_);
   pinned_offset_.noalias() = -base_inverse_ * drift_;

@@ -9,10 +9,11 @@
 //
 // f the contact forces (force [N], then torque about the frame origin [N m], world axes). The
 // contacts pin rank J_cb = rho base directions (J_cb: the base block of J_c, nc x 6; rho from the
-// kinds, ContactSet::base_rank). With the SVD J_cb = U S V^T (V_2: 6 x o, o = 6 - rho, the free base
-// directions), every consistent acceleration is
+// kinds, ContactSet::base_rank). With the complete orthogonal decomposition J_cb = U_1 M V_1^T (the
+// pivoted QR J_cb Pi = [U_1 U_2] [R_1; 0], then the QR Pi R_1^T = [V_1 V_2] [T; 0], M = T^T; V_2:
+// 6 x o, o = 6 - rho, the free base directions), every consistent acceleration is
 //
-//   qdd = [V_2; 0] y + [K; I] x + [k_0; 0],   K = -J_cb^+ J_cr,  k_0 = -J_cb^+ c_c,  J_cb^+ = V_1 S_1^-1 U_1^T,
+//   qdd = [V_2; 0] y + [K; I] x + [k_0; 0],   K = -J_cb^+ J_cr,  k_0 = -J_cb^+ c_c,  J_cb^+ = V_1 T^-T U_1^T,
 //
 // x = qdd_r and y the base directions the contacts leave free. Projecting the dynamics on these
 // directions removes f (J_c N = 0) and leaves S N = [0 I]: the y rows are unactuated and are
@@ -48,7 +49,6 @@
 #include <Eigen/Cholesky>
 #include <Eigen/Core>
 #include <Eigen/QR>
-#include <Eigen/SVD>
 
 #include "controlled_system.hpp"
 #include "floating_base.hpp"
@@ -176,8 +176,14 @@ class ContactDynamics : public FormedSystem {
   MatrixXd base_inertia_;                // A_b, the first six rows of A (6 x nv), at the last update
   Vector6d base_nonlinear_;              // h_b
   ContactBaseBlock base_block_;          // J_cb
-  Eigen::JacobiSVD<ContactBaseBlock> svd_;  // of J_cb (nc x 6), in fixed-capacity storage: no allocation
-  MatrixXd base_inverse_, scaled_;       // J_cb^+ = V_1 S_1^-1 U_1^T (6 x nc); S_1^-1 U_1^T
+  // J_cb = U_1 T^T V_1^T from two QRs in fixed-capacity storage (no allocation): J_cb Pi = U [R_1; 0]
+  // and Pi R_1^T = V [T; 0]; U = [U_1 U_2] (nc x nc), V = [V_1 V_2] (6 x 6)
+  Eigen::ColPivHouseholderQR<ContactBaseBlock> base_qr_;
+  Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::ColMajor, kMaxContactRows, kMaxContactRows> base_range_;
+  Eigen::Matrix<double, 6, Eigen::Dynamic, Eigen::ColMajor, 6, 6> row_space_;  // Pi R_1^T (6 x rho)
+  Eigen::HouseholderQR<Eigen::Matrix<double, 6, Eigen::Dynamic, Eigen::ColMajor, 6, 6>> row_qr_;
+  Eigen::Matrix<double, 6, 6> base_rotation_;  // V
+  MatrixXd base_inverse_, scaled_;       // J_cb^+ = V_1 T^-T U_1^T (6 x nc); T^-T U_1^T
   MatrixXd pinned_;                      // K (6 x n), then B
   VectorXd pinned_offset_;               // k_0 (6), then b_0
   MatrixXd base_rows_;                   // A_bb K + A_br (6 x n)
