@@ -808,17 +808,17 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
     hi_[j] = std::max(hi_[j], g);
   }
   // the first level's seed, as a level passes its working set down: the rows held at their bound,
-  // and the relaxable rows that sit on a bound at the least-violation point
-  for (const Held& h : held_) position_[h.row] = -1;
+  // and the other relaxable rows that sit on a (finite) bound at the least-violation point
   previous_level_ = held_;
   for (int j = 0; j < m; ++j) {
-    if (!bounds.relaxable[j] || kind_[j] != kInequality) continue;
-    if (std::abs(gx[j] - hi_[j]) <= kActiveTol * scale_of(hi_[j])) {
+    if (!bounds.relaxable[j] || kind_[j] != kInequality || position_[j] >= 0) continue;
+    if (std::isfinite(hi_[j]) && std::abs(gx[j] - hi_[j]) <= kActiveTol * scale_of(hi_[j])) {
       previous_level_.push_back({j, 1});
-    } else if (std::abs(gx[j] - lo_[j]) <= kActiveTol * scale_of(lo_[j])) {
+    } else if (std::isfinite(lo_[j]) && std::abs(gx[j] - lo_[j]) <= kActiveTol * scale_of(lo_[j])) {
       previous_level_.push_back({j, -1});
     }
   }
+  for (const Held& h : held_) position_[h.row] = -1;
   held_.clear();
   for (int j = 0; j < m; ++j) in_objective_[j] = 0;
   return converged;
@@ -1172,6 +1172,9 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
   degenerate_steps_ = 0;
   bool at_optimum_of_working_set = false;
   // try a seed: its equality-constrained optimum, if feasible, is the start point
+  // w is level_eqp's point of the working set as built (ascending, afresh), and nothing moved since:
+  // then it is the canonical point below, bit for bit
+  bool eqp_point = false;
   auto try_seed = [&](const std::vector<Held>& seed) {
     if (seed.empty() || !build_working_set(bounds, seed, false) || iterations_left_ <= 0) return false;
     --iterations_left_;
@@ -1183,6 +1186,7 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
     w = w_star;
     x = x_trial;
     gx = gtrial;
+    eqp_point = true;
     return true;
   };
   // the warm seed first; when it fails, exactly the cold start (so that a failed guess leaves no
@@ -1200,6 +1204,7 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
       if (iterations_left_ <= 0) break;
       --iterations_left_;
       ++report.iterations;
+      eqp_point = false;
       w_star = w;
       level_eqp_through(w_star);  // a step in the null space of the held rows
       dw = w_star - w;
@@ -1314,6 +1319,7 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
         w = w_star;
         x = x_trial;
         gx = gtrial;
+        eqp_point = false;
         unpin();
       } else {  // it is needed after all: hold it again
         auto v = row_w_.head(d);
@@ -1344,9 +1350,9 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
   sorted_.clear();
   for (const Held& h : held_) sorted_.push_back({canonical_row(bounds, h.row), h.side});
   std::sort(sorted_.begin(), sorted_.end(), [](const Held& a, const Held& b) { return a.row < b.row; });
-  bool same = held_sorted_fresh_ && sorted_.size() == held_.size();
+  bool same = eqp_point && held_sorted_fresh_ && sorted_.size() == held_.size();
   for (std::size_t i = 0; same && i < sorted_.size(); ++i) same = sorted_[i].row == held_[i].row;
-  if (same) {  // the path already factorised the sorted rows afresh: its point is the canonical one
+  if (same) {  // the path factorised the sorted rows afresh and took their level_eqp point: the canonical one
     w_star = w;
     x_trial = x;
   } else {

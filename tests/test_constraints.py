@@ -48,7 +48,7 @@ from qpwbc.sim import integrate, simulate
 DT = 0.002
 ELBOW = "arm_right_4_joint"   # Talos right elbow, range [-2.356, 0] rad, 17.86 N m, 4.58 rad/s
 TOL = 1e-6
-TORQUE_TOL = 1e-12            # |tau_i| <= tau_max_i (1 + TORQUE_TOL) on every path of the cascade
+TORQUE_TOL = 1e-12            # |tau_i| <= tau_max_i (1 + TORQUE_TOL) on every path of the core's cascade
 RECOVERY_STEPS = {0.2: 10}    # measured: steps until the elbow is back inside q_max, per torque scale
 
 

@@ -26,6 +26,7 @@ def test_hard_states_keep_the_torque_box(name):
     limits = load_constraints("model_limits", robot, scenario.dt)
     controller = QPController(robot, scenario.stack, limits)
     bounded = np.isfinite(robot.tau_max)
+    on_bound = 0
     for q, v in hard_states(scenario, 8, seed=3):
         joints = q[np.array(robot.joint_q_index)]
         past = np.maximum(robot.q_min - joints, joints - robot.q_max)
@@ -33,9 +34,13 @@ def test_hard_states_keep_the_torque_box(name):
         cmd = controller.solve(robot.state(q, v))
         assert np.isfinite(cmd.tau).all() and np.isfinite(cmd.qdd).all()
         assert np.all(np.abs(cmd.tau[bounded]) <= robot.tau_max[bounded] * (1 + 1e-12))
+        on_bound += int(np.sum(np.abs(cmd.tau[bounded]) == robot.tau_max[bounded]))
+        # qdd is what the torques sent produce (recomputed after a torque went onto its bound): a
+        # torque moved by its rounding (1e-10 relative) without it would show here
         wrench = pin.rnea(robot.model, robot.model.createData(), q, v, cmd.qdd)
-        np.testing.assert_allclose(wrench[6:], cmd.tau, rtol=0, atol=1e-8 * (1 + np.abs(cmd.tau).max()))
-        assert np.abs(wrench[:6]).max() <= 1e-8 * (1 + np.abs(cmd.tau).max())
+        np.testing.assert_allclose(wrench[6:], cmd.tau, rtol=0, atol=1e-11 * (1 + np.abs(cmd.tau).max()))
+        assert np.abs(wrench[:6]).max() <= 1e-11 * (1 + np.abs(cmd.tau).max())
+    assert on_bound > 0   # saturated states: torques sit exactly on their bounds
 
 
 @pytest.mark.parametrize("name", ["handrail_reach", "stand_reach"])
@@ -48,16 +53,26 @@ def test_hard_states_with_contacts_keep_the_torque_box(name):
     limits = load_constraints("model_limits", robot, scenario.dt)
     controller = scenario.controller("qp", "hierarchical", limits)
     bounded = np.isfinite(robot.tau_max)
+    on_bound = 0
     for q, v in hard_states(scenario, 8, seed=5):
         state = robot.state(q, v)
         cmd = controller.solve(state)
         assert np.isfinite(cmd.tau).all() and np.isfinite(cmd.qdd).all()
         assert np.all(np.abs(cmd.tau[bounded]) <= robot.tau_max[bounded] * (1 + 1e-12))
+        on_bound += int(np.sum(np.abs(cmd.tau[bounded]) == robot.tau_max[bounded]))
         J, drift = scenario.contacts.jacobian(state), scenario.contacts.drift(state)
         generalized = pin.rnea(robot.model, robot.model.createData(), q, v, cmd.qdd)
         expected = np.concatenate([np.zeros(6), cmd.tau]) + J.T @ cmd.forces
-        assert np.abs(generalized - expected).max() <= 1e-9 * (1 + np.abs(expected).max())
+        assert np.abs(generalized - expected).max() <= 1e-11 * (1 + np.abs(expected).max())
         assert np.abs(J @ cmd.qdd + drift).max() <= 1e-9
+        # qdd is the contact dynamics of the torques sent, solved here in KKT form (A qdd - J^T f =
+        # S^T tau - h, J qdd = -drift): 1e-13 relative measured, 1e-12 and more had qdd not followed
+        # a torque put onto its bound
+        kkt = np.block([[state.A, -J.T], [J, np.zeros((J.shape[0], J.shape[0]))]])
+        rhs = np.concatenate([np.concatenate([np.zeros(6), cmd.tau]) - state.h, -drift])
+        qdd = np.linalg.solve(kkt, rhs)[:robot.nv]
+        assert np.abs(qdd - cmd.qdd).max() <= 5e-13 * (1 + np.abs(cmd.qdd).max())
+    assert on_bound > 0
 
 
 def test_profile_hard_reports_both_controllers(tmp_path):
