@@ -49,8 +49,9 @@ HierarchicalSolver::HierarchicalSolver(int n, int max_rows, const SolverSettings
                   &held_norm_, &x_start_})
     v->resize(k);
   tmp_matrix_.resize(n, n);
-  for (auto* m : {&tri_factor_, &tri_damped_}) m->resize(n, n);
+  tri_factor_.resize(n, n);
   tri_inverse_.resize(n, n);
+  tri_damped_.resize(n, n);
   ws_.reserve(n);
   held_.reserve(n);
   reserve(std::max(max_rows, 0), n, 1);
@@ -1140,7 +1141,7 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
   if (iterations_left_ > 0) {
     gtrial.noalias() = bounds.G * x_ls_.head(n);
     lvl_ls_within_slack_ = feasible(gtrial, kBoundSlack);
-    if (feasible(gtrial, 0.0)) {
+    if (lvl_ls_within_slack_ && feasible(gtrial, 0.0)) {
       --iterations_left_;
       ++report.iterations;
       w.setZero();
@@ -1171,10 +1172,10 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
   last_ = Change{};
   degenerate_steps_ = 0;
   bool at_optimum_of_working_set = false;
-  // try a seed: its equality-constrained optimum, if feasible, is the start point
   // w is level_eqp's point of the working set as built (ascending, afresh), and nothing moved since:
   // then it is the canonical point below, bit for bit
   bool eqp_point = false;
+  // try a seed: its equality-constrained optimum, if feasible, is the start point
   auto try_seed = [&](const std::vector<Held>& seed) {
     if (seed.empty() || !build_working_set(bounds, seed, false) || iterations_left_ <= 0) return false;
     --iterations_left_;
