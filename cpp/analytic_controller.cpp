@@ -102,8 +102,10 @@ LevelSpectrum AnalyticController::invert(const MatrixXd* basis, double band, Lev
 const Command& AnalyticController::solve(RobotSample& sample) {
   Stopwatch watch;
   StageTimes& times = command_.times;
-  times.tasks = 0.0;
+  const double factorised = sample.times().factorisation;
   const ControlledSystem& system = base_.update(sample);
+  times.reduction = sample.times().factorisation - factorised;  // free floating, on the state's first use
+  times.tasks = -times.reduction;
   const auto& llt = system.actuated_inertia_llt();
   const RowMatrixXd& U_inverse = system.actuated_inverse_factor();  // A* = U^T U
   VectorXd& tau = generalized_force_;

@@ -232,8 +232,8 @@ const ControlledSystem& ActuatedBase::update(RobotSample& sample) {
     contact_->update(sample);
     return *contact_;
   }
-  if (!actuated_) return sample.dynamics();
-  if (!actuated_->update(sample.dynamics().inertia(), sample.nonlinear()))
+  if (!actuated_) return sample.free_floating();
+  if (!actuated_->update(sample.inertia(), sample.nonlinear()))
     throw std::runtime_error("the actuated-base inertia is not positive definite at this state");
   return *actuated_;
 }

@@ -127,9 +127,11 @@ bool CascadeController::holds_hard_rows(const VectorXd& z) const {
 const Command& CascadeController::solve(RobotSample& sample) {
   Stopwatch watch;
   StageTimes& times = command_.times;
+  const double factorised = sample.times().factorisation;
   const ControlledSystem& system = base_.update(sample);
+  times.reduction = sample.times().factorisation - factorised;  // free floating, on the state's first use
   assemble(sample, system);
-  times.tasks = watch.lap();
+  times.tasks = watch.lap() - times.reduction;
   const Bounds bounds{G_, lo_, hi_, relaxable_};
   const Solution& solution = solver_.solve(views_, bounds, start_);
   // the hard rows are checked, not trusted: if the solver's point breaks one, the least-violation

@@ -38,10 +38,12 @@ struct LevelReport {
   bool bounded = false;
 };
 
-/// Where a step's time went [us]: assembling the task and limit rows, the solver (the cascade's:
-/// its least-violation level, each task level, the final level is the rest), each level, and the
-/// output with the reports.
+/// Where a step's time went [us]: the free-floating reduction when this step made it (the state's
+/// factorisation stage, RobotSample::free_floating), assembling the task and limit rows (the
+/// reduction not included), the solver (the cascade's: its least-violation level, each task level,
+/// the final level is the rest), each level, and the output with the reports.
 struct StageTimes {
+  double reduction = 0.0;
   double tasks = 0.0;
   double solver = 0.0;
   double least_violation = 0.0;

@@ -140,7 +140,7 @@ ContactDynamics::ContactDynamics(int nv, std::shared_ptr<const ContactSet> conta
 }
 
 void ContactDynamics::update(RobotSample& sample) {
-  const MatrixXd& A = sample.dynamics().inertia();  // symmetric
+  const MatrixXd& A = sample.inertia();  // symmetric
   const VectorXd& h = sample.nonlinear();
   for (std::size_t i = 0; i < contacts_->contacts().size(); ++i) {
     const Contact& contact = contacts_->contacts()[i];
@@ -392,7 +392,7 @@ void ContactForceTask::kinematics(const RobotSample& sample, TaskRows& rows) con
   qr_.householderQ().applyThisOnTheLeft(rotation_, householder_);
   force_rows_ = rotation_.leftCols(m).transpose();
   qr_.matrixQR().topLeftCorner(m, m).triangularView<Eigen::Upper>().solveInPlace(force_rows_);  // W
-  rows.jacobian.noalias() = force_rows_ * sample.dynamics().inertia().topRows(6);
+  rows.jacobian.noalias() = force_rows_ * sample.inertia().topRows(6);
   rows.drift = -target_;
   rows.drift.noalias() += force_rows_ * sample.nonlinear().head<6>();
   rows.error.setZero();

@@ -14,11 +14,14 @@ FloatingBaseDynamics::FloatingBaseDynamics(int nv)
       joint_bias_(nv - 6),
       zero_torque_acceleration_(nv - 6) {}
 
-bool FloatingBaseDynamics::update(const ConstMatrixRef& inertia, const ConstVectorRef& nonlinear) {
+bool FloatingBaseDynamics::update(const ConstMatrixRef& inertia) {
   inertia_.triangularView<Eigen::Upper>() = inertia.triangularView<Eigen::Upper>();
   inertia_.triangularView<Eigen::StrictlyLower>() = inertia_.transpose();
   base_llt_.compute(inertia_.topLeftCorner<6, 6>());
-  if (base_llt_.info() != Eigen::Success) return false;
+  return base_llt_.info() == Eigen::Success;
+}
+
+bool FloatingBaseDynamics::reduce_joints(const ConstVectorRef& nonlinear) {
   const auto A_br = inertia_.topRightCorner(6, n_);
   base_coupling_ = base_llt_.solve(A_br);
   base_bias_ = base_llt_.solve(nonlinear.head<6>());

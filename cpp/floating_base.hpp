@@ -30,9 +30,13 @@ class FloatingBaseDynamics : public ControlledSystem {
   /// Workspaces for a model with nv = 6 + n velocity coordinates.
   explicit FloatingBaseDynamics(int nv);
 
-  /// Factor A_bb and A* at one state. `inertia` is pinocchio's CRBA output (only its upper
-  /// triangle is read), `nonlinear` h = b + g. Returns false if A_bb or A* is not positive definite.
-  bool update(const ConstMatrixRef& inertia, const ConstVectorRef& nonlinear);
+  /// A new state: A from pinocchio's CRBA output `inertia` (only its upper triangle is read), made
+  /// symmetric, and the Cholesky factor of A_bb. Returns false if A_bb is not positive definite.
+  /// The reduction below is then stale until reduce_joints().
+  bool update(const ConstMatrixRef& inertia);
+  /// The reduction at the state of update(), with `nonlinear` h = b + g: A*, h*, the Cholesky factor
+  /// of A* with U^-1, and qdd_r at zero torque. Returns false if A* is not positive definite.
+  bool reduce_joints(const ConstVectorRef& nonlinear);
 
   /// J* = J_r - J_b A_bb^-1 A_br (m x n) and  c_r = c - J_b A_bb^-1 h_b  (the drift of the task
   /// at qdd_r = 0), for task rows J (m x nv) with drift c = Jdot v.

@@ -58,10 +58,23 @@ bool RobotSample::update(const ConstVectorRef& q, const ConstVectorRef& v) {
   Stopwatch watch;
   const int nv = this->nv();
   nonlinear_ = Eigen::Map<const VectorXd>(kinematics_.nonlinear(), nv);
-  const bool ok = dynamics_.update(Eigen::Map<const MatrixXd>(kinematics_.inertia(), nv, nv), nonlinear_);
+  const bool ok = dynamics_.update(Eigen::Map<const MatrixXd>(kinematics_.inertia(), nv, nv));
+  reduction_ = Reduction::stale;
   times_.factorisation = watch.lap();
   has_state_ = true;
   return ok;
+}
+
+const FloatingBaseDynamics& RobotSample::free_floating() {
+  require_state("free_floating");
+  if (reduction_ == Reduction::stale) {
+    Stopwatch watch;
+    reduction_ = dynamics_.reduce_joints(nonlinear_) ? Reduction::made : Reduction::failed;
+    times_.factorisation += watch.lap();
+  }
+  if (reduction_ == Reduction::failed)
+    throw std::runtime_error("the generalized inertia A* is not positive definite at this state");
+  return dynamics_;
 }
 
 void RobotSample::require_state(const char* what) const {

@@ -1,5 +1,6 @@
-// One state of the robot as the core sees it: q, v, pinocchio's rigid-body quantities at (q, v)
-// with the free-floating reduction, and the frame and centre-of-mass quantities the tasks read
+// One state of the robot as the core sees it: q, v, pinocchio's rigid-body quantities at (q, v),
+// the free-floating reduction (made on first use: a contact or an actuated base has its own system
+// and never needs it), and the frame and centre-of-mass quantities the tasks read
 // (all LOCAL_WORLD_ALIGNED). The rigid-body quantities come from the sample's own Kinematics
 // (rigid_body.hpp: pinocchio's C++ library), so a control step never calls pinocchio from Python.
 #pragma once
@@ -35,7 +36,8 @@ struct ComSample {
   Vector6d momentum;
 };
 
-/// Wall-clock microseconds of the stages of RobotSample::update.
+/// Wall-clock microseconds of the stages of RobotSample::update; `factorisation` includes the
+/// free-floating reduction once free_floating() has made it.
 struct SampleTimes {
   double crba = 0.0, nle = 0.0, kinematics = 0.0, factorisation = 0.0;
 };
@@ -48,8 +50,8 @@ class RobotSample {
 
   /// A new state (q, v): Kinematics::compute (M by CRBA, h by nonLinearEffects with the twists and
   /// drifts of its forward pass, placements, joint Jacobians and frame placements),
-  /// then the free-floating reduction (Cholesky factors of A_bb and A*). Forgets the frames and CoM
-  /// of the previous state. Returns false if A_bb or A* is not positive definite; throws
+  /// then A symmetric and the Cholesky factor of A_bb. Forgets the frames, the CoM and the
+  /// free-floating reduction of the previous state. Returns false if A_bb is not positive definite; throws
   /// std::invalid_argument on wrong sizes, a non-finite entry or a base quaternion q[3:7] whose
   /// norm is not 1 within 1e-6 (the state is then left unchanged).
   bool update(const ConstVectorRef& q, const ConstVectorRef& v);
@@ -70,7 +72,11 @@ class RobotSample {
   const VectorXd& v() const { return v_; }
   /// h = C(q, v) v + g(q), the nonlinear effects.
   const VectorXd& nonlinear() const { return nonlinear_; }
-  const FloatingBaseDynamics& dynamics() const { return dynamics_; }
+  /// A, the joint-space inertia (symmetric)
+  const MatrixXd& inertia() const { return dynamics_.inertia(); }
+  /// The free-floating reduction at this state (A*, h*, their factors), made on the first call.
+  /// Throws std::runtime_error if A* is not positive definite, std::logic_error before update().
+  const FloatingBaseDynamics& free_floating();
   const SampleTimes& times() const { return times_; }
   int nq() const { return int(q_.size()); }
   int nv() const { return dynamics_.nv(); }
@@ -91,6 +97,7 @@ class RobotSample {
   ComSample com_;
   bool has_com_ = false;
   bool has_state_ = false;
+  enum class Reduction { stale, made, failed } reduction_ = Reduction::stale;
   SampleTimes times_;
 };
 

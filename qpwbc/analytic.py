@@ -84,7 +84,7 @@ class AnalyticController:
         base, forces, clock = base_output(result, self.base), contact_output(result, self.contacts), state.clock
         contacts = result.contact_reports if self.contacts.limited else []   # a copy
         copied = (time.perf_counter_ns() - solved) / 1e3
-        return Command(tau, qdd, lambda: level_reports(reports), lambda: analytic_timings(clock.timings(), times, copied),
+        return Command(tau, qdd, lambda: level_reports(reports), lambda: analytic_timings(clock.timings(times.reduction), times, copied),
                        lambda: [c.report(state, tau, qdd) for c in self.constraints] +
                        contact_reports(contacts, self.contacts.limited), base=base, forces=forces)
 
@@ -92,7 +92,7 @@ class AnalyticController:
 def analytic_timings(dynamics: dict, times, copied: float) -> dict:
     """``cmd.timings`` of a core analytic step: the state's stages ``dynamics``, the core's ``times``
     (its ``StageTimes``), and ``copied`` [us], the copy of its results out to Python."""
-    timings = dict(dynamics)
+    timings = dynamics
     timings["tasks"] = times.tasks
     for k, level_time in enumerate(times.levels):
         timings[f"level[{k}]"] = level_time

@@ -147,7 +147,7 @@ class QPController:
                                result.fallback != 0)
         limit_reports, names, clock = core.limit_reports, self.robot.joint_names, state.clock
         contacts = result.contact_reports if self.contacts.limited else []   # a copy
-        return Command(tau, qdd, lambda: level_reports(reports, "QR pivot"), lambda: cascade_timings(clock.timings(), times, outcome),
+        return Command(tau, qdd, lambda: level_reports(reports, "QR pivot"), lambda: cascade_timings(clock.timings(times.reduction), times, outcome),
                        lambda: [ConstraintReport(r.name, r.active, r.violated, r.violation, [names[i] for i in r.joints])
                                 for r in limit_reports] + contact_reports(contacts, self.contacts.limited),
                        base=base_output(result, self.base), forces=contact_output(result, self.contacts))
@@ -167,7 +167,7 @@ class SolveOutcome(NamedTuple):
 def cascade_timings(dynamics: dict, times, outcome: SolveOutcome) -> dict:
     """``cmd.timings`` of a core cascade step: the state's stages ``dynamics``, the core's ``times``
     (its ``StageTimes``) and the solver's ``outcome``."""
-    timings = dict(dynamics)
+    timings = dynamics
     timings["tasks"] = times.tasks
     # level 0 prepares the bounds; it is a least-violation solve only when a bound had to give way
     timings["least_violation" if outcome.limited else "constraints"] = times.least_violation

@@ -3,7 +3,8 @@
 Every rigid-body quantity of a step is computed inside the compiled core, by pinocchio's C++
 library (``qpwbc._core.RobotSample`` over ``qpwbc._core.RigidBodyModel``, a copy of
 ``robot.model``): no pinocchio call from Python and no array handed over per step. The core holds
-them with the free-floating reduction for the controllers, which read them without a copy.
+them, and the free-floating reduction once a controller (or a property here) first needs it, for the
+controllers, which read them without a copy.
 """
 from __future__ import annotations
 
@@ -43,12 +44,15 @@ class DynamicsClock(NamedTuple):
         """The whole state's computation [us]."""
         return (self.now - self.start) / 1e3
 
-    def timings(self) -> dict[str, float]:
+    def timings(self, reduction: float = 0.0) -> dict[str, float]:
         """``input`` (the arrays, a workspace from the pool), the core's ``crba``, ``nle``, ``kinematics``
-        and ``factorisation``, and their sum ``dynamics`` [us]."""
+        and ``factorisation``, and their sum ``dynamics`` [us]; ``reduction`` [us], the free-floating
+        reduction made after the state was computed (by the first controller that needed it), is part
+        of ``factorisation``."""
         stages = self.stages
         return {"input": (self.tick - self.start) / 1e3, "crba": stages.crba, "nle": stages.nle,
-                "kinematics": stages.kinematics, "factorisation": stages.factorisation, "dynamics": self.dynamics}
+                "kinematics": stages.kinematics, "factorisation": stages.factorisation + reduction,
+                "dynamics": self.dynamics + reduction}
 
 
 class State:
@@ -65,15 +69,17 @@ class State:
     ``crba`` (``A``), ``nonLinearEffects`` (``h``; its forward pass leaves the twists and, less the
     gravity field ``R_i^T g``, the joint accelerations at ``qdd = 0``, so ``forwardKinematics`` is not
     called: the world placements are composed from the relative ones), ``computeJointJacobians`` and
-    ``updateFramePlacements``, then factors
-    ``A_bb`` and ``A*`` once (Cholesky; no inverse of ``A`` is formed). Because the joint
+    ``updateFramePlacements``, then factors ``A_bb`` (Cholesky; no inverse of ``A`` is formed). The
+    reduction (``A*``, ``h*`` and the Cholesky factor of ``A*``) is made once, on first use: by a
+    free-floating controller, or by a property below; a controller with contacts or an actuated base
+    reduces the dynamics its own way and never needs it. Because the joint
     acceleration is zero, frame accelerations are the drifts ``Jdot v``. A frame's LOCAL_WORLD_ALIGNED Jacobian, drift, twist
     and placement (:meth:`frame_jacobian` and its siblings) and the centre-of-mass quantities
     (:attr:`com` and its siblings) are computed from that state in the core on first use; a
     controller's core samples the frames its tasks and contacts read itself. The workspace (core sample) is borrowed
     from the robot's pool for the state's lifetime, so a later state does not change this one.
-    ``timings`` has the stages ``input``, ``crba``, ``nle``, ``kinematics``, ``factorisation``
-    and their sum ``dynamics`` [us] (a dict built when first read).
+    ``timings`` has the stages ``input``, ``crba``, ``nle``, ``kinematics``, ``factorisation`` (the
+    reduction included once it is made) and their sum ``dynamics`` [us].
     """
 
     def __init__(self, robot, q, v, t: float = 0.0):
@@ -93,12 +99,13 @@ class State:
             raise QpwbcError(str(err), "q, v") from None   # refused within rounding of Python's check
         self.clock = DynamicsClock(start, tick, time.perf_counter_ns(), sample.times)
         if not positive_definite:
-            raise np.linalg.LinAlgError("the inertia A_bb or A* is not positive definite")
+            raise np.linalg.LinAlgError("the inertia A_bb is not positive definite")
 
-    @cached_property
+    @property
     def timings(self) -> dict[str, float]:
-        """The stages of this state's computation [us] (:meth:`DynamicsClock.timings`)."""
-        return self.clock.timings()
+        """The stages of this state's computation [us] (:meth:`DynamicsClock.timings`), the reduction
+        included once it is made."""
+        return self.clock.timings(self.sample.times.factorisation - self.clock.stages.factorisation)
 
     def __del__(self):
         workspace = getattr(self, "_workspace", None)
@@ -139,7 +146,15 @@ class State:
     @cached_property
     def A(self) -> np.ndarray:
         """The joint-space inertia ``A`` ((6+n) x (6+n), symmetric)."""
-        return self.sample.dynamics.inertia
+        return self.sample.inertia
+
+    @cached_property
+    def _reduction(self):
+        """The core's free-floating reduction at this state, made on first use."""
+        try:
+            return self.sample.dynamics
+        except RuntimeError as err:   # A* is not positive definite
+            raise np.linalg.LinAlgError(str(err)) from None
 
     @cached_property
     def h(self) -> np.ndarray:
@@ -149,27 +164,27 @@ class State:
     @cached_property
     def A_star(self) -> np.ndarray:
         """``A*`` (n x n, symmetric), the generalized inertia."""
-        return self.sample.dynamics.joint_inertia
+        return self._reduction.joint_inertia
 
     @cached_property
     def h_star(self) -> np.ndarray:
         """``h* = h_r - A_br^T A_bb^-1 h_b`` (n)."""
-        return self.sample.dynamics.joint_bias
+        return self._reduction.joint_bias
 
     @cached_property
     def zero_torque_acceleration(self) -> np.ndarray:
         """``qdd_r`` at zero torque, ``-A*^-1 h*`` [rad/s^2]."""
-        return self.sample.dynamics.zero_torque_acceleration
+        return self._reduction.zero_torque_acceleration
 
     @cached_property
     def Abb_inv_Abr(self) -> np.ndarray:
         """``A_bb^-1 A_br`` (6 x n)."""
-        return self.sample.dynamics.base_coupling
+        return self._reduction.base_coupling
 
     @cached_property
     def Abb_inv_hb(self) -> np.ndarray:
         """``A_bb^-1 h_b`` (6)."""
-        return self.sample.dynamics.base_bias
+        return self._reduction.base_bias
 
     @cached_property
     def A_star_inv(self) -> np.ndarray:
@@ -209,7 +224,7 @@ class State:
 
     def solve_star(self, x: np.ndarray) -> np.ndarray:
         """``A*^-1 x`` (x: n or n x k), from the core's Cholesky factor of ``A*``."""
-        return self.sample.dynamics.solve_joint_inertia(np.asarray(x, dtype=float))
+        return self._reduction.solve_joint_inertia(np.asarray(x, dtype=float))
 
     def reduce(self, J: np.ndarray, drift: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Task Jacobian and drift in terms of ``Gamma``: ``xdd = J* A*^-1 Gamma + d``.

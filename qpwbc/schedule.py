@@ -316,8 +316,9 @@ class Switcher:
             if self.base.kind != "free_floating":   # both inside the (convex) base bounds, and so the blend
                 base = BaseOutput((1.0 - s) * old.base_wrench + s * new.base_wrench, (1.0 - s) * old.thrust + s * new.thrust)
                 base.active, base.violation = self.base.core.assess(base.wrench, base.thrust)
+            state_stages = state.timings
             for stage, value in self._declared_timings(old.timings, phase.old).items():
-                if stage not in state.timings:
+                if stage not in state_stages:
                     timings[stage] = timings.get(stage, 0) + value
             report = lambda: self._blend_reports(self.engine(phase.new), state, tau, qdd, forces)   # noqa: E731
         return Command(tau, qdd, lambda: self._declared_levels(new.levels, phase.new), timings, report, phase.s,

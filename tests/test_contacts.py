@@ -666,3 +666,21 @@ def test_a_joint_task_over_as_many_joints_as_the_chain_moves_is_not_the_identity
     for cmd in (cmd_qp, cmd_an):
         qdd, forces = constrained_several(talos, q, v, cmd.tau, PAIRS["talos"])
         assert rel(cmd.qdd, qdd) < 1e-9 and rel(cmd.forces, forces) < 1e-9
+
+
+def test_contact_controllers_leave_the_free_floating_reduction_unmade():
+    """A contact has its own contact-consistent system: neither controller makes the state's free-floating
+    reduction (its factorisation stage stays the state's own), which a property read makes later, then
+    equal to the Schur complement A_rr - A_br^T A_bb^-1 A_br of pinocchio's CRBA and counted in that stage."""
+    scenario = load_scenario("stand_reach")
+    robot = scenario.robot
+    state = robot.state(scenario.q0, scenario.v0)
+    state_only = state.timings["factorisation"]
+    for kind in ("qp", "analytic"):
+        cmd = scenario.controller(kind).solve(state)
+        assert cmd.timings["factorisation"] == state.timings["factorisation"] == state_only
+    A = pin.crba(robot.model, robot.model.createData(), scenario.q0)
+    A = np.triu(A) + np.triu(A, 1).T
+    schur = A[6:, 6:] - A[6:, :6] @ np.linalg.solve(A[:6, :6], A[:6, 6:])
+    assert rel(state.A_star, schur) < 1e-12
+    assert state.timings["factorisation"] > state_only

@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from conftest import FRAMES, ROBOT_NAMES, random_state
-from qpwbc import QpwbcError, Robot
+from qpwbc import QpwbcError, Robot, load_scenario
 
 SEEDS = st.integers(min_value=0, max_value=2**32 - 1)
 PROPERTY = settings(max_examples=10, deadline=None)
@@ -268,3 +268,19 @@ def test_wrong_sizes_raise(robots, name):
         robot.state(q[:-1], v)
     with pytest.raises(QpwbcError):
         robot.state(q, np.append(v, 0.0))
+
+
+def test_a_free_floating_step_counts_the_reduction_in_the_states_factorisation():
+    """Without contacts the controller that first needs the reduction makes it; its command reports it
+    in the state's factorisation stage (not in its tasks); a second controller finds it made, and its
+    command counts only the state's own stages."""
+    scenario = load_scenario("bench_talos")
+    state = scenario.robot.state(scenario.q0, scenario.v0)
+    state_only = state.clock.stages.factorisation
+    first = scenario.controller("qp").solve(state)
+    made = state.timings["factorisation"]
+    assert made > state_only
+    assert first.timings["factorisation"] == pytest.approx(made, rel=1e-12)
+    second = scenario.controller("analytic").solve(state)
+    assert second.timings["factorisation"] == pytest.approx(state_only, rel=1e-12)
+    assert first.timings["dynamics"] - state.clock.dynamics == pytest.approx(made - state_only, rel=1e-9)

@@ -54,6 +54,7 @@ void expose_controllers(nb::module_& m) {
       .def_ro("limited", &LevelReport::limited)
       .def_ro("bounded", &LevelReport::bounded);
   nb::class_<StageTimes>(m, "StageTimes")
+      .def_ro("reduction", &StageTimes::reduction)
       .def_ro("tasks", &StageTimes::tasks)
       .def_ro("solver", &StageTimes::solver)
       .def_ro("least_violation", &StageTimes::least_violation)

@@ -13,7 +13,8 @@ void expose_floating_base(nb::module_& m) {
   nb::class_<FloatingBaseDynamics>(m, "FloatingBaseDynamics",
                                    "A* = A_rr - A_br^T A_bb^-1 A_br, h* = h_r - A_br^T A_bb^-1 h_b")
       .def(nb::init<int>(), "nv"_a)
-      .def("update", &FloatingBaseDynamics::update, "inertia"_a, "nonlinear"_a)
+      .def("update", &FloatingBaseDynamics::update, "inertia"_a, "A symmetric, A_bb factored; False if A_bb is not positive definite")
+      .def("reduce_joints", &FloatingBaseDynamics::reduce_joints, "nonlinear"_a, "A*, h*; False if A* is not positive definite")
       .def_prop_ro("inertia", &FloatingBaseDynamics::inertia, nb::rv_policy::copy, "A (symmetric)")
       .def_prop_ro("joint_inertia", &FloatingBaseDynamics::joint_inertia, nb::rv_policy::copy, "A*")
       .def_prop_ro("joint_bias", &FloatingBaseDynamics::joint_bias, nb::rv_policy::copy, "h*")

@@ -25,10 +25,10 @@ void expose_limits(nb::module_& m) {
       .def_prop_ro("relaxable", &JointLimit::relaxable)
       .def(
           "bounds",
-          [](const JointLimit& limit, const RobotSample& sample) {
+          [](const JointLimit& limit, RobotSample& sample) {
             RowMatrixXd G(limit.rows(), sample.n());
             VectorXd lo(limit.rows()), hi(limit.rows());
-            limit.bounds(sample, sample.dynamics(), G, lo, hi);
+            limit.bounds(sample, sample.free_floating(), G, lo, hi);
             return nb::make_tuple(G, lo, hi);
           },
           "sample"_a, "(G, lo, hi) on qdd_r at `sample`")

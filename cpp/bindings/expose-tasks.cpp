@@ -19,7 +19,7 @@ void expose_tasks(nb::module_& m) {
       .def(nb::init<std::shared_ptr<const RigidBodyModel>>(), "model"_a)
       .def("update", &RobotSample::update, "q"_a, "v"_a,
            "crba, nonLinearEffects (twists and drifts too), placements, computeJointJacobians, "
-           "updateFramePlacements, then the reduction; False if A_bb or A* is not positive definite; "
+           "updateFramePlacements, then A symmetric and A_bb's Cholesky factor; False if A_bb is not positive definite; "
            "ValueError on wrong sizes, non-finite entries or a quaternion of norm other than 1")
       .def("sample_frame", &RobotSample::sample_frame, "frame_id"_a, nb::rv_policy::reference_internal,
            "the frame's LOCAL_WORLD_ALIGNED Jacobian, drift, twist and placement at this state (sampled once)")
@@ -31,7 +31,9 @@ void expose_tasks(nb::module_& m) {
       .def_prop_ro("nframes", &RobotSample::nframes)
       .def_prop_ro("nonlinear", &RobotSample::nonlinear, nb::rv_policy::copy, "h")
       .def_prop_ro("times", &RobotSample::times, nb::rv_policy::copy)
-      .def_prop_ro("dynamics", &RobotSample::dynamics, nb::rv_policy::reference_internal);
+      .def_prop_ro("inertia", &RobotSample::inertia, nb::rv_policy::copy, "A (symmetric)")
+      .def_prop_ro("dynamics", &RobotSample::free_floating, nb::rv_policy::reference_internal,
+                   "the free-floating reduction, made on first use; RuntimeError if A* is not positive definite");
   // properties return copies: a State's arrays must not change when its pooled sample is reused
   nb::class_<FrameSample>(m, "FrameSample")
       .def_ro("jacobian", &FrameSample::jacobian, nb::rv_policy::copy)
@@ -99,7 +101,7 @@ void expose_tasks(nb::module_& m) {
       .def_prop_ro("rows", &TaskLevel::rows)
       .def("identity", &TaskLevel::identity, "n"_a)
       .def(
-          "assemble", [](TaskLevel& level, RobotSample& sample) { level.assemble(sample, sample.dynamics()); },
+          "assemble", [](TaskLevel& level, RobotSample& sample) { level.assemble(sample, sample.free_floating()); },
           "sample"_a, "assemble over the free-floating reduction (x = qdd_r)")
       .def_prop_ro("matrix", &TaskLevel::matrix, nb::rv_policy::copy)
       .def_prop_ro("target", &TaskLevel::target, nb::rv_policy::copy)
