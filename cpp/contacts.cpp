@@ -13,6 +13,14 @@ namespace qpwbc {
 namespace {
 constexpr double kRankTolerance = 1e-9;  // |R_ii| below this times the largest: J_cb is rank deficient
 constexpr double kPi = 3.141592653589793;
+
+/// out = M(rows, cols), an explicit gather (Eigen's indexed views keep a copy of a std::vector of
+/// indices: an allocation per view).
+template <typename In, typename Out>
+void gather(const In& M, const std::vector<int>& rows, const std::vector<int>& cols, Out&& out) {
+  for (std::size_t j = 0; j < cols.size(); ++j)
+    for (std::size_t i = 0; i < rows.size(); ++i) out(Eigen::Index(i), Eigen::Index(j)) = M(rows[i], cols[j]);
+}
 }  // namespace
 
 int ContactLimits::rows(int size) const {
@@ -103,6 +111,9 @@ ContactDynamics::ContactDynamics(int nv, std::shared_ptr<const ContactSet> conta
   free_rows_.setZero(o_, n_);
   x_inertia_.setZero(n_, n_);
   x_bias_.setZero(n_);
+  support_.reserve(n_);
+  others_.reserve(n_);
+  support_jacobian_.setZero(nc_, n_);
   chain_rows_.setZero(nr_, n_);
   chain_drift_.setZero(nr_);
   chain_qr_ = Eigen::HouseholderQR<MatrixXd>(n_, nr_);
@@ -110,14 +121,16 @@ ContactDynamics::ContactDynamics(int nv, std::shared_ptr<const ContactSet> conta
   chain_householder_.setZero(n_);
   joint_basis_.setIdentity(n_, e_);
   internal_basis_.setZero(n_, nr_);
+  support_inertia_.setZero(n_, n_);
   joint_offset_.setZero(n_);
   chain_force_.setZero(nc_, nr_);
-  restricted_.setZero(n_, e_);
+  restricted_.setZero(n_, n_);
   base_map_.setZero(6, e_);
   base_offset_.setZero(6);
   force_rows_.setZero(nc_, nv);
   force_bias_.setZero(nc_);
   joint_force_.setZero(n_, nv);
+  support_bias_.setZero(n_);
   chain_work_.setZero(nr_, nv);
   motion_.setZero(nv, e_);
   motion_offset_.setZero(nv);
@@ -207,29 +220,66 @@ void ContactDynamics::update(RobotSample& sample) {
     pinned_offset_.noalias() -= V_2 * free_bias_;    // b_0
   }
   x_inertia_.triangularView<Eigen::StrictlyUpper>() = x_inertia_.transpose();
-  // the closed chain: U_2^T (J_cr qdd_r + c_c) = 0, i.e. qdd_r = P w + q_0 with P spanning null(C_r)
+  // the closed chain: U_2^T (J_cr qdd_r + c_c) = 0, i.e. qdd_r = P w + q_0 with P spanning null(C_r).
+  // C_r is zero outside the joints that move a contact (its support S, the columns of J_cr that are
+  // not zero), so with the QR of its S columns C_S^T = Q [T; 0], Q = [Q_perp Q_b] (s x s), the bases
+  // are P = [Q_b 0; 0 I] and P_perp = [Q_perp; 0] (rows S, then the others O): w = (w_S, qdd_O), and
+  // A_w = P^T A_x P = [Q_b^T A_SS Q_b, Q_b^T A_SO; A_OS Q_b, A_OO]
   if (nr_ > 0) {
-    chain_rows_.noalias() = U_2.transpose() * jacobian_.rightCols(n_);  // C_r
+    support_.clear();
+    others_.clear();
+    for (int j = 0; j < n_; ++j) {
+      if ((jacobian_.col(6 + j).array() == 0.0).all()) {
+        others_.push_back(j);
+      } else {
+        support_jacobian_.col(int(support_.size())) = jacobian_.col(6 + j);
+        support_.push_back(j);
+      }
+    }
+    const int s = int(support_.size()), k = s - nr_, rest = n_ - s;
+    if (k < 0) throw std::runtime_error("the contacts constrain the joints twice at this state (a degenerate closed chain)");
+    const auto J_cS = support_jacobian_.leftCols(s);
+    auto C_S = chain_rows_.leftCols(s);
+    C_S.noalias() = U_2.transpose() * J_cS;                             // C_r on S
     chain_drift_.noalias() = U_2.transpose() * drift_;                  // c_r
-    chain_qr_.compute(chain_rows_.transpose());                         // C_r^T = [P_perp P] [T; 0]
+    chain_qr_.compute(C_S.transpose());                                 // C_S^T = Q [T; 0]
     const auto T = chain_qr_.matrixQR().topLeftCorner(nr_, nr_).triangularView<Eigen::Upper>();
     const auto pivots = chain_qr_.matrixQR().diagonal().cwiseAbs();
     if (!(pivots.minCoeff() > kRankTolerance * pivots.maxCoeff()))
       throw std::runtime_error("the contacts constrain the joints twice at this state (a degenerate closed chain)");
-    chain_rotation_.setIdentity();
-    chain_qr_.householderQ().applyThisOnTheLeft(chain_rotation_, chain_householder_);
-    internal_basis_ = chain_rotation_.leftCols(nr_);
-    joint_basis_ = chain_rotation_.rightCols(e_);
+    auto Q = chain_rotation_.topLeftCorner(s, s);
+    Q.setIdentity();
+    chain_qr_.householderQ().applyThisOnTheLeft(Q, chain_householder_);
+    const auto Q_b = Q.rightCols(k);
+    internal_basis_.setZero();
+    joint_basis_.setZero();
+    for (int i = 0; i < s; ++i) {
+      internal_basis_.row(support_[i]) = Q.row(i).head(nr_);
+      joint_basis_.row(support_[i]).head(k) = Q_b.row(i);
+    }
+    for (int i = 0; i < rest; ++i) joint_basis_(others_[i], k + i) = 1.0;
     T.transpose().solveInPlace(chain_drift_);
     joint_offset_.noalias() = -internal_basis_ * chain_drift_;          // q_0 = -P_perp T^-T c_r
     chain_force_ = U_2;                                                 // U_2 T^-1
     T.solveInPlace<Eigen::OnTheRight>(chain_force_);
-    // A_w = P^T A_x P, h_w = P^T (A_x q_0 + h_x); qdd_b = B P w + (B q_0 + b_0)
-    restricted_.noalias() = x_inertia_ * joint_basis_;
-    inertia_.noalias() = joint_basis_.transpose() * restricted_;
+    // A_w, h_w = P^T (A_x q_0 + h_x) and qdd_b = B P w + (B q_0 + b_0), by blocks
+    auto A_SS = support_inertia_.topLeftCorner(s, s);
+    auto A_SO = support_inertia_.topRightCorner(s, rest);
+    gather(x_inertia_, support_, support_, A_SS);
+    gather(x_inertia_, support_, others_, A_SO);
+    auto A_SS_Q_b = restricted_.topLeftCorner(s, k);
+    A_SS_Q_b.noalias() = A_SS * Q_b;
+    inertia_.topLeftCorner(k, k).noalias() = Q_b.transpose() * A_SS_Q_b;
+    inertia_.topRightCorner(k, rest).noalias() = Q_b.transpose() * A_SO;
+    inertia_.bottomLeftCorner(rest, k) = inertia_.topRightCorner(k, rest).transpose();
+    gather(x_inertia_, others_, others_, inertia_.bottomRightCorner(rest, rest));
     x_bias_.noalias() += x_inertia_ * joint_offset_;
-    bias_.noalias() = joint_basis_.transpose() * x_bias_;
-    base_map_.noalias() = pinned_ * joint_basis_;
+    auto h_S = support_bias_.head(s);
+    for (int i = 0; i < s; ++i) h_S(i) = x_bias_(support_[i]);
+    bias_.head(k).noalias() = Q_b.transpose() * h_S;
+    for (int i = 0; i < rest; ++i) bias_(k + i) = x_bias_(others_[i]);
+    base_map_.leftCols(k).noalias() = pinned_ * joint_basis_.leftCols(k);  // B [Q_b; 0]
+    for (int i = 0; i < rest; ++i) base_map_.col(k + i) = pinned_.col(others_[i]);
     base_offset_ = pinned_offset_;
     base_offset_.noalias() += pinned_ * joint_offset_;
   } else {
@@ -242,14 +292,21 @@ void ContactDynamics::update(RobotSample& sample) {
   // f = M qdd + m_0 - U_2 T^-1 P_perp^T Gamma, M = W A_b + U_2 T^-1 P_perp^T (A_r - J_cr^T W A_b), W = J_cb^+T
   force_rows_.noalias() = base_inverse_.transpose() * base_inertia_;
   force_bias_.noalias() = base_inverse_.transpose() * base_nonlinear_;
-  if (nr_ > 0) {
-    joint_force_ = A.bottomRows(n_);  // A_r - J_cr^T W A_b (n x nv), then P_perp^T of it
-    joint_force_.noalias() -= jacobian_.rightCols(n_).transpose() * force_rows_;
-    chain_work_.noalias() = internal_basis_.transpose() * joint_force_;
+  if (nr_ > 0) {  // P_perp^T (A_r - J_cr^T W A_b) = Q_perp^T (A_S - J_cS^T W A_b): its rows on S only
+    const int s = int(support_.size());
+    const auto J_cS = support_jacobian_.leftCols(s);
+    const auto Q_perp = chain_rotation_.topLeftCorner(s, nr_);
+    auto F_S = joint_force_.topRows(s);
+    auto h_S = support_bias_.head(s);
+    for (int i = 0; i < s; ++i) {
+      F_S.row(i) = A.row(6 + support_[i]);
+      h_S(i) = h(6 + support_[i]);
+    }
+    F_S.noalias() -= J_cS.transpose() * force_rows_;
+    chain_work_.noalias() = Q_perp.transpose() * F_S;
     force_rows_.noalias() += chain_force_ * chain_work_;
-    x_bias_ = h.tail(n_);
-    x_bias_.noalias() -= jacobian_.rightCols(n_).transpose() * force_bias_;
-    chain_drift_.noalias() = internal_basis_.transpose() * x_bias_;
+    h_S.noalias() -= J_cS.transpose() * force_bias_;
+    chain_drift_.noalias() = Q_perp.transpose() * h_S;
     force_bias_.noalias() += chain_force_ * chain_drift_;
   }
   // F = M [B_w; P], f_0 = M [b_0w; q_0] + m_0
@@ -343,8 +400,10 @@ void ContactDynamics::reduce(const ConstMatrixRef& jacobian, const ConstVectorRe
   reduced_drift.noalias() += J_b * base_offset_;
   if (nr_ == 0) {
     reduced_jacobian = J_r;
-  } else {
-    reduced_jacobian.noalias() = J_r * joint_basis_;
+  } else {  // J_r P = [J_r [Q_b; 0], J_O] (see update)
+    const int k = int(support_.size()) - nr_;
+    reduced_jacobian.leftCols(k).noalias() = J_r * joint_basis_.leftCols(k);
+    for (int i = 0; i < e_ - k; ++i) reduced_jacobian.col(k + i) = J_r.col(others_[i]);
     reduced_drift.noalias() += J_r * joint_offset_;
   }
   reduced_jacobian.noalias() += J_b * base_map_;

@@ -38,7 +38,10 @@
 //   f = W r_b + U_2 T^-1 P_perp^T (r_r - J_cr^T W r_b),   W = J_cb^+T,   r = A qdd + h - S^T Gamma,
 //
 // (A_x, h_x the one-contact system above over x); nu = P_perp^T Gamma are internal torques, which
-// move nothing (docs/theory.md section 11).
+// move nothing (docs/theory.md section 11). C_r is zero outside the support S of the contacts (the
+// joints with a column in J_cr: the legs of a robot standing on both feet), so the QR is of its S
+// columns only, C_S^T = [Q_perp Q_b] [T; 0], and P = [Q_b 0; 0 I], P_perp = [Q_perp; 0] (rows S,
+// then the others): the products with P are blocks, w = (w_S, qdd_O).
 #pragma once
 
 #include <limits>
@@ -196,20 +199,24 @@ class ContactDynamics : public FormedSystem {
   MatrixXd free_rows_;                   // A'_yx before the solve (o x n)
   MatrixXd x_inertia_;                   // A_x over x = qdd_r (n x n)
   VectorXd x_bias_;                      // h_x
-  MatrixXd chain_rows_;                  // C_r = U_2^T J_cr (nr x n)
+  std::vector<int> support_, others_;    // the joints with a column in J_cr (S, ascending), the others (O)
+  MatrixXd support_jacobian_;            // J_cS, the S columns of J_cr (nc x s in nc x n)
+  MatrixXd chain_rows_;                  // C_S = U_2^T J_cS (nr x s in nr x n)
   VectorXd chain_drift_;                 // c_r = U_2^T c_c
-  Eigen::HouseholderQR<MatrixXd> chain_qr_;  // of C_r^T = [P_perp P] [T; 0]
-  MatrixXd chain_rotation_;              // [P_perp P] (n x n)
+  Eigen::HouseholderQR<MatrixXd> chain_qr_;  // of C_S^T = Q [T; 0]
+  MatrixXd chain_rotation_;              // Q = [Q_perp Q_b] (s x s in n x n)
   VectorXd chain_householder_;
   MatrixXd joint_basis_, internal_basis_;  // P (n x e), P_perp (n x nr)
   VectorXd joint_offset_;                // q_0 (n)
   MatrixXd chain_force_;                 // U_2 T^-1 (nc x nr)
-  MatrixXd restricted_;                  // A_x P (n x e)
+  MatrixXd support_inertia_;             // [A_SS A_SO] of A_x (s x n)
+  MatrixXd restricted_;                  // A_SS Q_b (s x (s - nr) in n x n)
+  VectorXd support_bias_;                // h_x on S, then h_S - J_cS^T m_0 (s in n)
   MatrixXd base_map_;                    // B_w = B P (6 x e)
   VectorXd base_offset_;                 // b_w = B q_0 + b_0
   MatrixXd force_rows_;                  // M (nc x nv)
   VectorXd force_bias_;                  // m_0 (nc)
-  MatrixXd joint_force_, chain_work_;    // A_r - J_cr^T W A_b (n x nv); P_perp^T of it (nr x nv)
+  MatrixXd joint_force_, chain_work_;    // A_S - J_cS^T W A_b (s x nv in n x nv); P_perp^T of A_r - J_cr^T W A_b (nr x nv)
   MatrixXd motion_;                      // [B_w; P] (nv x e)
   VectorXd motion_offset_;               // [b_w; q_0]
   MatrixXd force_map_;                   // F (nc x e)
