@@ -122,8 +122,11 @@ const Command& AnalyticController::solve(RobotSample& sample) {
     LevelWork& w = work_[k];
     const RowMatrixXd& A = level.matrix();
     const int m = level.rows(), d = n_ - controlled;
-    // the identity in x only for joints that are x (no closed chain: qdd_r = P x + q_0)
-    const bool identity = level.identity(n_) && !system.joint_map(), restricted = m > d && d > 0;
+    // the identity in x only for joints that are x; with a closed chain (qdd_r = P x + q_0) a posture
+    // over every joint is A = P, an isometry (A^T A = I)
+    const JointMap* map = system.joint_map();
+    const bool identity = level.identity(n_) && !map, restricted = m > d && d > 0;
+    const bool isometry = map && level.identity(int(map->basis->rows()));
     if (k == 0) {
       w.projected = A;
     } else if (identity) {
@@ -131,7 +134,7 @@ const Command& AnalyticController::solve(RobotSample& sample) {
     } else {
       w.projected.noalias() = A * nullspace_;
     }
-    const bool needs_inverse = k < last || !(restricted && identity);
+    const bool needs_inverse = k < last || !(restricted && (identity || isometry));
     if (needs_inverse) {  // two products with the system's U^-1 rather than two triangular solves
       w.metric_rows.noalias() = w.projected * U_inverse;
       w.inertia_inv_jt.noalias() = U_inverse * w.metric_rows.transpose();
@@ -145,11 +148,16 @@ const Command& AnalyticController::solve(RobotSample& sample) {
       w.null_basis.setZero(n_, d);
       w.null_basis.bottomRows(d).setIdentity();
       w.controlled_qr.householderQ().applyThisOnTheLeft(w.null_basis, w.householder);
-      if (identity) {  // Q = Y and Q^T L Q = (L^-1 G)^T (L^-1 G), G = N^T Y, A* = L L^T
+      if (identity || isometry) {  // Q = A Y and Q^T L Q = (L^-1 G)^T (L^-1 G), G = N^T Y, A* = L L^T
         w.null_rows.noalias() = nullspace_.transpose() * w.null_basis;
         w.gram_factor.noalias() = U_inverse.transpose() * w.null_rows;
         report.decomposed.noalias() = w.gram_factor.transpose() * w.gram_factor;
-        basis = &w.null_basis;
+        if (identity) {
+          basis = &w.null_basis;
+        } else {  // A^T A = I: Q = A Y is orthonormal, and Y^T A^T (A N A*^-1 N^T A^T) A Y is the same G^T A*^-1 G
+          w.range_basis.noalias() = A * w.null_basis;
+          basis = &w.range_basis;
+        }
       } else {  // Q: orthonormal basis of range(A Y)
         w.range_rows.noalias() = A * w.null_basis;
         w.range_qr.compute(w.range_rows);

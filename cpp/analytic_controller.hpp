@@ -23,7 +23,8 @@
 //   range(J_k|p) = A_k range(N_{k-1}); the nonzero eigenvalues of Q^T L_k Q are those of L_k. The
 //   basis Y of range(N_{k-1}) is the null space of the rows U_r^T A_j kept by the levels above
 //   (each level removes exactly those directions), from one QR. For a posture (A_k = I) Q = Y and
-//   Q^T L_k Q = G^T A*^-1 G with G = N_{k-1}^T Y.
+//   Q^T L_k Q = G^T A*^-1 G with G = N_{k-1}^T Y; so it is for any isometry A_k (A_k^T A_k = I: a
+//   posture over a closed chain, A_k = P) with Q = A_k Y.
 // - With S = R^T R the matrix to decompose (s x s), s_max <= tr S and s_min >= 1 / tr S^-1. When
 //   1 / tr S^-1 > max(eps^2 tr S, floor^2), every eigenvalue is kept and Lhat = Q S^-1 Q^T exactly:
 //   the eigendecomposition is skipped, and so it is in the band, where Ldamp = Q (S + lambda^2 I)^-1 Q^T

@@ -684,3 +684,27 @@ def test_contact_controllers_leave_the_free_floating_reduction_unmade():
     schur = A[6:, 6:] - A[6:, :6] @ np.linalg.solve(A[:6, :6], A[:6, 6:])
     assert rel(state.A_star, schur) < 1e-12
     assert state.timings["factorisation"] > state_only
+
+
+def test_a_posture_over_a_closed_chain_is_decomposed_as_an_isometry():
+    """Two feet: the posture is J = P in the chain's coordinates (P^T P = I), which the analytic controller
+    decomposes like the identity posture. Forced onto its general path (a QR of J Y, the task-space
+    products), it gives the same torques and the same spectrum."""
+    scenario = load_scenario("stand_reach")
+    robot, rng = scenario.robot, np.random.default_rng(8)
+    posture = scenario.stack.levels[-1].tasks[0]
+    assert isinstance(posture, PostureTask)
+    fast, general = scenario.controller("analytic"), scenario.controller("analytic")
+    for _ in range(4):
+        q = pin.integrate(robot.model, scenario.q0, 0.02 * rng.normal(size=robot.nv))
+        state = robot.state(q, np.zeros(robot.nv))
+        posture.identity = True
+        cmd = fast.solve(state)
+        posture.identity = False
+        reference = general.solve(state)
+        assert rel(cmd.tau, reference.tau) < 1e-12
+        for a, b in zip(cmd.levels, reference.levels):
+            assert a.rank == b.rank
+            assert a.min_kept == pytest.approx(b.min_kept, rel=1e-9)
+            assert a.condition == pytest.approx(b.condition, rel=1e-9)
+    posture.identity = True
