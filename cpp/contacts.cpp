@@ -223,8 +223,8 @@ void ContactDynamics::update(RobotSample& sample) {
   // the closed chain: U_2^T (J_cr qdd_r + c_c) = 0, i.e. qdd_r = P w + q_0 with P spanning null(C_r).
   // C_r is zero outside the joints that move a contact (its support S, the columns of J_cr that are
   // not zero), so with the QR of its S columns C_S^T = Q [T; 0], Q = [Q_perp Q_b] (s x s), the bases
-  // are P = [Q_b 0; 0 I] and P_perp = [Q_perp; 0] (rows S, then the others O): w = (w_S, qdd_O), and
-  // A_w = P^T A_x P = [Q_b^T A_SS Q_b, Q_b^T A_SO; A_OS Q_b, A_OO]
+  // are P = [Q_b 0; 0 I] and P_perp = [Q_perp; 0] (written with the rows S first; stored in joint
+  // order, the rows of S scattered): w = (w_S, qdd_O), and A_w = P^T A_x P = [Q_b^T A_SS Q_b, Q_b^T A_SO; A_OS Q_b, A_OO]
   if (nr_ > 0) {
     support_.clear();
     others_.clear();

@@ -41,7 +41,7 @@
 // move nothing (docs/theory.md section 11). C_r is zero outside the support S of the contacts (the
 // joints with a column in J_cr: the legs of a robot standing on both feet), so the QR is of its S
 // columns only, C_S^T = [Q_perp Q_b] [T; 0], and P = [Q_b 0; 0 I], P_perp = [Q_perp; 0] (rows S,
-// then the others): the products with P are blocks, w = (w_S, qdd_O).
+// then the others, as written; stored in joint order): the products with P are blocks, w = (w_S, qdd_O).
 #pragma once
 
 #include <limits>
@@ -133,7 +133,8 @@ class ContactSet {
 };
 
 /// The contact-consistent controlled system of the header's comment. Workspaces are sized at
-/// construction; update() does not allocate.
+/// construction, the closed chain's QR on the first update() (it is sized by the contacts' support,
+/// which is the same at every state); update() allocates nothing after that.
 class ContactDynamics : public FormedSystem {
  public:
   ContactDynamics(int nv, std::shared_ptr<const ContactSet> contacts);

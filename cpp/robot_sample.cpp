@@ -59,7 +59,7 @@ bool RobotSample::update(const ConstVectorRef& q, const ConstVectorRef& v) {
   const int nv = this->nv();
   nonlinear_ = Eigen::Map<const VectorXd>(kinematics_.nonlinear(), nv);
   const bool ok = dynamics_.update(Eigen::Map<const MatrixXd>(kinematics_.inertia(), nv, nv));
-  reduction_ = Reduction::stale;
+  reduction_ = ok ? Reduction::stale : Reduction::failed;  // A_bb's factor is the reduction's first step
   times_.factorisation = watch.lap();
   has_state_ = true;
   return ok;
@@ -73,7 +73,7 @@ const FloatingBaseDynamics& RobotSample::free_floating() {
     times_.factorisation += watch.lap();
   }
   if (reduction_ == Reduction::failed)
-    throw std::runtime_error("the generalized inertia A* is not positive definite at this state");
+    throw std::runtime_error("the inertia A_bb or A* is not positive definite at this state");
   return dynamics_;
 }
 

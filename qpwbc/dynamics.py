@@ -56,7 +56,7 @@ class DynamicsClock(NamedTuple):
 
 
 class State:
-    """The robot's dynamics at ``(q, v)``, with the free-floating reduction.
+    """The robot's dynamics at ``(q, v)``, with the free-floating reduction (made on first use).
 
     With ``A`` the joint-space inertia, ``h = b + g`` the nonlinear effects and the blocks
     ``A_bb`` (6x6), ``A_br`` (6xn), ``A_rr`` (nxn):

@@ -161,9 +161,10 @@ class LevelByLevelCascade:
         """Torques for ``state``, whose tasks are prepared (``stack.prepare(state)``: :class:`qpwbc.QPController`
         does it once for every configuration it solves); ``cmd.levels`` reports rank, residual, QP use,
         limits and the singularity status per level."""
-        A_star = state.A_star   # the state's reduction, made on first use: its factorisation stage
+        factorised = state.sample.times.factorisation
+        A_star = state.A_star   # the state's reduction, made on first use: its factorisation stage when made here
         start = time.perf_counter_ns()
-        timings = state.timings
+        timings = state.clock.timings(state.sample.times.factorisation - factorised)
         U = cholesky_upper(A_star)
         U_inverse = lapack.dtrtri(U, lower=0)[0]
         z_0 = U @ state.zero_torque_acceleration
