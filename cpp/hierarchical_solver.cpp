@@ -440,20 +440,31 @@ double HierarchicalSolver::lv_line_search(const Bounds& bounds, const Eigen::Ref
     if (state != up && std::isfinite(bound_of(j, up)))
       crossings_.push_back({std::max(0.0, (bound_of(j, up) - g) / dg), j, up, 1});
   }
-  std::sort(crossings_.begin(), crossings_.end(),
-            [](const Crossing& p, const Crossing& q) { return p.alpha < q.alpha || (p.alpha == q.alpha && p.row < q.row); });
+  // the breakpoints in order (alpha, then row), taken from a heap: the walk usually stops long before
+  // the last, so only the ones it reaches are ordered; they end up first in crossings_, in order
+  auto later = [](const Crossing& p, const Crossing& q) { return q.alpha < p.alpha || (q.alpha == p.alpha && q.row < p.row); };
+  std::make_heap(crossings_.begin(), crossings_.end(), later);
+  auto unordered = crossings_.end();  // [begin, unordered): the heap; [unordered, end): taken, latest first
+  auto taken_first = [&](double minimiser) {
+    std::reverse(unordered, crossings_.end());
+    std::rotate(crossings_.begin(), unordered, crossings_.end());
+    return minimiser;
+  };
   crossed = 0;
   double alpha = 0.0;
-  for (const Crossing& c : crossings_) {
+  while (unordered != crossings_.begin()) {
+    std::pop_heap(crossings_.begin(), unordered, later);
+    const Crossing& c = *--unordered;
     const double end = std::min(c.alpha, alpha_max);
-    if (a + b * end >= 0.0) return b > 0.0 ? std::max(alpha, -a / b) : alpha;  // the minimiser lies before it
-    if (c.alpha >= alpha_max) return alpha_max;
+    if (a + b * end >= 0.0) return taken_first(b > 0.0 ? std::max(alpha, -a / b) : alpha);  // the minimiser lies before it
+    if (c.alpha >= alpha_max) return taken_first(alpha_max);
     const double dg = gd[c.row], at_zero = (gx[c.row] - bound_of(c.row, c.side)) * dg;
     a += c.enter * at_zero;
     b += c.enter * dg * dg;
     alpha = c.alpha;
     ++crossed;
   }
+  taken_first(0.0);
   if (a + b * alpha_max >= 0.0) return b > 0.0 ? std::max(alpha, -a / b) : alpha;
   return alpha_max;
 }
