@@ -161,16 +161,16 @@ class LevelByLevelCascade:
         """Torques for ``state``, whose tasks are prepared (``stack.prepare(state)``: :class:`qpwbc.QPController`
         does it once for every configuration it solves); ``cmd.levels`` reports rank, residual, QP use,
         limits and the singularity status per level."""
-        factorised = state.sample.times.factorisation
-        A_star = state.A_star   # the state's reduction, made on first use: its factorisation stage when made here
         start = time.perf_counter_ns()
-        timings = state.clock.timings(state.sample.times.factorisation - factorised)
-        U = cholesky_upper(A_star)
+        factorised = state.sample.times.factorisation
+        U = cholesky_upper(state.A_star)
+        made = state.sample.times.factorisation - factorised   # the state's reduction, if made here: its factorisation
+        timings = state.clock.timings(made)
         U_inverse = lapack.dtrtri(U, lower=0)[0]
         z_0 = U @ state.zero_torque_acceleration
         levels = [LevelRows(level, state, U_inverse) for level in self._levels]
         tick = time.perf_counter_ns()
-        timings["tasks"] = (tick - start) / 1e3
+        timings["tasks"] = (tick - start) / 1e3 - made
         G, lo, hi, relaxable = self.inequalities(state, U_inverse)
         timings["constraints"] = (time.perf_counter_ns() - tick) / 1e3
         timings["qp"], timings["qp_solves"] = 0.0, 0
