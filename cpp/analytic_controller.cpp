@@ -105,7 +105,7 @@ const Command& AnalyticController::solve(RobotSample& sample) {
   const double factorised = sample.times().factorisation;
   const ControlledSystem& system = base_.update(sample);
   times.reduction = sample.times().factorisation - factorised;  // free floating, on the state's first use
-  times.tasks = -times.reduction;
+  times.tasks = 0.0;
   const auto& llt = system.actuated_inertia_llt();
   const RowMatrixXd& U_inverse = system.actuated_inverse_factor();  // A* = U^T U
   VectorXd& tau = generalized_force_;
@@ -196,6 +196,7 @@ const Command& AnalyticController::solve(RobotSample& sample) {
     }
     times.levels[k] = watch.lap();
   }
+  times.tasks -= times.reduction;  // the first lap holds it: it is the state's factorisation stage
   system.full_acceleration(joint_acceleration_, command_.acceleration);
   base_.output_force(system, tau, command_);
   for (int k = 0; k <= last; ++k) command_.levels[k].residual = levels_[k]->residual(command_.acceleration);

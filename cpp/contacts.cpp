@@ -13,6 +13,7 @@ namespace qpwbc {
 namespace {
 constexpr double kRankTolerance = 1e-9;  // |R_ii| below this times the largest: J_cb is rank deficient
 constexpr double kPi = 3.141592653589793;
+constexpr const char* kDegenerateChain = "the contacts constrain the joints twice at this state (a degenerate closed chain)";
 
 /// out = M(rows, cols), an explicit gather (Eigen's indexed views keep a copy of a std::vector of
 /// indices: an allocation per view).
@@ -237,7 +238,7 @@ void ContactDynamics::update(RobotSample& sample) {
       }
     }
     const int s = int(support_.size()), k = s - nr_, rest = n_ - s;
-    if (k < 0) throw std::runtime_error("the contacts constrain the joints twice at this state (a degenerate closed chain)");
+    if (k < 0) throw std::runtime_error(kDegenerateChain);
     const auto J_cS = support_jacobian_.leftCols(s);
     auto C_S = chain_rows_.leftCols(s);
     C_S.noalias() = U_2.transpose() * J_cS;                             // C_r on S
@@ -246,7 +247,7 @@ void ContactDynamics::update(RobotSample& sample) {
     const auto T = chain_qr_.matrixQR().topLeftCorner(nr_, nr_).triangularView<Eigen::Upper>();
     const auto pivots = chain_qr_.matrixQR().diagonal().cwiseAbs();
     if (!(pivots.minCoeff() > kRankTolerance * pivots.maxCoeff()))
-      throw std::runtime_error("the contacts constrain the joints twice at this state (a degenerate closed chain)");
+      throw std::runtime_error(kDegenerateChain);
     auto Q = chain_rotation_.topLeftCorner(s, s);
     Q.setIdentity();
     chain_qr_.householderQ().applyThisOnTheLeft(Q, chain_householder_);

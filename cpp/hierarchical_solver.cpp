@@ -445,28 +445,30 @@ double HierarchicalSolver::lv_line_search(const Bounds& bounds, const Eigen::Ref
   auto later = [](const Crossing& p, const Crossing& q) { return q.alpha < p.alpha || (q.alpha == p.alpha && q.row < p.row); };
   std::make_heap(crossings_.begin(), crossings_.end(), later);
   auto unordered = crossings_.end();  // [begin, unordered): the heap; [unordered, end): taken, latest first
-  auto taken_first = [&](double minimiser) {
-    std::reverse(unordered, crossings_.end());
-    std::rotate(crossings_.begin(), unordered, crossings_.end());
-    return minimiser;
-  };
   crossed = 0;
-  double alpha = 0.0;
-  while (unordered != crossings_.begin()) {
+  double alpha = 0.0, minimiser = alpha_max;
+  bool stopped = false;  // at a breakpoint: the minimiser lies before it, or alpha_max does
+  while (!stopped && unordered != crossings_.begin()) {
     std::pop_heap(crossings_.begin(), unordered, later);
     const Crossing& c = *--unordered;
     const double end = std::min(c.alpha, alpha_max);
-    if (a + b * end >= 0.0) return taken_first(b > 0.0 ? std::max(alpha, -a / b) : alpha);  // the minimiser lies before it
-    if (c.alpha >= alpha_max) return taken_first(alpha_max);
-    const double dg = gd[c.row], at_zero = (gx[c.row] - bound_of(c.row, c.side)) * dg;
-    a += c.enter * at_zero;
-    b += c.enter * dg * dg;
-    alpha = c.alpha;
-    ++crossed;
+    if (a + b * end >= 0.0) {
+      minimiser = b > 0.0 ? std::max(alpha, -a / b) : alpha;
+      stopped = true;
+    } else if (c.alpha >= alpha_max) {
+      stopped = true;
+    } else {
+      const double dg = gd[c.row], at_zero = (gx[c.row] - bound_of(c.row, c.side)) * dg;
+      a += c.enter * at_zero;
+      b += c.enter * dg * dg;
+      alpha = c.alpha;
+      ++crossed;
+    }
   }
-  taken_first(0.0);
-  if (a + b * alpha_max >= 0.0) return b > 0.0 ? std::max(alpha, -a / b) : alpha;
-  return alpha_max;
+  if (!stopped && a + b * alpha_max >= 0.0) minimiser = b > 0.0 ? std::max(alpha, -a / b) : alpha;
+  std::reverse(unordered, crossings_.end());  // the breakpoints taken, in order, first
+  std::rotate(crossings_.begin(), unordered, crossings_.end());
+  return minimiser;
 }
 
 bool HierarchicalSolver::lv_cross(int crossed) {
