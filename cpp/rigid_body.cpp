@@ -5,6 +5,7 @@
 // numbers are the ones Python's pinocchio computes.
 #include "rigid_body.hpp"
 
+#include <pinocchio/algorithm/aba.hpp>
 #include <pinocchio/algorithm/center-of-mass.hpp>
 #include <pinocchio/algorithm/centroidal.hpp>
 #include <pinocchio/algorithm/crba.hpp>
@@ -175,6 +176,31 @@ void Kinematics::com(double* jacobian, double* drift, double* position, double* 
   pinocchio::computeCentroidalMomentum(model, data);
   out<3>(position) = data.com[0];
   out<6>(momentum) = data.hg.toVector();
+}
+
+struct ForwardDynamics::Impl {
+  explicit Impl(std::shared_ptr<const RigidBodyModel> owner)
+      : owner(std::move(owner)), model(this->owner->impl_->model), data(model) {}
+
+  std::shared_ptr<const RigidBodyModel> owner;  // keeps `model` alive
+  const Model& model;
+  Data data;
+};
+
+ForwardDynamics::ForwardDynamics(std::shared_ptr<const RigidBodyModel> model) {
+  if (!model) throw std::invalid_argument("no model");
+  impl_.reset(new Impl(std::move(model)));
+}
+
+ForwardDynamics::~ForwardDynamics() = default;
+
+int ForwardDynamics::nq() const { return impl_->model.nq; }
+int ForwardDynamics::nv() const { return impl_->model.nv; }
+
+void ForwardDynamics::acceleration(const double* q_in, const double* v_in, const double* tau_in, double* qdd) {
+  const Model& model = impl_->model;
+  const Eigen::Map<const Eigen::VectorXd> q(q_in, model.nq), v(v_in, model.nv), tau(tau_in, model.nv);
+  Eigen::Map<Eigen::VectorXd>(qdd, model.nv) = pinocchio::aba(model, impl_->data, q, v, tau);
 }
 
 }  // namespace qpwbc

@@ -50,6 +50,7 @@ class QPWBC_RIGID_BODY_API RigidBodyModel {
 
  private:
   friend class Kinematics;
+  friend class ForwardDynamics;
   struct Impl;
   std::unique_ptr<Impl> impl_;
 };
@@ -111,6 +112,33 @@ class QPWBC_RIGID_BODY_API Kinematics {
   std::unique_ptr<Impl> impl_;
   KinematicsTimes times_;
   bool computed_ = false;
+};
+
+/// The forward dynamics of a RigidBodyModel on a pinocchio::Data of its own: what a simulated plant
+/// integrates, apart from every controller's state.
+///
+///   qdd = ABA(q, v, tau),  i.e.  A(q) qdd + h(q, v) = tau
+///
+/// by pinocchio's articulated-body algorithm (LOCAL convention), tau the generalised force (nv: the
+/// base wrench in the base frame, then the joint torques). The same function as Python's `pin.aba`,
+/// without its per-call copy of the Model (pinocchio 3.8's Python check for mimic joints copies it:
+/// about 15 of its 21 us on Talos). No call allocates after construction.
+class QPWBC_RIGID_BODY_API ForwardDynamics {
+ public:
+  explicit ForwardDynamics(std::shared_ptr<const RigidBodyModel> model);
+  ~ForwardDynamics();
+  ForwardDynamics(const ForwardDynamics&) = delete;
+  ForwardDynamics& operator=(const ForwardDynamics&) = delete;
+
+  /// qdd (nv values) at q (nq values), v (nv values) under tau (nv values).
+  void acceleration(const double* q, const double* v, const double* tau, double* qdd);
+
+  int nq() const;
+  int nv() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
 };
 
 }  // namespace qpwbc

@@ -134,6 +134,7 @@ class Robot:
         self.gravity = gravity
         self.rigid_body = self._core_model(model, name)
         self.data = model.createData()   # scratch for callers (the simulator); states use the pool
+        self.forward_dynamics = _core.ForwardDynamics(self.rigid_body)   # the plant's ABA, on a Data of its own
         self._workspaces: list = []
         self._same_models = weakref.WeakSet()   # other Robot objects found to hold this same model
         self.nq, self.nv, self.n = model.nq, model.nv, model.nv - 6

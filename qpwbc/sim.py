@@ -113,10 +113,14 @@ class ConstrainedDynamics:
 
 def plant_acceleration(robot, q, v, tau, wrench=None, constrained: ConstrainedDynamics | None = None) -> np.ndarray:
     """``qdd = ABA(q, v, [w; Gamma])``: forward dynamics under the base wrench ``w`` (base frame; zero if ``None``),
-    or with contacts held their ``constrained`` dynamics."""
+    or with contacts held their ``constrained`` dynamics.
+
+    ABA is pinocchio's, called in the core (``robot.forward_dynamics``): Python's ``pin.aba`` is the same
+    function but copies the whole Model at every call (pinocchio 3.8's check for mimic joints), which was
+    three quarters of its time on Talos."""
     if constrained is not None:
         return constrained.acceleration(q, v, tau)
-    return pin.aba(robot.model, robot.data, q, v, np.concatenate([np.zeros(6) if wrench is None else wrench, tau]))
+    return robot.forward_dynamics.acceleration(q, v, np.concatenate([np.zeros(6) if wrench is None else wrench, tau]))
 
 
 def integrate(robot, q, v, tau, h: float, integrator: str = "rk4", wrench=None,

@@ -114,6 +114,13 @@ def humanoid_with_gravity():
     return Robot(pin.buildSampleModelHumanoid(), "sample_humanoid", gravity=True)
 
 
+def test_the_cores_forward_dynamics_refuses_arrays_of_the_wrong_size(talos):
+    """``robot.forward_dynamics`` names the sizes it expects instead of reading past an array."""
+    q, v = talos.neutral(), np.zeros(talos.nv)
+    with pytest.raises(ValueError, match=f"sizes {talos.nq}, {talos.nv} and {talos.nv}"):
+        talos.forward_dynamics.acceleration(q, v, np.zeros(talos.n))
+
+
 @pytest.mark.parametrize("name", ["talos", "sample_humanoid", "sample_humanoid_gravity"])
 def test_plant_acceleration_is_aba_with_zero_base_wrench(name, talos, sample_humanoid, humanoid_with_gravity):
     """``qdd = ABA(q, v, (0, Gamma))``, ``= A^-1 (S^T Gamma - h)`` and ``rnea(q, v, qdd) = (0, Gamma)``."""
@@ -130,7 +137,7 @@ def test_plant_acceleration_is_aba_with_zero_base_wrench(name, talos, sample_hum
         M = np.triu(M) + np.triu(M, 1).T
         nle = pin.nonLinearEffects(model, model.createData(), q, v)
         qdd_lin = np.linalg.solve(M, tau_full - nle)
-        assert np.allclose(qdd, qdd_aba, rtol=0, atol=1e-9 * (1 + np.abs(qdd_aba).max()))
+        assert np.allclose(qdd, qdd_aba, rtol=0, atol=1e-12 * (1 + np.abs(qdd_aba).max()))   # the same function
         assert np.allclose(qdd, qdd_lin, rtol=0, atol=1e-7 * (1 + np.abs(qdd_lin).max()))
         wrench = pin.rnea(model, model.createData(), q, v, qdd)
         scale = np.abs(tau).max() + np.abs(nle).max()

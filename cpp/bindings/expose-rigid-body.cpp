@@ -1,9 +1,13 @@
+#include <nanobind/eigen/dense.h>
 #include <nanobind/stl/shared_ptr.h>
 #include <nanobind/stl/string.h>
 #include <nanobind/stl/vector.h>
 
 #include "expose.hpp"
 #include "rigid_body.hpp"
+
+#include <stdexcept>
+#include <string>
 
 namespace nb = nanobind;
 using namespace nb::literals;
@@ -25,6 +29,23 @@ void expose_rigid_body(nb::module_& m) {
                    "10 dynamic parameters per joint body, flattened (Inertia.toDynamicParameters())")
       .def_prop_ro("gravity", &RigidBodyModel::gravity, "spatial gravity (linear, angular)")
       .def("archive", &RigidBodyModel::archive, "the model re-serialized (pinocchio text archive)");
+  using ConstVector = Eigen::Ref<const Eigen::VectorXd>;
+  nb::class_<ForwardDynamics>(m, "ForwardDynamics",
+                              "pinocchio's ABA on a Data of its own, qdd = ABA(q, v, tau): a plant's forward dynamics")
+      .def(nb::init<std::shared_ptr<const RigidBodyModel>>(), "model"_a)
+      .def(
+          "acceleration",
+          [](ForwardDynamics& dynamics, const ConstVector& q, const ConstVector& v, const ConstVector& tau) {
+            if (q.size() != dynamics.nq() || v.size() != dynamics.nv() || tau.size() != dynamics.nv())
+              throw std::invalid_argument("expected q, v and tau of sizes " + std::to_string(dynamics.nq()) + ", " +
+                                          std::to_string(dynamics.nv()) + " and " + std::to_string(dynamics.nv()) +
+                                          ", got " + std::to_string(q.size()) + ", " + std::to_string(v.size()) +
+                                          " and " + std::to_string(tau.size()));
+            Eigen::VectorXd qdd(dynamics.nv());
+            dynamics.acceleration(q.data(), v.data(), tau.data(), qdd.data());
+            return qdd;
+          },
+          "q"_a, "v"_a, "tau"_a, "qdd (nv) under the generalised force tau (nv: base wrench in the base frame, joint torques)");
   m.attr("pinocchio_version") = pinocchio_version();
 }
 
