@@ -26,6 +26,8 @@ constexpr double kTie = 1e-13;
 constexpr int kRepairPasses = 4;
 /// consecutive zero steps after which rows leave by Bland's rule (lowest index)
 constexpr int kDegenerateSteps = 3;
+/// rounds of corrections of a least-violation start (see least_violation)
+constexpr int kStartRounds = 6;
 /// a step below this, relative to the size of the point and of the level, is rounding: the working
 /// set's optimum is reached (its direction would be noise for the ratio test)
 constexpr double kNullStep = 1e-13;
@@ -79,6 +81,7 @@ void HierarchicalSolver::reserve(int rows, int level_rows, int levels) {
     seed_.reserve(rows + n_);
     sorted_.reserve(rows + n_);
     previous_level_.reserve(rows + n_);
+    start_rows_.reserve(rows + n_);
     lv_objective_.reserve(rows);
     memory_objective_.reserve(rows);
     solution_.relaxation.resize(rows);
@@ -418,6 +421,58 @@ bool HierarchicalSolver::lv_consistent(const Bounds& bounds, const Eigen::Ref<co
   return true;
 }
 
+bool HierarchicalSolver::breaks_hard_row(const Bounds& bounds, const Eigen::Ref<const Eigen::VectorXd>& gx) const {
+  for (int j = 0; j < m_; ++j) {
+    if (kind_[j] != kInequality || position_[j] >= 0 || bounds.relaxable[j]) continue;
+    if (gx[j] > hi_[j] + kBoundSlack * scale_of(hi_[j]) || gx[j] < lo_[j] - kBoundSlack * scale_of(lo_[j])) return true;
+  }
+  return false;
+}
+
+bool HierarchicalSolver::lv_correct_start(const Bounds& bounds, const Eigen::Ref<const Eigen::VectorXd>& gx,
+                                          bool release) {
+  auto by_row = [](const Held& a, const Held& b) { return a.row < b.row; };
+  bool changed = false;
+  // with `release`, a held row whose multiplier points inwards (the objective pulls the point off
+  // its bound) is let go
+  const int k = static_cast<int>(held_.size()), v = static_cast<int>(lv_objective_.size()), nz = z_cur_.cols;
+  if (release && k > 0 && v > 0) {
+    auto residual = rhs_.head(v);
+    for (int i = 0; i < v; ++i) residual[i] = gx[lv_objective_[i].row] - bound_of(lv_objective_[i].row, lv_objective_[i].side);
+    auto grad = grad_.head(nz);
+    grad.noalias() = rows_buffer_.block(0, 0, v, nz).transpose() * residual;  // G_V Z from lv_eqp
+    const double grad_ref = std::max(grad.norm(), lv_gradient_scale_);
+    auto lambda = lambda_.head(k);
+    ws_.multipliers(grad, lambda);
+    for (int i = 0; i < k; ++i) {
+      if (bounds.relaxable[held_[i].row] || held_[i].side * lambda[i] * held_norm_[i] / grad_ref >= -settings_.dual_tol)
+        continue;
+      start_rows_.erase(std::lower_bound(start_rows_.begin(), start_rows_.end(), held_[i], by_row));
+      changed = true;
+    }
+  }
+  for (int j = 0; j < m_; ++j) {
+    if (kind_[j] != kInequality || position_[j] >= 0) continue;
+    const bool above = gx[j] > hi_[j] + kBoundSlack * scale_of(hi_[j]);
+    const bool below = gx[j] < lo_[j] - kBoundSlack * scale_of(lo_[j]);
+    if (!bounds.relaxable[j]) {  // a hard row it breaks: held on that bound (unless it is already, and dependent)
+      if (!above && !below) continue;
+      const Held h{j, above ? 1 : -1};
+      const auto at = std::lower_bound(start_rows_.begin(), start_rows_.end(), h, by_row);
+      if (at != start_rows_.end() && at->row == j) continue;
+      start_rows_.insert(at, h);
+      changed = true;
+    } else if (in_objective_[j] == 0 && (above || below)) {  // a relaxable row it moves out: relaxed
+      lv_enter_objective({j, above ? 1 : -1});
+      changed = true;
+    } else if ((in_objective_[j] == 1 && !above) || (in_objective_[j] == -1 && !below)) {  // ... or back in
+      lv_leave_objective(j);
+      changed = true;
+    }
+  }
+  return changed;
+}
+
 double HierarchicalSolver::lv_line_search(const Bounds& bounds, const Eigen::Ref<const Eigen::VectorXd>& gx,
                                           const Eigen::Ref<const Eigen::VectorXd>& gd, double dx_norm, double alpha_max,
                                           int& crossed) {
@@ -537,8 +592,17 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
   bool at_optimum_of_working_set = false;
   bool warm_point = false;  // y is the warm start's: lv_eqp of the ascending sets, and nothing changed since
 
-  // warm start: last call's held and relaxed rows, if their solution is consistent here
-  if (settings_.warm_start && (!memory_[0].empty() || !memory_objective_.empty()) && iterations_left_ > 0) {
+  // the start: last call's held and relaxed rows (warm start), or none held and the rows x_start
+  // violates relaxed. The optimum of its working set is the start point if it keeps every row (then
+  // the method goes on from the optimum of that set), or if it keeps the non-relaxable rows (then
+  // the relaxed rows are those it violates, and the method steps from there). Otherwise the start
+  // is corrected, for a few rounds (lv_correct_start: the non-relaxable rows its point breaks are
+  // held too, the relaxable rows it moves across a bound join or leave the objective, a primal-dual
+  // active-set guess). Without a start point it starts cold: at x_start, nothing held.
+  start_rows_.clear();
+  bool started = false;
+  const bool warm = settings_.warm_start && (!memory_[0].empty() || !memory_objective_.empty());
+  if (warm) {
     for (const Held& h : memory_objective_) {
       const int j = h.row;
       if (j >= m || !bounds.relaxable[j] || kind_[j] != kInequality || in_objective_[j]) continue;
@@ -547,26 +611,36 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
       in_objective_[j] = static_cast<std::int8_t>(h.side);
     }
     std::sort(lv_objective_.begin(), lv_objective_.end(), by_row);
-    lv_build_working_set(bounds, memory_[0], false);
+    start_rows_ = memory_[0];
+    std::sort(start_rows_.begin(), start_rows_.end(), by_row);
+  }
+  for (int round = 0; round < kStartRounds && iterations_left_ > 0; ++round) {
+    lv_build_working_set(bounds, start_rows_, false);
     --iterations_left_;
     ++report.iterations;
     lv_eqp(bounds, y_star);
     to_x(y_star, dx);
     x_trial = x_start + dx;
     gtrial.noalias() = bounds.G * x_trial;
-    if (lv_consistent(bounds, gtrial, kBoundSlack)) {
+    const bool consistent = lv_consistent(bounds, gtrial, kBoundSlack);
+    if (consistent || !breaks_hard_row(bounds, gtrial)) {
       y = y_star;
       x = x_trial;
       gx = gtrial;
-      at_optimum_of_working_set = warm_point = true;
-    } else {  // back to the cold start
-      lv_initial_objective(bounds);
-      for (const Held& h : held_) position_[h.row] = -1;
-      held_.clear();
-      ws_.reset(nz);
+      started = true;
+      at_optimum_of_working_set = consistent;
+      warm_point = consistent && warm && round == 0;  // the sets as the last call left them, factorised afresh
+      if (!consistent) lv_initial_objective(bounds);  // the rows this point violates
+      break;
     }
+    if (!lv_correct_start(bounds, gtrial, round < 2)) break;  // then only more rows held: no cycle
   }
-
+  if (!started) {  // the cold start
+    lv_initial_objective(bounds);
+    for (const Held& h : held_) position_[h.row] = -1;
+    held_.clear();
+    ws_.reset(nz);
+  }
   bool converged = false;
   while (true) {
     if (!at_optimum_of_working_set) {

@@ -36,7 +36,8 @@
 //
 // Warm start: a level first tries the previous call's working set at that level together with the
 // rows the level above held (for the first level: the rows level 0 held, and the relaxable rows it
-// left on a bound); if that point is not feasible it starts exactly as a cold call would.
+// left on a bound); if that point is not feasible it starts exactly as a cold call would (level 0:
+// see above).
 // Determinism: the level's final point is recomputed from its final working set in ascending row
 // order with a fresh factorisation (one step of iterative refinement; a row that this fresh point
 // pushes past a bound it touches is held too), minimum-norm in the directions the level leaves
@@ -56,6 +57,14 @@
 // bound it crossed at the bulk step before, the path zigzags about a kink where the least violation
 // may hold a row exactly on its bound, and level 0 walks from there on, one breakpoint a step.
 // (On random hard Talos states the bulk steps save a quarter to a third of level 0's iterations.)
+// Level 0 starts from a guess of its final sets: the previous call's (warm start) or none, and the
+// rows x_start violates relaxed. The guess's optimum is the start point if it keeps every
+// non-relaxable row (its relaxed rows are then the ones it violates); otherwise the guess is
+// corrected for a few rounds, the non-relaxable rows that point breaks held too (in the first two
+// rounds, the held rows with a wrong multiplier let go), the relaxable rows it moves across a bound
+// relaxed or no longer. A guess that never keeps the non-relaxable rows leaves the cold start:
+// x_start, nothing held. (On random hard Talos states this takes out a sixth to
+// a third of level 0's iterations: the torque rows its steps would otherwise meet one at a time.)
 #pragma once
 
 #include <Eigen/Cholesky>
@@ -248,6 +257,11 @@ class HierarchicalSolver {
   void lv_enter_objective(const Held& h);
   void lv_leave_objective(int j);
   bool lv_consistent(const Bounds& bounds, const Eigen::Ref<const Eigen::VectorXd>& gx, double slack) const;
+  /// A non-relaxable row that is not held leaves its bounds at G x = gx.
+  bool breaks_hard_row(const Bounds& bounds, const Eigen::Ref<const Eigen::VectorXd>& gx) const;
+  /// Corrects the start's sets by the rows its point G x = gx breaks (see least_violation), and with
+  /// `release` lets go the held rows whose multiplier has the wrong sign: false if none changed.
+  bool lv_correct_start(const Bounds& bounds, const Eigen::Ref<const Eigen::VectorXd>& gx, bool release);
   /// The minimiser on [0, alpha_max] of ||s||^2 along the step (G dx = gd from G x = gx), and in
   /// crossings_ the first `crossed` breakpoints before it, in order (see least_violation).
   double lv_line_search(const Bounds& bounds, const Eigen::Ref<const Eigen::VectorXd>& gx,
@@ -326,6 +340,7 @@ class HierarchicalSolver {
   std::vector<Held> held_;             // working rows, in order of entry
   bool held_sorted_fresh_ = false;     // held_ was built by appends in ascending order from an empty set
   std::vector<Held> seed_, sorted_, previous_level_;
+  std::vector<Held> start_rows_;       // the least violation's start: the rows it holds, ascending
 
   // least violation: objective rows V and their targets
   std::vector<Held> lv_objective_;     // ascending rows; side 0 for an equality (target lo = hi)
