@@ -8,10 +8,13 @@
 #include <pinocchio/algorithm/aba.hpp>
 #include <pinocchio/algorithm/center-of-mass.hpp>
 #include <pinocchio/algorithm/centroidal.hpp>
+#include <pinocchio/algorithm/constrained-dynamics.hpp>
+#include <pinocchio/algorithm/contact-info.hpp>
 #include <pinocchio/algorithm/crba.hpp>
 #include <pinocchio/algorithm/frames.hpp>
 #include <pinocchio/algorithm/jacobian.hpp>
 #include <pinocchio/algorithm/kinematics.hpp>
+#include <pinocchio/algorithm/proximal.hpp>
 #include <pinocchio/algorithm/rnea.hpp>
 #include <pinocchio/multibody/data.hpp>
 #include <pinocchio/multibody/model.hpp>
@@ -199,8 +202,65 @@ int ForwardDynamics::nv() const { return impl_->model.nv; }
 
 void ForwardDynamics::acceleration(const double* q_in, const double* v_in, const double* tau_in, double* qdd) {
   const Model& model = impl_->model;
-  const Eigen::Map<const Eigen::VectorXd> q(q_in, model.nq), v(v_in, model.nv), tau(tau_in, model.nv);
+  // Ref arguments: the wheel's explicit instantiation of aba, the very code Python's pin.aba runs
+  const Eigen::Ref<const Eigen::VectorXd> q(Eigen::Map<const Eigen::VectorXd>(q_in, model.nq)),
+      v(Eigen::Map<const Eigen::VectorXd>(v_in, model.nv)), tau(Eigen::Map<const Eigen::VectorXd>(tau_in, model.nv));
   Eigen::Map<Eigen::VectorXd>(qdd, model.nv) = pinocchio::aba(model, impl_->data, q, v, tau);
+}
+
+struct ConstrainedForwardDynamics::Impl {
+  Impl(std::shared_ptr<const RigidBodyModel> owner, const std::vector<HeldFrame>& frames)
+      : owner(std::move(owner)),
+        model(this->owner->impl_->model),
+        data(model),
+        q(model.nq),
+        v(model.nv),
+        tau(model.nv) {
+    for (const HeldFrame& held : frames) {
+      if (held.frame_id < 0 || held.frame_id >= model.nframes)
+        throw std::out_of_range("frame id " + std::to_string(held.frame_id) + " is not a frame of this model");
+      const pinocchio::Frame& frame = model.frames[std::size_t(held.frame_id)];
+      const pinocchio::SE3 world(Eigen::Map<const Eigen::Matrix3d>(held.rotation.data()),
+                                 Eigen::Map<const Eigen::Vector3d>(held.translation.data()));
+      contacts.emplace_back(held.surface ? pinocchio::CONTACT_6D : pinocchio::CONTACT_3D, model, frame.parentJoint,
+                            frame.placement, 0, world, pinocchio::LOCAL_WORLD_ALIGNED);
+      contact_data.emplace_back(contacts.back());
+      force_size += held.surface ? 6 : 3;
+    }
+    pinocchio::initConstraintDynamics(model, data, contacts);
+  }
+
+  std::shared_ptr<const RigidBodyModel> owner;  // keeps `model` alive
+  const Model& model;
+  Data data;
+  // the argument types of the wheel's explicit instantiation of constraintDynamics
+  Eigen::VectorXd q, v, tau;
+  pinocchio::context::RigidConstraintModelVector contacts;
+  pinocchio::context::RigidConstraintDataVector contact_data;
+  pinocchio::ProximalSettings settings;  // mu = 0, one iteration: the exact KKT solution
+  int force_size = 0;
+};
+
+ConstrainedForwardDynamics::ConstrainedForwardDynamics(std::shared_ptr<const RigidBodyModel> model,
+                                                       const std::vector<HeldFrame>& frames) {
+  if (!model) throw std::invalid_argument("no model");
+  impl_.reset(new Impl(std::move(model), frames));
+}
+
+ConstrainedForwardDynamics::~ConstrainedForwardDynamics() = default;
+
+int ConstrainedForwardDynamics::nq() const { return impl_->model.nq; }
+int ConstrainedForwardDynamics::nv() const { return impl_->model.nv; }
+int ConstrainedForwardDynamics::force_size() const { return impl_->force_size; }
+const double* ConstrainedForwardDynamics::forces() const { return impl_->data.lambda_c.data(); }
+
+void ConstrainedForwardDynamics::acceleration(const double* q, const double* v, const double* tau, double* qdd) {
+  Impl& d = *impl_;
+  d.q = Eigen::Map<const Eigen::VectorXd>(q, d.model.nq);
+  d.v = Eigen::Map<const Eigen::VectorXd>(v, d.model.nv);
+  d.tau = Eigen::Map<const Eigen::VectorXd>(tau, d.model.nv);
+  Eigen::Map<Eigen::VectorXd>(qdd, d.model.nv) =
+      pinocchio::constraintDynamics(d.model, d.data, d.q, d.v, d.tau, d.contacts, d.contact_data, d.settings);
 }
 
 }  // namespace qpwbc

@@ -10,6 +10,7 @@
 // every symbol but this interface hidden, so its Eigen code never merges with the native one.
 #pragma once
 
+#include <array>
 #include <memory>
 #include <string>
 #include <vector>
@@ -51,6 +52,7 @@ class QPWBC_RIGID_BODY_API RigidBodyModel {
  private:
   friend class Kinematics;
   friend class ForwardDynamics;
+  friend class ConstrainedForwardDynamics;
   struct Impl;
   std::unique_ptr<Impl> impl_;
 };
@@ -135,6 +137,45 @@ class QPWBC_RIGID_BODY_API ForwardDynamics {
 
   int nq() const;
   int nv() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+/// A frame that ConstrainedForwardDynamics holds still: at its world placement (`rotation`, 3 x 3
+/// column-major, and `translation`), as a surface (all 6 directions) or as a point (3).
+struct HeldFrame {
+  int frame_id = 0;
+  bool surface = true;
+  std::array<double, 9> rotation{};
+  std::array<double, 3> translation{};
+};
+
+/// The forward dynamics of a RigidBodyModel with frames held still, on a pinocchio::Data of its own:
+///
+///   A qdd + h = tau + J_c^T f,   J_c qdd + Jdot_c v = 0
+///
+/// by pinocchio's constraintDynamics (the KKT system, proximal settings mu = 0: its exact solution,
+/// no Baumgarte correction), each frame a RigidConstraintModel against its world placement,
+/// LOCAL_WORLD_ALIGNED; f stacks 6 values per surface and 3 per point, at the frames, world axes.
+/// The same functions as Python's `pin.constraintDynamics`, without its per-call copy of the Model.
+class QPWBC_RIGID_BODY_API ConstrainedForwardDynamics {
+ public:
+  /// Throws std::out_of_range for a frame id that is not a frame of the model.
+  ConstrainedForwardDynamics(std::shared_ptr<const RigidBodyModel> model, const std::vector<HeldFrame>& frames);
+  ~ConstrainedForwardDynamics();
+  ConstrainedForwardDynamics(const ConstrainedForwardDynamics&) = delete;
+  ConstrainedForwardDynamics& operator=(const ConstrainedForwardDynamics&) = delete;
+
+  /// qdd (nv values) at q (nq values), v (nv values) under tau (nv values); forces() then holds f.
+  void acceleration(const double* q, const double* v, const double* tau, double* qdd);
+  /// f of the last acceleration() (force_size() values).
+  const double* forces() const;
+
+  int nq() const;
+  int nv() const;
+  int force_size() const;
 
  private:
   struct Impl;

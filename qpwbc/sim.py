@@ -19,6 +19,7 @@ import numpy as np
 import pinocchio as pin
 from tqdm import tqdm
 
+from . import _core
 from .errors import QpwbcError
 from .schema import MAX_DURATION
 
@@ -81,34 +82,29 @@ class ConstrainedDynamics:
     (``constraintDynamics``: the KKT system of ``A qdd + h = S^T Gamma + J_c^T f`` and the contacts'
     zero acceleration, no Baumgarte correction), each contact frame held at its world placement at
     ``q`` (a surface contact its placement, a point contact its origin). ``f`` is LOCAL_WORLD_ALIGNED at
-    the contact frames, as the controllers' ``cmd.forces``."""
+    the contact frames, as the controllers' ``cmd.forces``.
+
+    Called in the core (``_core.ConstrainedForwardDynamics``) for the reason :func:`plant_acceleration`
+    gives: Python's ``pin.constraintDynamics`` copies the Model at every call."""
 
     def __init__(self, robot, contacts, q):
         model = robot.model
         data = model.createData()
         pin.framesForwardKinematics(model, data, q)
-        self.models = []
-        for frame_id, rows in zip(contacts.frame_ids, contacts.rows):
-            frame = model.frames[frame_id]
-            kind = pin.ContactType.CONTACT_6D if rows.stop - rows.start == 6 else pin.ContactType.CONTACT_3D
-            self.models.append(pin.RigidConstraintModel(kind, model, frame.parentJoint, frame.placement, 0,
-                                                        pin.SE3(data.oMf[frame_id]), pin.LOCAL_WORLD_ALIGNED))
-        self.anchors = [pin.SE3(m.joint2_placement) for m in self.models]
-        self.model, self.data = model, model.createData()
-        self.datas = [m.createData() for m in self.models]
-        self.settings = pin.ProximalSettings()   # mu = 0: the exact KKT solution
-        pin.initConstraintDynamics(model, self.data, self.models)
+        placements = [data.oMf[frame_id] for frame_id in contacts.frame_ids]
+        self.core = _core.ConstrainedForwardDynamics(
+            robot.rigid_body, list(contacts.frame_ids), [rows.stop - rows.start == 6 for rows in contacts.rows],
+            [placement.rotation for placement in placements], [placement.translation for placement in placements])
         self.zeros = np.zeros(6)
 
     def acceleration(self, q, v, tau) -> np.ndarray:
         """``qdd`` under the joint torques ``tau`` with every contact held."""
-        return pin.constraintDynamics(self.model, self.data, q, v, np.concatenate([self.zeros, tau]), self.models,
-                                      self.datas, self.settings)
+        return self.core.acceleration(q, v, np.concatenate([self.zeros, tau]))
 
     def forces(self, q, v, tau) -> np.ndarray:
         """The contact forces ``f`` (nc) under ``tau`` at ``(q, v)``."""
         self.acceleration(q, v, tau)
-        return np.array(self.data.lambda_c)
+        return self.core.forces
 
 
 def plant_acceleration(robot, q, v, tau, wrench=None, constrained: ConstrainedDynamics | None = None) -> np.ndarray:

@@ -17,7 +17,7 @@ import pytest
 from conftest import FRAMES, random_posture, random_state
 from qpwbc import (AnalyticController, ComTask, Contact, Contacts, ForceTask, JointTask, OrientationTask,
                    PositionTask, PostureTask, QPController, QpwbcError, Stack, TorqueLimits, WrenchBox, load_scenario)
-from qpwbc.sim import PinocchioPlant, simulate
+from qpwbc.sim import ConstrainedDynamics, PinocchioPlant, simulate
 from qpwbc.stats import summarize_run
 
 KINDS = ("surface", "point")
@@ -568,6 +568,22 @@ def constrained_several(robot, q, v, tau, contacts):
     qdd = pin.constraintDynamics(model, data, q, v, np.concatenate([np.zeros(6), tau]), models,
                                  [m.createData() for m in models], pin.ProximalSettings())
     return qdd, np.array(data.lambda_c)
+
+
+@pytest.mark.parametrize("mix", MIXES, ids="-".join)
+def test_the_plants_constrained_dynamics_are_pythons_pinocchio(robots, mix):
+    """The plant's ``ConstrainedDynamics`` (pinocchio's C++ ``constraintDynamics`` in the core) gives the
+    ``qdd`` and ``f`` of Python's ``pin.constraintDynamics`` on the same contacts, to rounding."""
+    robot, rng = robots["talos"], np.random.default_rng(37)
+    held = [(frame, kind) for (frame, _), kind in zip(PAIRS["talos"], mix)]
+    contacts = Contacts(robot, [Contact(frame, kind) for frame, kind in held])
+    for _ in range(3):
+        q, v = random_state(robot, rng)
+        tau = 20.0 * rng.normal(size=robot.n)
+        plant = ConstrainedDynamics(robot, contacts, q)
+        qdd_py, f_py = constrained_several(robot, q, v, tau, held)
+        assert np.allclose(plant.acceleration(q, v, tau), qdd_py, rtol=0, atol=1e-12 * (1 + np.abs(qdd_py).max()))
+        assert np.allclose(plant.forces(q, v, tau), f_py, rtol=0, atol=1e-12 * (1 + np.abs(f_py).max()))
 
 
 def held_state(robot, contacts, rng):
