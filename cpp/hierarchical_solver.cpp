@@ -4,6 +4,7 @@
 #include "triangular_inverse.hpp"
 
 #include <algorithm>
+#include <cassert>
 #include <cmath>
 #include <limits>
 #include <stdexcept>
@@ -26,8 +27,10 @@ constexpr double kTie = 1e-13;
 constexpr int kRepairPasses = 4;
 /// consecutive zero steps after which rows leave by Bland's rule (lowest index)
 constexpr int kDegenerateSteps = 3;
-/// rounds of corrections of a least-violation start (see least_violation)
+/// rounds of a least-violation start (see least_violation), and the first rounds whose correction
+/// also lets go held rows with a wrong multiplier (letting go in every round cycled on hard states)
 constexpr int kStartRounds = 6;
+constexpr int kReleaseRounds = 2;
 /// a step below this, relative to the size of the point and of the level, is rounding: the working
 /// set's optimum is reached (its direction would be noise for the ratio test)
 constexpr double kNullStep = 1e-13;
@@ -421,7 +424,23 @@ bool HierarchicalSolver::lv_consistent(const Bounds& bounds, const Eigen::Ref<co
   return true;
 }
 
-bool HierarchicalSolver::breaks_hard_row(const Bounds& bounds, const Eigen::Ref<const Eigen::VectorXd>& gx) const {
+bool HierarchicalSolver::lv_held_multipliers(const Eigen::Ref<const Eigen::VectorXd>& gx) {
+  const int k = static_cast<int>(held_.size()), v = static_cast<int>(lv_objective_.size()), nz = z_cur_.cols;
+  if (k == 0 || v == 0) return false;
+  auto residual = rhs_.head(v);
+  for (int i = 0; i < v; ++i) residual[i] = gx[lv_objective_[i].row] - bound_of(lv_objective_[i].row, lv_objective_[i].side);
+  auto grad = grad_.head(nz);
+  grad.noalias() = rows_buffer_.block(0, 0, v, nz).transpose() * residual;  // G_V Z from lv_minimise
+  const double grad_norm = grad.norm();
+  if (!(grad_norm > 0.0)) return false;
+  const double grad_ref = std::max(grad_norm, lv_gradient_scale_);  // see solve_level
+  auto mu = lambda_.head(k);
+  ws_.multipliers(grad, mu);
+  for (int i = 0; i < k; ++i) mu[i] *= held_[i].side * held_norm_[i] / grad_ref;
+  return true;
+}
+
+bool HierarchicalSolver::lv_breaks_hard_row(const Bounds& bounds, const Eigen::Ref<const Eigen::VectorXd>& gx) const {
   for (int j = 0; j < m_; ++j) {
     if (kind_[j] != kInequality || position_[j] >= 0 || bounds.relaxable[j]) continue;
     if (gx[j] > hi_[j] + kBoundSlack * scale_of(hi_[j]) || gx[j] < lo_[j] - kBoundSlack * scale_of(lo_[j])) return true;
@@ -433,21 +452,15 @@ bool HierarchicalSolver::lv_correct_start(const Bounds& bounds, const Eigen::Ref
                                           bool release) {
   auto by_row = [](const Held& a, const Held& b) { return a.row < b.row; };
   bool changed = false;
-  // with `release`, a held row whose multiplier points inwards (the objective pulls the point off
-  // its bound) is let go
-  const int k = static_cast<int>(held_.size()), v = static_cast<int>(lv_objective_.size()), nz = z_cur_.cols;
-  if (release && k > 0 && v > 0) {
-    auto residual = rhs_.head(v);
-    for (int i = 0; i < v; ++i) residual[i] = gx[lv_objective_[i].row] - bound_of(lv_objective_[i].row, lv_objective_[i].side);
-    auto grad = grad_.head(nz);
-    grad.noalias() = rows_buffer_.block(0, 0, v, nz).transpose() * residual;  // G_V Z from lv_eqp
-    const double grad_ref = std::max(grad.norm(), lv_gradient_scale_);
-    auto lambda = lambda_.head(k);
-    ws_.multipliers(grad, lambda);
-    for (int i = 0; i < k; ++i) {
-      if (bounds.relaxable[held_[i].row] || held_[i].side * lambda[i] * held_norm_[i] / grad_ref >= -settings_.dual_tol)
-        continue;
-      start_rows_.erase(std::lower_bound(start_rows_.begin(), start_rows_.end(), held_[i], by_row));
+  // with `release`, a held hard row whose multiplier points inwards (the objective pulls the point
+  // off its bound) is let go
+  if (release && lv_held_multipliers(gx)) {
+    const auto mu = lambda_.head(static_cast<Eigen::Index>(held_.size()));
+    for (std::size_t i = 0; i < held_.size(); ++i) {
+      if (bounds.relaxable[held_[i].row] || mu[Eigen::Index(i)] >= -settings_.dual_tol) continue;
+      const auto at = std::lower_bound(start_rows_.begin(), start_rows_.end(), held_[i], by_row);
+      assert(at != start_rows_.end() && at->row == held_[i].row);  // every held row is one of start_rows_
+      start_rows_.erase(at);
       changed = true;
     }
   }
@@ -593,12 +606,13 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
   bool warm_point = false;  // y is the warm start's: lv_eqp of the ascending sets, and nothing changed since
 
   // the start: last call's held and relaxed rows (warm start), or none held and the rows x_start
-  // violates relaxed. The optimum of its working set is the start point if it keeps every row (then
-  // the method goes on from the optimum of that set), or if it keeps the non-relaxable rows (then
-  // the relaxed rows are those it violates, and the method steps from there). Otherwise the start
-  // is corrected, for a few rounds (lv_correct_start: the non-relaxable rows its point breaks are
-  // held too, the relaxable rows it moves across a bound join or leave the objective, a primal-dual
-  // active-set guess). Without a start point it starts cold: at x_start, nothing held.
+  // violates relaxed. The optimum of its working set is the start point if it keeps the
+  // non-relaxable rows: the method goes on from the optimum of that set if the point also keeps the
+  // relaxed rows' sides, otherwise it steps from there with the rows the point violates relaxed.
+  // A start whose point breaks a non-relaxable row is corrected, for a few rounds (lv_correct_start,
+  // a primal-dual active-set guess: the non-relaxable rows its point breaks are held too, in the
+  // first rounds the held rows with a wrong multiplier are let go, and the relaxable rows it moves
+  // across a bound join or leave the objective). Failing that it starts cold: at x_start, nothing held.
   start_rows_.clear();
   bool started = false;
   const bool warm = settings_.warm_start && (!memory_[0].empty() || !memory_objective_.empty());
@@ -622,8 +636,8 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
     to_x(y_star, dx);
     x_trial = x_start + dx;
     gtrial.noalias() = bounds.G * x_trial;
-    const bool consistent = lv_consistent(bounds, gtrial, kBoundSlack);
-    if (consistent || !breaks_hard_row(bounds, gtrial)) {
+    if (!lv_breaks_hard_row(bounds, gtrial)) {
+      const bool consistent = lv_consistent(bounds, gtrial, kBoundSlack);
       y = y_star;
       x = x_trial;
       gx = gtrial;
@@ -633,7 +647,7 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
       if (!consistent) lv_initial_objective(bounds);  // the rows this point violates
       break;
     }
-    if (!lv_correct_start(bounds, gtrial, round < 2)) break;  // then only more rows held: no cycle
+    if (round + 1 == kStartRounds || !lv_correct_start(bounds, gtrial, round < kReleaseRounds)) break;
   }
   if (!started) {  // the cold start
     lv_initial_objective(bounds);
@@ -772,32 +786,22 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
       at_optimum_of_working_set = true;
     }
     // at the working set's optimum: a held row whose multiplier points inwards leaves
-    const int k = static_cast<int>(held_.size()), v = static_cast<int>(lv_objective_.size());
+    const int k = static_cast<int>(held_.size());
     int drop = -1;
     bool outward = false;
-    if (k > 0 && v > 0) {
-      auto residual = rhs_.head(v);
-      for (int i = 0; i < v; ++i) residual[i] = gx[lv_objective_[i].row] - bound_of(lv_objective_[i].row, lv_objective_[i].side);
-      auto grad = grad_.head(nz);
-      grad.noalias() = rows_buffer_.block(0, 0, v, nz).transpose() * residual;  // G_V Z from lv_eqp
-      const double grad_norm = grad.norm();
-      const double grad_ref = std::max(grad_norm, lv_gradient_scale_);  // see solve_level
-      if (grad_norm > 0.0) {
-        auto lambda = lambda_.head(k);
-        ws_.multipliers(grad, lambda);
-        const bool bland = degenerate_steps_ >= kDegenerateSteps;
-        double worst = 0.0;
-        for (int i = 0; i < k; ++i) {
-          const double mu = held_[i].side * lambda[i] * held_norm_[i] / grad_ref;  // >= 0 at the optimum
-          if (pinned_[held_[i].row]) continue;
-          // a relaxable row held on its bound (pin_at_bound) leaves either way: mu > 0 to be relaxed
-          const bool relaxable = bounds.relaxable[held_[i].row];
-          const double wrong = relaxable ? -std::abs(mu) : mu;
-          if (wrong < -settings_.dual_tol && (drop < 0 || (bland ? held_[i].row < held_[drop].row : wrong < worst))) {
-            drop = i;
-            worst = wrong;
-            outward = relaxable && mu > 0.0;
-          }
+    if (lv_held_multipliers(gx)) {
+      const auto mu = lambda_.head(k);
+      const bool bland = degenerate_steps_ >= kDegenerateSteps;
+      double worst = 0.0;
+      for (int i = 0; i < k; ++i) {
+        if (pinned_[held_[i].row]) continue;
+        // a relaxable row held on its bound (pin_at_bound) leaves either way: mu > 0 to be relaxed
+        const bool relaxable = bounds.relaxable[held_[i].row];
+        const double wrong = relaxable ? -std::abs(mu[i]) : mu[i];
+        if (wrong < -settings_.dual_tol && (drop < 0 || (bland ? held_[i].row < held_[drop].row : wrong < worst))) {
+          drop = i;
+          worst = wrong;
+          outward = relaxable && mu[i] > 0.0;
         }
       }
     }

@@ -36,8 +36,8 @@
 //
 // Warm start: a level first tries the previous call's working set at that level together with the
 // rows the level above held (for the first level: the rows level 0 held, and the relaxable rows it
-// left on a bound); if that point is not feasible it starts exactly as a cold call would (level 0:
-// see above).
+// left on a bound); if that point is not feasible it starts exactly as a cold call would. (Level 0
+// corrects its start instead: see below.)
 // Determinism: the level's final point is recomputed from its final working set in ascending row
 // order with a fresh factorisation (one step of iterative refinement; a row that this fresh point
 // pushes past a bound it touches is held too), minimum-norm in the directions the level leaves
@@ -63,8 +63,8 @@
 // corrected for a few rounds, the non-relaxable rows that point breaks held too (in the first two
 // rounds, the held rows with a wrong multiplier let go), the relaxable rows it moves across a bound
 // relaxed or no longer. A guess that never keeps the non-relaxable rows leaves the cold start:
-// x_start, nothing held. (On random hard Talos states this takes out a sixth to
-// a third of level 0's iterations: the torque rows its steps would otherwise meet one at a time.)
+// x_start, nothing held. (On random hard Talos states this takes out 6-36 % of level 0's median
+// iterations: the torque rows its steps would otherwise meet one at a time.)
 #pragma once
 
 #include <Eigen/Cholesky>
@@ -258,7 +258,11 @@ class HierarchicalSolver {
   void lv_leave_objective(int j);
   bool lv_consistent(const Bounds& bounds, const Eigen::Ref<const Eigen::VectorXd>& gx, double slack) const;
   /// A non-relaxable row that is not held leaves its bounds at G x = gx.
-  bool breaks_hard_row(const Bounds& bounds, const Eigen::Ref<const Eigen::VectorXd>& gx) const;
+  bool lv_breaks_hard_row(const Bounds& bounds, const Eigen::Ref<const Eigen::VectorXd>& gx) const;
+  /// lambda_ <- mu_i = side_i lambda_i ||E_i|| / (gradient scale), the held rows' multipliers at G x = gx
+  /// for the objective rows of the last lv_minimise (>= 0 at the optimum: a hard row with mu < 0 should
+  /// leave); false if no row is held, no row is relaxed or the gradient is zero.
+  bool lv_held_multipliers(const Eigen::Ref<const Eigen::VectorXd>& gx);
   /// Corrects the start's sets by the rows its point G x = gx breaks (see least_violation), and with
   /// `release` lets go the held rows whose multiplier has the wrong sign: false if none changed.
   bool lv_correct_start(const Bounds& bounds, const Eigen::Ref<const Eigen::VectorXd>& gx, bool release);
@@ -340,7 +344,7 @@ class HierarchicalSolver {
   std::vector<Held> held_;             // working rows, in order of entry
   bool held_sorted_fresh_ = false;     // held_ was built by appends in ascending order from an empty set
   std::vector<Held> seed_, sorted_, previous_level_;
-  std::vector<Held> start_rows_;       // the least violation's start: the rows it holds, ascending
+  std::vector<Held> start_rows_;       // the least violation's start: the rows it tries to hold, ascending
 
   // least violation: objective rows V and their targets
   std::vector<Held> lv_objective_;     // ascending rows; side 0 for an equality (target lo = hi)
