@@ -90,23 +90,29 @@ std::vector<double> RigidBodyModel::gravity() const {
 
 std::string RigidBodyModel::archive() const { return impl_->model.saveToString(); }
 
-struct Kinematics::Impl {
-  explicit Impl(std::shared_ptr<const RigidBodyModel> owner)
-      : owner(std::move(owner)),
-        model(this->owner->impl_->model),
-        data(model),
-        frame_jacobian(Data::Matrix6x::Zero(6, model.nv)) {}
+/// A pinocchio::Data of a RigidBodyModel, with the model kept alive: what each class below computes on.
+struct ModelData {
+  explicit ModelData(std::shared_ptr<const RigidBodyModel> owner)
+      : owner(checked(std::move(owner))), model(this->owner->impl_->model), data(model) {}
+
+  static std::shared_ptr<const RigidBodyModel> checked(std::shared_ptr<const RigidBodyModel> model) {
+    if (!model) throw std::invalid_argument("no model");
+    return model;
+  }
 
   std::shared_ptr<const RigidBodyModel> owner;  // keeps `model` alive
   const Model& model;
   Data data;
+};
+
+struct Kinematics::Impl : ModelData {
+  explicit Impl(std::shared_ptr<const RigidBodyModel> owner)
+      : ModelData(std::move(owner)), frame_jacobian(Data::Matrix6x::Zero(6, model.nv)) {}
+
   Data::Matrix6x frame_jacobian;    // the type the wheel's getFrameJacobian is instantiated for
 };
 
-Kinematics::Kinematics(std::shared_ptr<const RigidBodyModel> model) {
-  if (!model) throw std::invalid_argument("no model");
-  impl_.reset(new Impl(std::move(model)));
-}
+Kinematics::Kinematics(std::shared_ptr<const RigidBodyModel> model) : impl_(new Impl(std::move(model))) {}
 
 Kinematics::~Kinematics() = default;
 
@@ -181,19 +187,11 @@ void Kinematics::com(double* jacobian, double* drift, double* position, double* 
   out<6>(momentum) = data.hg.toVector();
 }
 
-struct ForwardDynamics::Impl {
-  explicit Impl(std::shared_ptr<const RigidBodyModel> owner)
-      : owner(std::move(owner)), model(this->owner->impl_->model), data(model) {}
-
-  std::shared_ptr<const RigidBodyModel> owner;  // keeps `model` alive
-  const Model& model;
-  Data data;
+struct ForwardDynamics::Impl : ModelData {
+  using ModelData::ModelData;
 };
 
-ForwardDynamics::ForwardDynamics(std::shared_ptr<const RigidBodyModel> model) {
-  if (!model) throw std::invalid_argument("no model");
-  impl_.reset(new Impl(std::move(model)));
-}
+ForwardDynamics::ForwardDynamics(std::shared_ptr<const RigidBodyModel> model) : impl_(new Impl(std::move(model))) {}
 
 ForwardDynamics::~ForwardDynamics() = default;
 
@@ -208,14 +206,9 @@ void ForwardDynamics::acceleration(const double* q_in, const double* v_in, const
   Eigen::Map<Eigen::VectorXd>(qdd, model.nv) = pinocchio::aba(model, impl_->data, q, v, tau);
 }
 
-struct ConstrainedForwardDynamics::Impl {
+struct ConstrainedForwardDynamics::Impl : ModelData {
   Impl(std::shared_ptr<const RigidBodyModel> owner, const std::vector<HeldFrame>& frames)
-      : owner(std::move(owner)),
-        model(this->owner->impl_->model),
-        data(model),
-        q(model.nq),
-        v(model.nv),
-        tau(model.nv) {
+      : ModelData(std::move(owner)), q(model.nq), v(model.nv), tau(model.nv) {
     for (const HeldFrame& held : frames) {
       if (held.frame_id < 0 || held.frame_id >= model.nframes)
         throw std::out_of_range("frame id " + std::to_string(held.frame_id) + " is not a frame of this model");
@@ -230,9 +223,6 @@ struct ConstrainedForwardDynamics::Impl {
     pinocchio::initConstraintDynamics(model, data, contacts);
   }
 
-  std::shared_ptr<const RigidBodyModel> owner;  // keeps `model` alive
-  const Model& model;
-  Data data;
   // the argument types of the wheel's explicit instantiation of constraintDynamics
   Eigen::VectorXd q, v, tau;
   pinocchio::context::RigidConstraintModelVector contacts;
@@ -242,10 +232,8 @@ struct ConstrainedForwardDynamics::Impl {
 };
 
 ConstrainedForwardDynamics::ConstrainedForwardDynamics(std::shared_ptr<const RigidBodyModel> model,
-                                                       const std::vector<HeldFrame>& frames) {
-  if (!model) throw std::invalid_argument("no model");
-  impl_.reset(new Impl(std::move(model), frames));
-}
+                                                       const std::vector<HeldFrame>& frames)
+    : impl_(new Impl(std::move(model), frames)) {}
 
 ConstrainedForwardDynamics::~ConstrainedForwardDynamics() = default;
 

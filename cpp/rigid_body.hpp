@@ -20,6 +20,8 @@
 
 namespace qpwbc {
 
+struct ModelData;
+
 /// The version of the pinocchio headers and library this was built with ("3.8.0").
 QPWBC_RIGID_BODY_API std::string pinocchio_version();
 
@@ -50,9 +52,7 @@ class QPWBC_RIGID_BODY_API RigidBodyModel {
   std::string archive() const;
 
  private:
-  friend class Kinematics;
-  friend class ForwardDynamics;
-  friend class ConstrainedForwardDynamics;
+  friend struct ModelData;  // what every Data of the model holds (rigid_body.cpp)
   struct Impl;
   std::unique_ptr<Impl> impl_;
 };

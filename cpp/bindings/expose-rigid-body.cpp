@@ -27,6 +27,15 @@ void check_sizes(int nq, int nv, const ConstVector& q, const ConstVector& v, con
                                 std::to_string(v.size()) + " and " + std::to_string(tau.size()));
 }
 
+/// qdd of a forward dynamics (ForwardDynamics, ConstrainedForwardDynamics) at q, v under tau.
+template <class Dynamics>
+Eigen::VectorXd acceleration(Dynamics& dynamics, const ConstVector& q, const ConstVector& v, const ConstVector& tau) {
+  check_sizes(dynamics.nq(), dynamics.nv(), q, v, tau);
+  Eigen::VectorXd qdd(dynamics.nv());
+  dynamics.acceleration(q.data(), v.data(), tau.data(), qdd.data());
+  return qdd;
+}
+
 }  // namespace
 
 void expose_rigid_body(nb::module_& m) {
@@ -47,15 +56,8 @@ void expose_rigid_body(nb::module_& m) {
   nb::class_<ForwardDynamics>(m, "ForwardDynamics",
                               "pinocchio's ABA on a Data of its own, qdd = ABA(q, v, tau): a plant's forward dynamics")
       .def(nb::init<std::shared_ptr<const RigidBodyModel>>(), "model"_a)
-      .def(
-          "acceleration",
-          [](ForwardDynamics& dynamics, const ConstVector& q, const ConstVector& v, const ConstVector& tau) {
-            check_sizes(dynamics.nq(), dynamics.nv(), q, v, tau);
-            Eigen::VectorXd qdd(dynamics.nv());
-            dynamics.acceleration(q.data(), v.data(), tau.data(), qdd.data());
-            return qdd;
-          },
-          "q"_a, "v"_a, "tau"_a, "qdd (nv) under the generalised force tau (nv: base wrench in the base frame, joint torques)");
+      .def("acceleration", &acceleration<ForwardDynamics>, "q"_a, "v"_a, "tau"_a,
+           "qdd (nv) under the generalised force tau (nv: base wrench in the base frame, joint torques)");
   nb::class_<ConstrainedForwardDynamics>(m, "ConstrainedForwardDynamics",
                                          "pinocchio's constraintDynamics on a Data of its own, frames held at world "
                                          "placements: a plant's forward dynamics with contacts")
@@ -77,15 +79,8 @@ void expose_rigid_body(nb::module_& m) {
             new (self) ConstrainedForwardDynamics(std::move(model), frames);
           },
           "model"_a, "frame_ids"_a, "surfaces"_a, "rotations"_a, "translations"_a)
-      .def(
-          "acceleration",
-          [](ConstrainedForwardDynamics& dynamics, const ConstVector& q, const ConstVector& v, const ConstVector& tau) {
-            check_sizes(dynamics.nq(), dynamics.nv(), q, v, tau);
-            Eigen::VectorXd qdd(dynamics.nv());
-            dynamics.acceleration(q.data(), v.data(), tau.data(), qdd.data());
-            return qdd;
-          },
-          "q"_a, "v"_a, "tau"_a, "qdd (nv) under tau (nv: zero base wrench, joint torques) with every frame held")
+      .def("acceleration", &acceleration<ConstrainedForwardDynamics>, "q"_a, "v"_a, "tau"_a,
+           "qdd (nv) under tau (nv: zero base wrench, joint torques) with every frame held")
       .def_prop_ro(
           "forces",
           [](const ConstrainedForwardDynamics& dynamics) {
