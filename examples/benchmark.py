@@ -11,8 +11,11 @@ each including its own model update, with the same tasks, limits and contacts (`
 Talos, 38 velocity DOF, gravity off; right hand pose / left hand position / torso orientation /
 posture; torque, velocity and joint position limits). The trajectory is closed by integrating
 the plant under the QP's torques (``scenario.plant()``). At every state the three are timed
-in rotating order (step ``k`` starts with controller ``k mod 3``) so that drift and noise spread
-evenly; the whole trajectory is measured ``--repeats`` times. A repeat stops after a step on which a
+one after the other, step ``k`` in the ``k mod 6``-th of the six orders (``ORDERS``), so that drift
+and noise spread evenly and each controller runs right after each other one equally often: what
+ran just before changes a step's time through the caches (by 15-30 us for qpwbc's QP after
+PlaCo's step), and the three rotations of one order would have the QP follow PlaCo on two steps
+in three and PlaCo never follow the QP. The whole trajectory is measured ``--repeats`` times. A repeat stops after a step on which a
 controller took longer than ``--step-limit`` seconds (reported, and the numbers then cover the
 steps measured), so that a pathological solve cannot hang the benchmark.
 
@@ -36,6 +39,7 @@ paired bootstrap 95% interval over steps, the median and IQR of the per-step rat
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import platform
@@ -53,6 +57,8 @@ from qpwbc.spec import load_scenario
 
 SCENARIO = Path(__file__).resolve().parent.parent / "tasks" / "bench_talos.yaml"
 NAMES = ("qp", "analytic", "placo")
+#: the orders in which the controllers are timed at a state, one after the other
+ORDERS = tuple(itertools.permutations(NAMES))
 LABELS = {"qp": "qpwbc QP", "analytic": "qpwbc analytic", "placo": "PlaCo DynamicsSolver"}
 BOOTSTRAP = 2000
 
@@ -127,13 +133,13 @@ class Bench:
                "placo_success": np.zeros(steps, dtype=bool), "placo_hard_residual": np.zeros(steps),
                "placo_base_torque": np.zeros(steps), "finite": np.zeros(steps, dtype=bool),
                "tau_diff_placo": np.zeros(steps), "tau_diff_analytic": np.zeros(steps),
-               "tau_scale": np.zeros(steps)}
+               "tau_scale": np.zeros(steps), "order": np.zeros(steps, dtype=int)}
         stopped = None
         for k in tqdm(range(steps), desc=desc, disable=not progress, unit="step", leave=False):
             t = k * scn.dt
             out = {}
-            first = (k + offset) % len(NAMES)
-            for name in NAMES[first:] + NAMES[:first]:
+            rec["order"][k] = (k + offset) % len(ORDERS)
+            for name in ORDERS[rec["order"][k]]:
                 times[name][k], out[name] = self.step(name, q, v, t)
             cmd, ana, res = out["qp"], out["analytic"], out["placo"]
             rec["qp_solves"][k] = cmd.timings.get("qp_solves", 0)
@@ -162,6 +168,14 @@ class Bench:
         rec["final_errors"] = {task.name: float(np.linalg.norm(task.compute(robot.state(q, v, steps * scn.dt)).error))
                                for task in scn.stack.tasks}
         return {"times": times, "record": rec, "stopped": stopped}
+
+
+def predecessors(name: str, orders: np.ndarray) -> dict:
+    """Masks over steps (``orders``: each step's index in ``ORDERS``) by what ran just before ``name``
+    at the same state: another controller's name, or ``"first"`` (the plant's integration and the
+    previous state's checks)."""
+    before = np.array([order[order.index(name) - 1] if order.index(name) else "first" for order in ORDERS])[orders]
+    return {other: before == other for other in ("first", *NAMES) if other != name}
 
 
 def versions() -> dict:
@@ -197,6 +211,10 @@ def summarize(runs: list, bench: Bench, args, seed: int = 0) -> dict:
                                                  for name in NAMES}}
              for part, mask in (("no_limit_active", ~limited), ("limit_active", limited),
                                 ("without_qp_solve", ~qp_steps), ("with_qp_solve", qp_steps))}
+    orders = np.concatenate([r["record"]["order"] for r in runs])
+    after = {name: {before: float(np.median(pooled[name][mask]))
+                    for before, mask in predecessors(name, orders).items() if mask.any()}
+             for name in NAMES}
     scale = np.maximum(rec["tau_scale"], 1e-12)
     sanity = {
         "steps": steps,
@@ -226,7 +244,7 @@ def summarize(runs: list, bench: Bench, args, seed: int = 0) -> dict:
         "controllers": {name: {"label": LABELS[name] + (f" ({args.solver})" if name == "qp" else ""),
                                **stats(pooled[name]), "per_repeat": [p[name] for p in per_repeat]}
                         for name in NAMES},
-        "ratios": ratios, "median_by_step_kind": split, "sanity": sanity,
+        "ratios": ratios, "median_by_step_kind": split, "median_after": after, "sanity": sanity,
         "times_us": {name: [r["times"][name].tolist() for r in runs] for name in NAMES},
     }
 
@@ -238,7 +256,7 @@ def format_table(s: dict) -> str:
              f"({' / '.join(s['levels'])}), limits: {', '.join(s['constraints'])}",
              f"{'/'.join(str(n) for n in sorted(set(s['steps_per_repeat']), reverse=True))} closed-loop steps "
              f"x {s['repeats']} repeats at dt = {s['dt'] * 1e3:g} ms, one BLAS thread, "
-             f"interleaved in rotating order; each step includes its own model update"]
+             f"interleaved in all six orders; each step includes its own model update"]
     for r, stop in enumerate(s["stopped"]):
         if stop is not None:
             lines.append(f"STOPPED repeat {r + 1} after step {stop['step']} of {s['steps_requested']}: "
@@ -265,6 +283,8 @@ def format_table(s: dict) -> str:
             lines.append(f"median on steps {part.replace('_', ' ') + ':':<22}{m['steps']:>6} samples  "
                          + "  ".join(f"{name} {m[name]:.0f} us" for name in NAMES)
                          + f"  (qp/placo {m['qp'] / m['placo']:.1f}, analytic/placo {m['analytic'] / m['placo']:.1f})")
+    lines.append("median after [us]: " + "; ".join(
+        f"{name} " + ", ".join(f"{before} {t:.0f}" for before, t in s["median_after"][name].items()) for name in NAMES))
     z = s["sanity"]
     active = ", ".join(f"{k} {v}" for k, v in z["constraint_active_steps"].items())
     lines += ["",

@@ -7,6 +7,8 @@ controllers agree when no limit is active.
 """
 import json
 import math
+from collections import Counter
+from statistics import median
 from pathlib import Path
 
 import pytest
@@ -70,6 +72,19 @@ def test_sanity(result):
     if z["any_constraint_active_steps"] == 0:  # no limit active: both qpwbc controllers give the same torques
         assert z["tau_qp_vs_analytic_max_rel"] < 1e-6
     assert all(math.isfinite(v) for v in z["final_task_errors"].values())
+
+
+def test_each_controller_is_timed_right_after_each_other_equally_often(benchmark):
+    follows = Counter((order[i - 1], order[i]) for order in benchmark.ORDERS for i in (1, 2))
+    assert len(benchmark.ORDERS) == 6 and len(follows) == 6 and set(follows.values()) == {2}
+
+
+def test_median_after_splits_the_steps_by_what_ran_just_before(result):
+    # the five steps run (qp, analytic, placo), (qp, placo, analytic), (analytic, qp, placo),
+    # (analytic, placo, qp), (placo, qp, analytic)
+    qp, placo = result["times_us"]["qp"][0], result["times_us"]["placo"][0]
+    assert result["median_after"]["qp"] == {"first": median(qp[0:2]), "analytic": qp[2], "placo": median(qp[3:5])}
+    assert result["median_after"]["placo"] == {"first": placo[4], "qp": median(placo[1:3]), "analytic": median([placo[0], placo[3]])}
 
 
 def test_step_limit_stops_a_repeat(benchmark, tmp_path):
