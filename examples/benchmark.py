@@ -13,11 +13,12 @@ posture; torque, velocity and joint position limits). The trajectory is closed b
 the plant under the QP's torques (``scenario.plant()``). At every state the three are timed
 one after the other, step ``k`` in the ``k mod 6``-th of the six orders (``ORDERS``), so that drift
 and noise spread evenly and each controller runs right after each other one equally often: what
-ran just before changes a step's time through the caches (by 15-30 us for qpwbc's QP after
-PlaCo's step), and the three rotations of one order would have the QP follow PlaCo on two steps
-in three and PlaCo never follow the QP. The whole trajectory is measured ``--repeats`` times. A repeat stops after a step on which a
-controller took longer than ``--step-limit`` seconds (reported, and the numbers then cover the
-steps measured), so that a pathological solve cannot hang the benchmark.
+ran just before changes a step's time through the caches (qpwbc's QP step is 10-20 us slower
+after PlaCo's than after the analytic controller's), and the three rotations of one order would
+have the QP follow PlaCo on two steps in three and PlaCo never follow the QP. The whole
+trajectory is measured ``--repeats`` times. A repeat stops after a step on which a controller
+took longer than ``--step-limit`` seconds (reported, and the numbers then cover the steps
+measured), so that a pathological solve cannot hang the benchmark.
 
 ``--scenario tasks/one_foot_reach.yaml`` is the contact row: Talos under gravity on one foot (a
 unilateral planar contact with friction and its centre of pressure in the sole, PlaCo's
@@ -31,7 +32,8 @@ identical problems; the right hand (hard in both) is met exactly by both.
 
 Reported: median and p95 per step [us] for each; ratios of medians qpwbc / PlaCo, with a
 paired bootstrap 95% interval over steps, the median and IQR of the per-step ratios
-``t_qpwbc[k] / t_placo[k]``, and the min / max of the median ratio across repeats. Timings use
+``t_qpwbc[k] / t_placo[k]``, the min / max of the median ratio across repeats, and each
+controller's median by what ran just before it (``median after``). Timings use
 ``time.perf_counter_ns`` with one BLAS thread (``qpwbc.single_threaded_blas``).
 
     .venv/bin/python examples/benchmark.py [--steps N] [--repeats R] [--json PATH]
