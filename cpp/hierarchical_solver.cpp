@@ -50,7 +50,7 @@ HierarchicalSolver::HierarchicalSolver(int n, int max_rows, const SolverSettings
   QPWBC_REQUIRE(n > 0, "HierarchicalSolver: n must be positive, got " + std::to_string(n));
   for (auto& z : z_) z.resize(n, n);
   const int k = n + 1;
-  for (auto* v : {&x_, &x_ls_, &beta_, &w_, &w_star_, &dw_, &dx_, &x_trial_, &row_w_, &u_, &lambda_, &grad_, &c_, &tmp_n_,
+  for (auto* v : {&x_, &x_ls_, &beta_, &w_, &w_star_, &dw_, &dx_, &x_trial_, &u_, &lambda_, &grad_, &c_, &tmp_n_,
                   &held_norm_, &x_start_})
     v->resize(k);
   tmp_matrix_.resize(n, n);
@@ -89,6 +89,8 @@ void HierarchicalSolver::reserve(int rows, int level_rows, int levels) {
     memory_objective_.reserve(rows);
     solution_.relaxation.resize(rows);
     rows_buffer_.resize(rows, n_);
+    row_cache_.resize(n_, rows);
+    row_stamp_.assign(rows, 0);  // coordinates_ counts from 1: nothing is cached
     for (auto& memory : memory_) memory.reserve(rows + n_);
     for (auto& level : solution_.levels) level.active.reserve(rows + n_);
   }
@@ -320,6 +322,25 @@ void HierarchicalSolver::lv_row(const Bounds& bounds, int j, Eigen::Ref<Eigen::V
     out.noalias() = z_block(z_cur_).transpose() * bounds.G.row(j).transpose();
 }
 
+Eigen::Ref<const Eigen::VectorXd> HierarchicalSolver::coordinates_row(const Bounds& bounds, int j) {
+  // fills and entering rows ask for the same rows of G again and again within one level: each is
+  // computed once per level (a level's coordinates are fixed from new_coordinates() on)
+  auto row = row_cache_.col(j).head(least_violation_ ? z_cur_.cols : lvl_dim_);
+  if (row_stamp_[j] != coordinates_) {
+    if (least_violation_)
+      lv_row(bounds, j, row);
+    else
+      level_row(bounds, j, row);
+    row_stamp_[j] = coordinates_;
+  }
+  return row;
+}
+
+void HierarchicalSolver::new_coordinates(bool least_violation) {
+  least_violation_ = least_violation;
+  ++coordinates_;
+}
+
 bool HierarchicalSolver::lv_build_working_set(const Bounds& bounds, const std::vector<Held>& rows, bool only_active) {
   return fill_working_set(bounds, rows, only_active, true);
 }
@@ -358,10 +379,7 @@ void HierarchicalSolver::lv_minimise(const Bounds& bounds, Eigen::Ref<Eigen::Vec
   for (int i = 0; i < v; ++i) {
     const int j = lv_objective_[i].row;
     scale = std::max(scale, row_norm_[j]);
-    if (z_cur_.identity)
-      GZ.row(i) = bounds.G.row(j);
-    else
-      GZ.row(i).noalias() = bounds.G.row(j) * z_block(z_cur_);
+    GZ.row(i) = coordinates_row(bounds, j).transpose();
     t[i] = bound_of(j, lv_objective_[i].side) - bounds.G.row(j).dot(x_start);
   }
   if (free == 0) return;
@@ -572,6 +590,7 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
   equality_null_space(bounds, false);
   const int nz = z_cur_.cols;
   row_scale_ = 1.0;  // rows Z^T G_j, Z orthonormal
+  new_coordinates(true);
   x_start_.head(n_) = x_.head(n_);
   report.rank = nz;
   lv_initial_objective(bounds);
@@ -675,8 +694,7 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
       }
       gd.noalias() = bounds.G * dx;
       if (const int j = moved_back(last, gd, dx_norm); j >= 0) {  // see pin_at_bound
-        auto v = row_w_.head(nz);
-        lv_row(bounds, j, v);
+        const auto v = coordinates_row(bounds, j);
         if (pin_at_bound(last, v)) {
           if (in_objective_[j]) lv_leave_objective(j);
           // back to the working set and point of before a drop; after a change of the objective, a new step
@@ -703,8 +721,7 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
           if (alpha > 0.0) unpin();
           bulk = lv_cross(crossed);
           if (blocking >= 0 && alpha >= alpha_hard) {
-            auto v = row_w_.head(nz);
-            lv_row(bounds, blocking, v);
+            const auto v = coordinates_row(bounds, blocking);
             if (!hold({blocking, blocking_side}, v)) {
               skip_[blocking] = 1;
               continue;
@@ -768,8 +785,7 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
             lv_enter_objective({j, best_side});
           }
         } else {
-          auto v = row_w_.head(nz);
-          lv_row(bounds, j, v);
+          const auto v = coordinates_row(bounds, j);
           if (!hold({j, best_side}, v)) {
             skip_[j] = 1;  // dependent on the working rows: a step that keeps them moves it by rounding only
             continue;
@@ -1061,7 +1077,6 @@ bool HierarchicalSolver::fill_working_set(const Bounds& bounds, const std::vecto
   held_.clear();
   ws_.reset(dim);
   held_sorted_fresh_ = true;
-  auto v = row_w_.head(dim);
   for (const Held& h : rows) {
     const int j = h.row;
     if (j >= m_ || kind_[j] != kInequality || position_[j] >= 0) continue;
@@ -1069,12 +1084,7 @@ bool HierarchicalSolver::fill_working_set(const Bounds& bounds, const std::vecto
     const double bound = bound_of(j, h.side);
     if (!std::isfinite(bound)) continue;
     if (only_active && std::abs(gx_[j] - bound) > kActiveTol * scale_of(bound)) continue;
-    if (least_violation) {
-      lv_row(bounds, j, v);
-    } else {
-      level_row(bounds, j, v);
-    }
-    hold(h, v);
+    hold(h, coordinates_row(bounds, j));
   }
   return !held_.empty();
 }
@@ -1209,6 +1219,7 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
     next = NullSpace{false, other, r, d - r};
   }
   lvl_dim_ = d;
+  new_coordinates(false);
   const int r = lvl_rank_;
   // ||E_j|| = ||[T^-T (Z V_1)^T G_j; Z_k^T G_j]|| <= (1 + ||T^-1||) ||G_j||  (identity level: T = I, not applied)
   row_scale_ = lvl_identity_ ? 1.0 : 1.0 + std::sqrt(report.spectrum.inverse_trace);
@@ -1310,8 +1321,7 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
       }
       gd.noalias() = bounds.G * dx;
       if (moved_back(last, gd, dx_norm) >= 0) {  // the row that just left: its multiplier was rounding
-        auto v = row_w_.head(d);
-        level_row(bounds, last.row, v);
+        const auto v = coordinates_row(bounds, last.row);
         if (pin_at_bound(last, v)) {
           at_optimum_of_working_set = true;  // the working set and the point of before the drop
           continue;
@@ -1326,8 +1336,7 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
         gx += alpha * gd;
         degenerate_steps_ = alpha > 0.0 ? 0 : degenerate_steps_ + 1;
         if (alpha > 0.0) unpin();
-        auto v = row_w_.head(d);
-        level_row(bounds, j, v);
+        const auto v = coordinates_row(bounds, j);
         const bool ascending = held_.empty() || held_.back().row < j;
         if (hold({j, side}, v)) {
           if (!ascending) held_sorted_fresh_ = false;
@@ -1414,8 +1423,7 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
         eqp_point = false;
         unpin();
       } else {  // it is needed after all: hold it again
-        auto v = row_w_.head(d);
-        level_row(bounds, kept.row, v);
+        const auto v = coordinates_row(bounds, kept.row);
         hold(kept, v);
       }
       continue;  // at the optimum of the (possibly smaller) working set: multipliers again

@@ -230,6 +230,7 @@ class HierarchicalSolver {
   // level helpers (valid during solve_level)
   /// The current level's spectrum and, with band > 0, its damping: T_lambda and beta_lambda replace T and beta.
   void damp(double band, LevelSolution& report);
+  /// out = E_j, row j of G in the current level's w coordinates
   void level_row(const Bounds& bounds, int j, Eigen::Ref<Eigen::VectorXd> out);
   void level_point(const Eigen::Ref<const Eigen::VectorXd>& w, Eigen::Ref<Eigen::VectorXd> x);
   void level_direction(const Eigen::Ref<const Eigen::VectorXd>& dw, Eigen::Ref<Eigen::VectorXd> dx);
@@ -245,7 +246,13 @@ class HierarchicalSolver {
   /// independent of those before it; false if none is held.
   bool fill_working_set(const Bounds& bounds, const std::vector<Held>& rows, bool only_active, bool least_violation);
 
+  /// Row j of G in the current coordinates: level_row, or lv_row in level 0; computed once per level.
+  Eigen::Ref<const Eigen::VectorXd> coordinates_row(const Bounds& bounds, int j);
+  /// The coordinates changed (level 0's Z, or a level's w): every cached row is stale.
+  void new_coordinates(bool least_violation);
+
   // least-violation helpers
+  /// out = Z^T G_j^T, row j of G in level 0's null-space coordinates
   void lv_row(const Bounds& bounds, int j, Eigen::Ref<Eigen::VectorXd> out);
   /// y <- level 0's working-set optimum, held rows at their bounds / through the point y (as level_eqp*)
   void lv_eqp(const Bounds& bounds, Eigen::Ref<Eigen::VectorXd> y);
@@ -338,7 +345,12 @@ class HierarchicalSolver {
   Eigen::MatrixXd tri_damped_;         // T^T T + lambda^2 I and its Cholesky factor (n x n buffer)
   int lvl_dim_ = 0, lvl_rank_ = 0;
   NullSpace lvl_zt_;
-  Eigen::VectorXd x_, x_ls_, beta_, w_, w_star_, dw_, dx_, x_trial_, row_w_, rhs_, u_, lambda_, grad_, c_, tmp_n_;
+  Eigen::VectorXd x_, x_ls_, beta_, w_, w_star_, dw_, dx_, x_trial_, rhs_, u_, lambda_, grad_, c_, tmp_n_;
+  // coordinates_row: column j holds row j in the coordinates numbered coordinates_ if row_stamp_[j] says so
+  Eigen::MatrixXd row_cache_;          // n x m
+  std::vector<std::uint64_t> row_stamp_;
+  std::uint64_t coordinates_ = 0;
+  bool least_violation_ = false;       // the current coordinates are level 0's
   Eigen::VectorXd held_norm_;          // ||E_j|| per working position
   WorkingSetQr ws_;
   std::vector<Held> held_;             // working rows, in order of entry
