@@ -341,10 +341,6 @@ void HierarchicalSolver::new_coordinates(bool least_violation) {
   ++coordinates_;
 }
 
-bool HierarchicalSolver::lv_build_working_set(const Bounds& bounds, const std::vector<Held>& rows, bool only_active) {
-  return fill_working_set(bounds, rows, only_active, true);
-}
-
 void HierarchicalSolver::lv_eqp(const Bounds& bounds, Eigen::Ref<Eigen::VectorXd> y) {
   // min || G_V (x_start + Z y) - t_V ||^2  s.t.  G_W (x_start + Z y) = bounds of W,  minimum-norm y
   const int k = static_cast<int>(held_.size());
@@ -648,7 +644,7 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
     std::sort(start_rows_.begin(), start_rows_.end(), by_row);
   }
   for (int round = 0; round < kStartRounds && iterations_left_ > 0; ++round) {
-    lv_build_working_set(bounds, start_rows_, false);
+    build_working_set(bounds, start_rows_, false);
     --iterations_left_;
     ++report.iterations;
     lv_eqp(bounds, y_star);
@@ -842,7 +838,7 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
     if (same) {  // the warm start factorised these sets afresh, in this order: its point is the canonical one
       y_star = y;
     } else {
-      lv_build_working_set(bounds, sorted_, false);
+      build_working_set(bounds, sorted_, false);
       lv_eqp(bounds, y_star);
     }
     // one step of iterative refinement of the held rows (see refine)
@@ -874,7 +870,7 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
           out = {j, -1};
         }
       }
-      if (out.row < 0 || !hold_too(bounds, out, true)) break;
+      if (out.row < 0 || !hold_too(bounds, out)) break;
       lv_eqp(bounds, y_star);
       lv_refine();
       gtrial.noalias() = bounds.G * x_trial;
@@ -1069,27 +1065,58 @@ bool HierarchicalSolver::build_working_set(const Bounds& bounds, const std::vect
 }
 
 bool HierarchicalSolver::fill_working_set(const Bounds& bounds, const std::vector<Held>& rows, bool only_active,
-                                          bool least_violation) {
+                                          bool keep_prefix) {
   // level 0 holds only the rows it may not relax, in the coordinates of its null space; level k
   // holds any inequality row, in the level's w coordinates
-  const int dim = least_violation ? z_cur_.cols : lvl_dim_;
-  for (const Held& h : held_) position_[h.row] = -1;
-  held_.clear();
-  ws_.reset(dim);
-  held_sorted_fresh_ = true;
+  std::size_t kept = 0;  // with keep_prefix: the working rows this fill has repeated so far, in order
+  bool repeating = keep_prefix && held_coordinates_ == coordinates_ && !held_.empty();
+  auto start_afresh = [this] {
+    for (const Held& h : held_) position_[h.row] = -1;
+    held_.clear();
+    ws_.reset(least_violation_ ? z_cur_.cols : lvl_dim_);
+    held_coordinates_ = coordinates_;
+    held_sorted_fresh_ = true;
+  };
+  // a fill that repeats no row starts from Q = I, as a fresh one (no direction of before in Q2)
+  auto stop_repeating = [&] {
+    repeating = false;
+    if (kept == 0)
+      start_afresh();
+    else
+      keep_held(kept);
+  };
+  if (!repeating) start_afresh();
   for (const Held& h : rows) {
     const int j = h.row;
-    if (j >= m_ || kind_[j] != kInequality || position_[j] >= 0) continue;
-    if (least_violation && in_objective_[j]) continue;  // a relaxed row is an objective row, not a working row
+    if (j >= m_ || kind_[j] != kInequality) continue;
+    if (least_violation_ && in_objective_[j]) continue;  // a relaxed row is an objective row, not a working row
     const double bound = bound_of(j, h.side);
     if (!std::isfinite(bound)) continue;
     if (only_active && std::abs(gx_[j] - bound) > kActiveTol * scale_of(bound)) continue;
+    if (repeating) {
+      if (kept < held_.size() && held_[kept].row == j && held_[kept].side == h.side) {
+        ++kept;
+        continue;
+      }
+      if (position_[j] >= 0 && static_cast<std::size_t>(position_[j]) < kept) continue;  // held already
+      stop_repeating();
+    }
+    if (position_[j] >= 0) continue;
     hold(h, coordinates_row(bounds, j));
   }
+  if (repeating) stop_repeating();
   return !held_.empty();
 }
 
-bool HierarchicalSolver::hold_too(const Bounds& bounds, const Held& out, bool least_violation) {
+void HierarchicalSolver::keep_held(std::size_t count) {
+  if (count == held_.size()) return;
+  for (std::size_t i = count; i < held_.size(); ++i) position_[held_[i].row] = -1;
+  held_.resize(count);
+  ws_.truncate(static_cast<int>(count));
+  held_sorted_fresh_ = false;  // Q2 holds the dropped rows' directions: not a fresh fill's, bit for bit
+}
+
+bool HierarchicalSolver::hold_too(const Bounds& bounds, const Held& out) {
   // sorted_ (the canonical working set, held in ascending order) with `out` inserted: the rows
   // after it are appended against one more row, so in a full null space `out` can push a held row
   // out as dependent, which holds another vertex. Only a set that gains `out` and keeps every row
@@ -1097,11 +1124,11 @@ bool HierarchicalSolver::hold_too(const Bounds& bounds, const Held& out, bool le
   auto by_row = [](const Held& a, const Held& b) { return a.row < b.row; };
   const std::size_t before = held_.size();
   const auto at = sorted_.insert(std::upper_bound(sorted_.begin(), sorted_.end(), out, by_row), out);
-  fill_working_set(bounds, sorted_, false, least_violation);
+  fill_working_set(bounds, sorted_, false, true);  // the rows before `out` stay factorised
   if (held_.size() == before + 1) return true;
   const bool displaced = position_[out.row] >= 0;
   sorted_.erase(at);
-  if (displaced) fill_working_set(bounds, sorted_, false, least_violation);  // the set it had
+  if (displaced) fill_working_set(bounds, sorted_, false, true);  // the set it had
   return false;
 }
 
@@ -1265,7 +1292,7 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
             [](const Held& a, const Held& b) { return a.row < b.row || (a.row == b.row && a.side < b.side); });
   seed_.erase(std::unique(seed_.begin(), seed_.end(), [](const Held& a, const Held& b) { return a.row == b.row; }),
               seed_.end());
-  // (the working set starts empty in build_working_set, on every path below)
+  // (build_working_set starts the working set afresh, on every path below)
   // nothing of the level above may steer this one: per-level marks start clean
   std::fill(weak_tried_.begin(), weak_tried_.begin() + m, 0);
   std::fill(skip_.begin(), skip_.begin() + m, 0);
@@ -1298,7 +1325,8 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
   at_optimum_of_working_set = warm_seed && try_seed(seed_);
   if (!at_optimum_of_working_set) {
     at_optimum_of_working_set = try_seed(previous_level_);
-    if (!at_optimum_of_working_set) build_working_set(bounds, previous_level_, true);
+    // the active ones of the rows just factorised (all of them, usually): they stay factorised
+    if (!at_optimum_of_working_set) fill_working_set(bounds, previous_level_, true, true);
   }
 
   bool converged = false;
@@ -1467,7 +1495,7 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
   // canonical point only, not on the path)
   for (int pass = 0; pass < kRepairPasses; ++pass) {
     const Held out = most_violated(gtrial);
-    if (out.row < 0 || !hold_too(bounds, out, false)) break;
+    if (out.row < 0 || !hold_too(bounds, out)) break;
     level_eqp(bounds, w_star);
     level_point(w_star, x_trial);
     refine(bounds, w_star, x_trial);

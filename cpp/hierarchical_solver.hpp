@@ -241,10 +241,16 @@ class HierarchicalSolver {
   void level_eqp_through(Eigen::Ref<Eigen::VectorXd> w);
   void level_minimise(Eigen::Ref<Eigen::VectorXd> w);
   void refine(const Bounds& bounds, Eigen::Ref<Eigen::VectorXd> w, Eigen::Ref<Eigen::VectorXd> x);
+  /// fill_working_set afresh (Q = I): the factorisation depends on `rows` only
   bool build_working_set(const Bounds& bounds, const std::vector<Held>& rows, bool only_active);
-  /// The working set of level 0 (least_violation) or of the current level from `rows`, each held row
-  /// independent of those before it; false if none is held.
-  bool fill_working_set(const Bounds& bounds, const std::vector<Held>& rows, bool only_active, bool least_violation);
+  /// The working set of level 0 or of the current level (the current coordinates) from `rows`, each
+  /// held row independent of those before it; false if none is held. With `keep_prefix`, the rows
+  /// the current working set holds first, in the same order, stay factorised (their factorisation
+  /// depends on the rows before them only); only for a working set that is a function of the
+  /// level's inputs, since the directions kept in Q2 differ from a fresh fill's by rounding.
+  bool fill_working_set(const Bounds& bounds, const std::vector<Held>& rows, bool only_active, bool keep_prefix);
+  /// Keeps the first `count` working rows.
+  void keep_held(std::size_t count);
 
   /// Row j of G in the current coordinates: level_row, or lv_row in level 0; computed once per level.
   Eigen::Ref<const Eigen::VectorXd> coordinates_row(const Bounds& bounds, int j);
@@ -258,7 +264,6 @@ class HierarchicalSolver {
   void lv_eqp(const Bounds& bounds, Eigen::Ref<Eigen::VectorXd> y);
   void lv_eqp_through(const Bounds& bounds, Eigen::Ref<Eigen::VectorXd> y);
   void lv_minimise(const Bounds& bounds, Eigen::Ref<Eigen::VectorXd> y);
-  bool lv_build_working_set(const Bounds& bounds, const std::vector<Held>& rows, bool only_active);
   void lv_initial_objective(const Bounds& bounds);
   /// A relaxable row h joins the objective rows V (violated beyond its bound h.side) / leaves them.
   void lv_enter_objective(const Held& h);
@@ -283,7 +288,7 @@ class HierarchicalSolver {
   void remove_held(int position);
   /// The canonical working set sorted_ with row `out` (which the canonical point pushes past a
   /// bound) held too, if that keeps every held row; otherwise sorted_ and the working set stay.
-  bool hold_too(const Bounds& bounds, const Held& out, bool least_violation);
+  bool hold_too(const Bounds& bounds, const Held& out);
   /// Appends row h (v: its row in the working set's coordinates) unless it is dependent on the held
   /// rows (dependence_eps); false then.
   bool hold(const Held& h, const Eigen::Ref<const Eigen::VectorXd>& v);
@@ -355,6 +360,7 @@ class HierarchicalSolver {
   WorkingSetQr ws_;
   std::vector<Held> held_;             // working rows, in order of entry
   bool held_sorted_fresh_ = false;     // held_ was built by appends in ascending order from an empty set
+  std::uint64_t held_coordinates_ = 0; // the coordinates (coordinates_) the working set's rows are in
   std::vector<Held> seed_, sorted_, previous_level_;
   std::vector<Held> start_rows_;       // the least violation's start: the rows it tries to hold, ascending
 
