@@ -67,6 +67,8 @@ void HierarchicalSolver::reserve(int rows, int level_rows, int levels) {
   if (static_cast<int>(kind_.size()) < rows) {
     lo_.resize(rows);
     hi_.resize(rows);
+    lo_scale_.resize(rows);
+    hi_scale_.resize(rows);
     row_norm_.resize(rows);
     gx_.resize(rows);
     gd_.resize(rows);
@@ -222,6 +224,16 @@ void HierarchicalSolver::prepare(const Bounds& bounds, const ConstVectorXdRef& x
       hi_[j] = std::max(hi_[j], g);
     }
   }
+  bound_scales();
+}
+
+void HierarchicalSolver::bound_scales() {
+  auto scale = [m = m_](const Eigen::VectorXd& bound, Eigen::VectorXd& out) {
+    const auto magnitude = bound.head(m).array().abs();
+    out.head(m) = (magnitude == kInf).select(1.0, magnitude.max(1.0));
+  };
+  scale(lo_, lo_scale_);
+  scale(hi_, hi_scale_);
 }
 
 int HierarchicalSolver::canonical_row(const Bounds& bounds, int j) const {
@@ -256,7 +268,18 @@ void HierarchicalSolver::equality_null_space(const Bounds& bounds, bool relaxabl
   z_cur_ = NullSpace{false, 0, r, n_ - r};
 }
 
+bool HierarchicalSolver::any_outside(const Eigen::Ref<const Eigen::VectorXd>& gx, double slack) const {
+  const int m = m_;
+  if (m == 0) return false;
+  const auto g = gx.head(m).array();
+  const auto above = g - (hi_.head(m).array() + slack * hi_scale_.head(m).array());
+  const auto below = (lo_.head(m).array() - slack * lo_scale_.head(m).array()) - g;
+  return above.max(below).maxCoeff() > 0.0;  // -inf on the rows with no bound: never NaN
+}
+
 HierarchicalSolver::Held HierarchicalSolver::most_violated(const Eigen::Ref<const Eigen::VectorXd>& gx) const {
+  // a row is violated beyond kBoundSlack only if it lies outside at half of it: usually none is
+  if (!any_outside(gx, 0.5 * kBoundSlack)) return {-1, 0};
   Held worst{-1, 0};
   double largest = kBoundSlack;
   for (int j = 0; j < m_; ++j) {
@@ -274,6 +297,9 @@ HierarchicalSolver::Held HierarchicalSolver::most_violated(const Eigen::Ref<cons
 }
 
 bool HierarchicalSolver::feasible(const Eigen::Ref<const Eigen::VectorXd>& gx, double slack) const {
+  // usually every row is inside; otherwise the rows that count decide (a held row or a lo = hi row
+  // may sit outside by rounding)
+  if (!any_outside(gx, slack)) return true;
   for (int j = 0; j < m_; ++j) {
     if (kind_[j] != kInequality || position_[j] >= 0) continue;
     if (gx[j] > hi_[j] + slack * scale_of(hi_[j]) || gx[j] < lo_[j] - slack * scale_of(lo_[j])) return false;
@@ -911,6 +937,7 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
     lo_[j] = std::min(lo_[j], g);
     hi_[j] = std::max(hi_[j], g);
   }
+  bound_scales();
   // the first level's seed, as a level passes its working set down: the rows held at their bound,
   // and the other relaxable rows that sit on a (finite) bound at the least-violation point
   previous_level_ = held_;

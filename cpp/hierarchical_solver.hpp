@@ -304,6 +304,11 @@ class HierarchicalSolver {
   // shared
   double bound_of(int j, int side) const { return side > 0 ? hi_[j] : lo_[j]; }
   bool feasible(const Eigen::Ref<const Eigen::VectorXd>& gx, double slack) const;
+  /// Some row, whatever its kind or state, lies beyond lo - slack scale_of(lo) or hi + slack scale_of(hi)
+  /// at G x = gx (one vectorised pass: the fast path of feasible and most_violated).
+  bool any_outside(const Eigen::Ref<const Eigen::VectorXd>& gx, double slack) const;
+  /// lo_scale_, hi_scale_ from the working bounds.
+  void bound_scales();
   Held most_violated(const Eigen::Ref<const Eigen::VectorXd>& gx) const;  // {-1, 0} if none beyond the slack
   /// The first row the step meets (ties to the lowest) and its step length alpha <= 1; with
   /// `hard_only`, among the rows its bounds may not relax.
@@ -321,6 +326,7 @@ class HierarchicalSolver {
   int degenerate_steps_ = 0;           // consecutive zero steps (Bland's rule from kDegenerateSteps on)
   bool violated_ = false;              // x_start violates a relaxable row
   Eigen::VectorXd lo_, hi_;            // working bounds (widened to the start point, then relaxed)
+  Eigen::VectorXd lo_scale_, hi_scale_;  // scale_of each working bound, 1 for an infinite one (slack * scale stays finite)
   Eigen::VectorXd row_norm_;           // ||G_j||
   Eigen::VectorXd gx_, gd_, gtmp_;     // G x, G dx, scratch (m)
   std::vector<std::uint8_t> kind_;     // RowKind per row
