@@ -278,7 +278,8 @@ bool HierarchicalSolver::any_outside(const Eigen::Ref<const Eigen::VectorXd>& gx
 }
 
 HierarchicalSolver::Held HierarchicalSolver::most_violated(const Eigen::Ref<const Eigen::VectorXd>& gx) const {
-  // a row is violated beyond kBoundSlack only if it lies outside at half of it: usually none is
+  // a row is violated beyond kBoundSlack only if it lies outside at half of it (see feasible):
+  // usually none is
   if (!any_outside(gx, 0.5 * kBoundSlack)) return {-1, 0};
   Held worst{-1, 0};
   double largest = kBoundSlack;
@@ -298,8 +299,9 @@ HierarchicalSolver::Held HierarchicalSolver::most_violated(const Eigen::Ref<cons
 
 bool HierarchicalSolver::feasible(const Eigen::Ref<const Eigen::VectorXd>& gx, double slack) const {
   // usually every row is inside; otherwise the rows that count decide (a held row or a lo = hi row
-  // may sit outside by rounding)
-  if (!any_outside(gx, slack)) return true;
+  // may sit outside by rounding). The pass tests at half the slack: it may round its thresholds
+  // once (a fused multiply-add) where the loop rounds twice, and must miss no row the loop finds
+  if (!any_outside(gx, 0.5 * slack)) return true;
   for (int j = 0; j < m_; ++j) {
     if (kind_[j] != kInequality || position_[j] >= 0) continue;
     if (gx[j] > hi_[j] + slack * scale_of(hi_[j]) || gx[j] < lo_[j] - slack * scale_of(lo_[j])) return false;
@@ -1152,10 +1154,11 @@ bool HierarchicalSolver::hold_too(const Bounds& bounds, const Held& out) {
   const std::size_t before = held_.size();
   const auto at = sorted_.insert(std::upper_bound(sorted_.begin(), sorted_.end(), out, by_row), out);
   fill_working_set(bounds, sorted_, false, true);  // the rows before `out` stay factorised
-  if (held_.size() == before + 1) return true;
-  const bool displaced = position_[out.row] >= 0;
+  if (held_.size() == before + 1 && position_[out.row] >= 0) return true;
+  // the set it had: the rows after `out` were appended anew, and a row on the edge of dependence
+  // can come out either way by rounding, so `out` missing is not enough
   sorted_.erase(at);
-  if (displaced) fill_working_set(bounds, sorted_, false, true);  // the set it had
+  fill_working_set(bounds, sorted_, false, true);
   return false;
 }
 
