@@ -353,7 +353,7 @@ void HierarchicalSolver::lv_row(const Bounds& bounds, int j, Eigen::Ref<Eigen::V
 Eigen::Ref<const Eigen::VectorXd> HierarchicalSolver::coordinates_row(const Bounds& bounds, int j) {
   // fills and entering rows ask for the same rows of G again and again within one level: each is
   // computed once per level (a level's coordinates are fixed from new_coordinates() on)
-  auto row = row_cache_.col(j).head(least_violation_ ? z_cur_.cols : lvl_dim_);
+  auto row = row_cache_.col(j).head(coordinates_dim_);
   if (row_stamp_[j] != coordinates_) {
     if (least_violation_)
       lv_row(bounds, j, row);
@@ -366,6 +366,7 @@ Eigen::Ref<const Eigen::VectorXd> HierarchicalSolver::coordinates_row(const Boun
 
 void HierarchicalSolver::new_coordinates(bool least_violation) {
   least_violation_ = least_violation;
+  coordinates_dim_ = least_violation ? z_cur_.cols : lvl_dim_;
   ++coordinates_;
 }
 
@@ -1102,7 +1103,7 @@ bool HierarchicalSolver::fill_working_set(const Bounds& bounds, const std::vecto
   auto start_afresh = [this] {
     for (const Held& h : held_) position_[h.row] = -1;
     held_.clear();
-    ws_.reset(least_violation_ ? z_cur_.cols : lvl_dim_);
+    ws_.reset(coordinates_dim_);
     held_coordinates_ = coordinates_;
     held_sorted_fresh_ = true;
   };

@@ -34,6 +34,11 @@
 // of rounding size (a level met exactly: the step is then the minimum-norm move of the free
 // directions): it is held again and pinned, it may not leave by its multiplier until the point moves.
 //
+// Each row of G is projected into the current coordinates once per level (coordinates_row), and a
+// fill that repeats the working set's first rows in order keeps them factorised (the refill with
+// the active rows after a failed cold seed, and the repair passes of the canonical point); only
+// fills whose working set is a function of the level's inputs do so.
+//
 // Warm start: a level first tries the previous call's working set at that level together with the
 // rows the level above held (for the first level: the rows level 0 held, and the relaxable rows it
 // left on a bound); if that point is not feasible it starts exactly as a cold call would. (Level 0
@@ -287,7 +292,8 @@ class HierarchicalSolver {
   bool lv_cross(int crossed);
   void remove_held(int position);
   /// The canonical working set sorted_ with row `out` (which the canonical point pushes past a
-  /// bound) held too, if that keeps every held row; otherwise sorted_ and the working set stay.
+  /// bound) held too, if that keeps every held row; otherwise sorted_ stays and the working set
+  /// holds its rows again (the rows after `out` refactorised).
   bool hold_too(const Bounds& bounds, const Held& out);
   /// Appends row h (v: its row in the working set's coordinates) unless it is dependent on the held
   /// rows (dependence_eps); false then.
@@ -361,6 +367,7 @@ class HierarchicalSolver {
   Eigen::MatrixXd row_cache_;          // n x m
   std::vector<std::uint64_t> row_stamp_;
   std::uint64_t coordinates_ = 0;
+  int coordinates_dim_ = 0;            // their dimension (level 0: z_cur_.cols; a level: lvl_dim_)
   bool least_violation_ = false;       // the current coordinates are level 0's
   Eigen::VectorXd held_norm_;          // ||E_j|| per working position
   WorkingSetQr ws_;

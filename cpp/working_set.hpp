@@ -5,8 +5,8 @@
 //   Q = [Q1 Q2] (d x d) orthogonal, R (k x k) upper triangular.
 //
 // append: one Householder reflection on Q^T v below row k (O(d^2)); remove: Givens rotations that
-// restore R's triangle (O(k^2 + d k)); truncate (the last rows): nothing to compute. Q2 spans the directions that keep every working row, and
-// D y = c  has the minimum-norm solution  y = Q1 R^-T c.
+// restore R's triangle (O(k^2 + d k)); truncate (the last rows): nothing to compute. Q2 spans the
+// directions that keep every working row, and D y = c has the minimum-norm solution y = Q1 R^-T c.
 #pragma once
 
 #include <Eigen/Core>
