@@ -474,7 +474,9 @@ def first_order_gap(p, k, x, relaxation, x_above):
     """How far ``x`` is from a KKT point of level ``k`` (1-based) with the levels above held:
     ``min_{l >= 0} || N^T (grad + sum_j side_j l_j G_j) ||`` over the rows at a bound (1e-9), by
     NNLS, ``N`` an SVD null-space basis of the levels above, the ``lo = hi`` and the relaxed rows;
-    relative to the level's gradient at the point the level started from, ``x_above``."""
+    relative to the level's gradient at the point the level started from, ``x_above``, in ``N``
+    (or 1e-9 of it whole, when the levels above left it only rounding in ``N``: a ratio of two
+    rounding errors measures nothing)."""
     n = x.size
     relaxed = np.abs(relaxation) > 1e-9 * (1 + np.abs(np.where(relaxation > 0, p.hi, p.lo)))
     lo, hi = np.where(relaxation < 0, p.lo + relaxation, p.lo), np.where(relaxation > 0, p.hi + relaxation, p.hi)
@@ -488,7 +490,8 @@ def first_order_gap(p, k, x, relaxation, x_above):
     A, b, identity = p.levels[k - 1]
     A = np.eye(n) if identity else A
     gradient = N.T @ (A.T @ (A @ x - b))
-    start = np.linalg.norm(N.T @ (A.T @ (A @ x_above - b)))
+    full = A.T @ (A @ x_above - b)
+    start = max(np.linalg.norm(N.T @ full), 1e-9 * np.linalg.norm(full))
     g = p.G @ x
     at_hi = ~equal & (g >= hi - 1e-9 * (1 + np.abs(hi)))
     at_lo = ~equal & (g <= lo + 1e-9 * (1 + np.abs(lo))) & ~at_hi
@@ -506,7 +509,9 @@ def test_degenerate_vertices_are_optimal(generator, count):
     dimension the solver reports; the least violation is DAQP's.
 
     Measured: first-order gaps up to 1.5e-12 (star trees) and 1.2e-7 (vertex starts, whose rows are
-    dependent to 1e-8) relative; ||s|| within 4.7e-10 of DAQP's (bit-identical to the least violation
+    dependent to 1e-8) relative on an AVX-512 build; 4.8e-9 and 4.1e-7 on an AVX2 build (AMD EPYC),
+    where one star tree's second level starts with only rounding left in its null space (2e-15 of
+    gradient: relative to that, its 3e-17 gap read 0.014); ||s|| within 4.7e-10 of DAQP's (bit-identical to the least violation
     before the fixes on that state). Rows that the levels above fix, held with their rounding as a
     direction, left 15 of the 2000 star trees with gaps of up to 0.9."""
     worst_gap = worst_s = 0.0
