@@ -19,6 +19,7 @@ AnalyticController::AnalyticController(int n, std::vector<std::shared_ptr<TaskLe
       settings_(settings) {
   command_ = command_for(n, levels_, base_.actuation());
   base_.size_contacts(command_);
+  command_.pack();  // sizes outputs, once
   for (const auto& level : levels_) monitors_.emplace_back(settings.robustness.for_level(level->band()));
   work_.resize(levels_.size());
   generalized_force_.resize(n_);
@@ -101,10 +102,12 @@ LevelSpectrum AnalyticController::invert(const MatrixXd* basis, double band, Lev
 
 const Command& AnalyticController::solve(RobotSample& sample) {
   Stopwatch watch;
-  StageTimes& times = command_.times;
-  const double factorised = sample.times().factorisation;
+  StepReport& step = command_.report;
+  StageTimes& times = step.times;
+  step.sample = sample.times();
+  const double reduced = sample.times().reduction;
   const ControlledSystem& system = base_.update(sample);
-  times.reduction = sample.times().factorisation - factorised;  // free floating, on the state's first use
+  times.reduction = sample.times().reduction - reduced;  // free floating, on the state's first use
   times.tasks = 0.0;
   const auto& llt = system.actuated_inertia_llt();
   const RowMatrixXd& U_inverse = system.actuated_inverse_factor();  // A* = U^T U
@@ -118,7 +121,7 @@ const Command& AnalyticController::solve(RobotSample& sample) {
     TaskLevel& level = *levels_[k];
     level.assemble(sample, system);
     times.tasks += watch.lap();
-    LevelReport& report = command_.levels[k];
+    LevelReport& report = step.levels[k];
     LevelWork& w = work_[k];
     const RowMatrixXd& A = level.matrix();
     const int m = level.rows(), d = n_ - controlled;
@@ -199,7 +202,8 @@ const Command& AnalyticController::solve(RobotSample& sample) {
   times.tasks -= times.reduction;  // the first lap holds it: it is the state's factorisation stage
   system.full_acceleration(joint_acceleration_, command_.acceleration);
   base_.output_force(system, tau, command_);
-  for (int k = 0; k <= last; ++k) command_.levels[k].residual = levels_[k]->residual(command_.acceleration);
+  for (int k = 0; k <= last; ++k) step.levels[k].residual = levels_[k]->residual(command_.acceleration);
+  command_.pack();
   times.output = watch.lap();
   return command_;
 }

@@ -61,13 +61,15 @@ class AnalyticController {
 
   /// Torques (and base wrench, thrusts) for `sample`; the levels are assembled at `sample` first.
   const Command& solve(RobotSample& sample);
+  /// The last step's command (its outputs packed, command.hpp).
+  const Command& command() const { return command_; }
   const AnalyticSettings& settings() const { return settings_; }
   /// Forget the level monitors' history (their hysteresis).
   void reset();
   /// The unilateral contacts' reports for the contact forces f (nc) at the last command's state (a
   /// blend of two commands during a task change).
   std::vector<LimitReport> assess_contacts(const VectorXd& force) const {
-    std::vector<LimitReport> reports = command_.contact_reports;
+    std::vector<LimitReport> reports = command_.report.contacts;
     base_.assess_contacts(force, reports);
     return reports;
   }

@@ -196,13 +196,13 @@ ActuatedBase::ActuatedBase(int n, std::shared_ptr<const BaseActuation> base, std
 
 void ActuatedBase::size_contacts(Command& command) const {
   command.contact_force.setZero(contact_ ? contact_->contacts().size() : 0);
-  command.contact_reports.clear();
+  command.report.contacts.clear();
   if (!contact_) return;
   for (const Contact& contact : contact_->contacts().contacts()) {
     if (contact.limits.rows(contact.size()) == 0) continue;
     LimitReport report;
     report.name = contact.name;
-    command.contact_reports.push_back(report);
+    command.report.contacts.push_back(report);
   }
 }
 
@@ -341,7 +341,7 @@ void ActuatedBase::resend(const ControlledSystem& system, Command& command) {
 void ActuatedBase::output_contacts(Command& command) const {
   if (!contact_) return;
   contact_->contact_force(command.acceleration, command.torque, command.contact_force);
-  assess_contacts(command.contact_force, command.contact_reports);
+  assess_contacts(command.contact_force, command.report.contacts);
 }
 
 void ActuatedBase::assess_contacts(const ConstVectorRef& force, std::vector<LimitReport>& reports) const {

@@ -25,8 +25,7 @@ CascadeController::CascadeController(int n, std::vector<std::shared_ptr<TaskLeve
       levels_(std::move(levels)),
       limits_(std::move(limits)),
       settings_(settings),
-      solver_(n_, total_rows(limits_) + base_.rows() + base_.contact_limit_rows(), settings.solver),
-      limit_reports_(limits_.size()) {
+      solver_(n_, total_rows(limits_) + base_.rows() + base_.contact_limit_rows(), settings.solver) {
   const int rows = total_rows(limits_) + base_.rows() + base_.contact_limit_rows(), na = base_.system_size(),
             internal = base_.internal();
   G_.setZero(rows, n_);  // each limit writes its rows whole, the columns on nu included
@@ -51,6 +50,8 @@ CascadeController::CascadeController(int n, std::vector<std::shared_ptr<TaskLeve
   internal_target_.setZero(internal);
   command_ = command_for(n, levels_, base_.actuation());
   base_.size_contacts(command_);
+  command_.report.limits.resize(limits_.size());
+  command_.pack();  // sizes outputs, once
   views_.reserve(levels_.size() + 2);
 }
 
@@ -126,23 +127,25 @@ bool CascadeController::holds_hard_rows(const VectorXd& z) const {
 
 const Command& CascadeController::solve(RobotSample& sample) {
   Stopwatch watch;
-  StageTimes& times = command_.times;
-  const double factorised = sample.times().factorisation;
+  StepReport& step = command_.report;
+  StageTimes& times = step.times;
+  step.sample = sample.times();
+  const double reduced = sample.times().reduction;
   const ControlledSystem& system = base_.update(sample);
-  times.reduction = sample.times().factorisation - factorised;  // free floating, on the state's first use
+  times.reduction = sample.times().reduction - reduced;  // free floating, on the state's first use
   assemble(sample, system);
   times.tasks = watch.lap() - times.reduction;
   const Bounds bounds{G_, lo_, hi_, relaxable_};
   const Solution& solution = solver_.solve(views_, bounds, start_);
   // the hard rows are checked, not trusted: if the solver's point breaks one, the least-violation
   // point alone is taken, and failing that Gamma = 0 (inside every torque box)
-  command_.fallback = Fallback::none;
+  step.fallback = Fallback::none;
   const VectorXd* z = &solution.x;
   if (!holds_hard_rows(solution.x)) {
     views_.clear();
     const Solution& least = solver_.solve(views_, bounds, start_);
-    command_.fallback = holds_hard_rows(least.x) ? Fallback::least_violation : Fallback::zero_torque;
-    z = command_.fallback == Fallback::least_violation ? &least.x : &start_;
+    step.fallback = holds_hard_rows(least.x) ? Fallback::least_violation : Fallback::zero_torque;
+    z = step.fallback == Fallback::least_violation ? &least.x : &start_;
     solver_.reset();  // a failed working set is no guess for the next step
   }
   times.solver = watch.lap();
@@ -154,9 +157,9 @@ const Command& CascadeController::solve(RobotSample& sample) {
   for (const auto& limit : limits_) moved = limit->hold_torques(command_.torque) || moved;
   if (moved) base_.resend(system, command_);
   // levels[0] of the solution is the least violation; levels[k + 1] the k-th task level
-  const bool solved = command_.fallback == Fallback::none;
+  const bool solved = step.fallback == Fallback::none;
   for (std::size_t k = 0; k < levels_.size(); ++k) {
-    LevelReport& report = command_.levels[k];
+    LevelReport& report = step.levels[k];
     if (!solved) {  // the fallback controls no level on purpose
       report.rank = 0;
       report.smallest = 0.0;
@@ -181,9 +184,14 @@ const Command& CascadeController::solve(RobotSample& sample) {
     report.bounded = !outcome.active.empty();
     times.levels[k] = outcome.time_us;
   }
-  times.least_violation = solver_.solution().levels[0].time_us;
+  const Solution& last = solver_.solution();  // the least-violation solve's after a fallback
+  times.least_violation = last.levels[0].time_us;
+  step.relaxed = last.levels[0].limited;
+  step.iterations = last.iterations;
+  step.capped = last.capped_level >= 0;
   for (std::size_t i = 0; i < limits_.size(); ++i)
-    limits_[i]->report(sample, command_.torque, command_.acceleration, limit_reports_[i]);
+    limits_[i]->report(sample, command_.torque, command_.acceleration, step.limits[i]);
+  command_.pack();
   times.output = watch.lap();
   return command_;
 }

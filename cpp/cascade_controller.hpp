@@ -60,16 +60,14 @@ class CascadeController {
 
   /// Torques for `sample`: levels and limits are assembled at `sample`, then solved.
   const Command& solve(RobotSample& sample);
-  /// One report per limit, for the last command.
-  const std::vector<LimitReport>& limit_reports() const { return limit_reports_; }
-  /// The solver's account of the last call (relaxation, active rows, the cap).
-  const Solution& solution() const { return solver_.solution(); }
+  /// The last step's command (its outputs packed, command.hpp).
+  const Command& command() const { return command_; }
   /// Forget the warm-start memory and the level monitors' history.
   void reset();
   /// The unilateral contacts' reports for the contact forces f (nc) at the last command's state (a
   /// blend of two commands during a task change).
   std::vector<LimitReport> assess_contacts(const VectorXd& force) const {
-    std::vector<LimitReport> reports = command_.contact_reports;
+    std::vector<LimitReport> reports = command_.report.contacts;
     base_.assess_contacts(force, reports);
     return reports;
   }
@@ -87,7 +85,6 @@ class CascadeController {
   CascadeSettings settings_;
   HierarchicalSolver solver_;
   Command command_;
-  std::vector<LimitReport> limit_reports_;
   std::vector<LevelMonitor> monitors_;
   // per-step workspaces
   RowMatrixXd G_;                            // [G U^-1, G_nu], on (z, nu)

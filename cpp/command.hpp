@@ -65,17 +65,46 @@ struct BaseCommand {
   double violation = 0.0;
 };
 
+/// What a step reports besides its numbers: each level, where the time went (the state's own
+/// stages as they stood when the step began, `sample`), what the cascade's solver did (the
+/// least-violation level relaxed a bound, its active-set iterations, whether the cap stopped it,
+/// what the step fell back on), one report per joint limit (cascade) and per unilateral contact.
+/// The Python layer copies it once per step, so a command read later still has its own.
+struct StepReport {
+  std::vector<LevelReport> levels;
+  StageTimes times;
+  SampleTimes sample;
+  bool relaxed = false;
+  int iterations = 0;
+  bool capped = false;
+  Fallback fallback = Fallback::none;
+  std::vector<LimitReport> limits;
+  std::vector<LimitReport> contacts;
+};
+
 struct Command {
   Eigen::VectorXd torque;        ///< Gamma (n) [N m]
   Eigen::VectorXd acceleration;  ///< qdd (nv): A qdd + h = [base.wrench; torque] + J_c^T contact_force
   /// f (nc): each contact's force [N] (and torque about its frame origin [N m]), world axes (contacts.hpp)
   Eigen::VectorXd contact_force;
-  /// One per unilateral contact: its friction, normal-force and CoP rows under contact_force
-  std::vector<LimitReport> contact_reports;
   BaseCommand base;
-  std::vector<LevelReport> levels;
-  StageTimes times;
-  Fallback fallback = Fallback::none;
+  StepReport report;
+  /// (torque, acceleration, contact_force, base.wrench, base.thrust, base.active, base.violation)
+  /// end to end, written by pack(): the one array the Python layer copies per step. Its size is
+  /// fixed once the command is sized, so a view of it stays valid.
+  Eigen::VectorXd outputs;
+
+  void pack() {
+    const Eigen::Index n = torque.size(), nv = acceleration.size(), nc = contact_force.size(), k = base.thrust.size();
+    outputs.resize(n + nv + nc + 6 + k + 2);
+    outputs.head(n) = torque;
+    outputs.segment(n, nv) = acceleration;
+    outputs.segment(n + nv, nc) = contact_force;
+    outputs.segment<6>(n + nv + nc) = base.wrench;
+    outputs.segment(n + nv + nc + 6, k) = base.thrust;
+    outputs(n + nv + nc + 6 + k) = double(base.active);
+    outputs(n + nv + nc + 7 + k) = base.violation;
+  }
 };
 
 }  // namespace qpwbc

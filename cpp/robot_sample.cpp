@@ -61,6 +61,7 @@ bool RobotSample::update(const ConstVectorRef& q, const ConstVectorRef& v) {
   const bool ok = dynamics_.update(Eigen::Map<const MatrixXd>(kinematics_.inertia(), nv, nv));
   reduction_ = ok ? Reduction::stale : Reduction::failed;  // A_bb's factor is the reduction's first step
   times_.factorisation = watch.lap();
+  times_.reduction = 0.0;
   has_state_ = true;
   return ok;
 }
@@ -70,7 +71,7 @@ const FloatingBaseDynamics& RobotSample::free_floating() {
   if (reduction_ == Reduction::stale) {
     Stopwatch watch;
     reduction_ = dynamics_.reduce_joints(nonlinear_) ? Reduction::made : Reduction::failed;
-    times_.factorisation += watch.lap();
+    times_.reduction = watch.lap();
   }
   if (reduction_ == Reduction::failed)
     throw std::runtime_error("the inertia A_bb or A* is not positive definite at this state");

@@ -36,10 +36,10 @@ struct ComSample {
   Vector6d momentum;
 };
 
-/// Wall-clock microseconds of the stages of RobotSample::update; `factorisation` includes the
-/// free-floating reduction once free_floating() has made it.
+/// Wall-clock microseconds of the stages of RobotSample::update (`factorisation`: A_bb's Cholesky
+/// factor), and of the free-floating reduction once free_floating() has made it (0 until then).
 struct SampleTimes {
-  double crba = 0.0, nle = 0.0, kinematics = 0.0, factorisation = 0.0;
+  double crba = 0.0, nle = 0.0, kinematics = 0.0, factorisation = 0.0, reduction = 0.0;
 };
 
 class RobotSample {

@@ -63,11 +63,11 @@ Command command_for(int n, const std::vector<std::shared_ptr<TaskLevel>>& levels
   command.torque.setZero(n);
   command.acceleration.setZero(n + 6);
   command.base.thrust.setZero(base.thruster_count());
-  command.levels.resize(levels.size());
-  command.times.levels.resize(levels.size());
+  command.report.levels.resize(levels.size());
+  command.report.times.levels.resize(levels.size());
   for (std::size_t k = 0; k < levels.size(); ++k) {
-    command.levels[k].name = levels[k]->name();
-    command.levels[k].rows = levels[k]->rows();
+    command.report.levels[k].name = levels[k]->name();
+    command.report.levels[k].rows = levels[k]->rows();
   }
   return command;
 }

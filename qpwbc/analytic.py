@@ -6,7 +6,7 @@ import time
 
 from . import _core
 from .base import checked_base
-from .command import Command, base_output, contact_output, level_reports
+from .command import Command, CoreEngine, level_reports
 from .contacts import checked_contacts, contact_reports
 from .errors import QpwbcError, require_between
 from .schedule import Switcher
@@ -58,9 +58,10 @@ class AnalyticController:
         self.band = band
         settings.robustness = robustness(band)
         core_base, core_contacts = self.base.core, self.contacts.core
+        actuated = self.base.kind != "free_floating"
         self._switch = Switcher(self.stack, self.constraints,
-                                lambda fixed: _core.AnalyticController(robot.n, fixed.bind(robot), settings, core_base,
-                                                                       core_contacts),
+                                lambda fixed: CoreEngine(_core.AnalyticController(robot.n, fixed.bind(robot), settings,
+                                                                                  core_base, core_contacts), actuated),
                                 self._solve_on, self.base, self.contacts)
 
     def reset(self) -> None:
@@ -72,29 +73,29 @@ class AnalyticController:
         self.robot.check_state(state)
         return self._switch.solve(state)
 
-    def _solve_on(self, core, state) -> Command:
+    def _solve_on(self, engine: CoreEngine, state) -> Command:
         """One core controller's command at ``state`` (tasks prepared)."""
         try:
-            result = core.solve(state.sample)
+            step = engine.solve(state.sample)
         except RuntimeError as err:   # a contact whose reduction is degenerate at this state
             raise QpwbcError(str(err), "AnalyticController.solve") from None
-        solved = time.perf_counter_ns()
-        tau, qdd = result.torque.copy(), result.acceleration.copy()   # views of the core's buffers
-        reports, times = result.levels, result.times   # copies
-        base, forces, clock = base_output(result, self.base), contact_output(result, self.contacts), state.clock
-        contacts = result.contact_reports if self.contacts.limited else []   # a copy
-        copied = (time.perf_counter_ns() - solved) / 1e3
-        return Command(tau, qdd, lambda: level_reports(reports), lambda: analytic_timings(clock.timings(times.reduction), times, copied),
-                       lambda: [c.report(state, tau, qdd) for c in self.constraints] +
-                       contact_reports(contacts, self.contacts.limited), base=base, forces=forces)
+        report, clock, limited, tau, qdd = step.report, state.clock, self.contacts.limited, step.tau, step.qdd
+        copied = 0.0   # set once the command exists: its timings, read later, see the final value
+        cmd = Command(tau, qdd, lambda: level_reports(report.levels),
+                      lambda: analytic_timings(clock.timings(report.sample, report.times.reduction), report.times, copied),
+                      lambda: [c.report(state, tau, qdd) for c in self.constraints] +
+                      contact_reports(report.contacts, limited), base=step.base, forces=step.forces)
+        copied = (time.perf_counter_ns() - step.solved) / 1e3
+        return cmd
 
 
 def analytic_timings(dynamics: dict, times, copied: float) -> dict:
     """``cmd.timings`` of a core analytic step: the state's stages ``dynamics``, the core's ``times``
-    (its ``StageTimes``), and ``copied`` [us], the copy of its results out to Python."""
+    (its ``StageTimes``), and ``copied`` [us], copying the command out of the core and building it
+    (part of ``output``)."""
     timings = dynamics
     timings["tasks"] = times.tasks
     for k, level_time in enumerate(times.levels):
         timings[f"level[{k}]"] = level_time
-    timings["output"] = times.output + copied   # the core's output stage, plus copying its results out
+    timings["output"] = times.output + copied
     return timings

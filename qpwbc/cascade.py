@@ -18,11 +18,11 @@ keeps every hard constraint (:mod:`qpwbc.schedule`).
 """
 from __future__ import annotations
 
-from typing import NamedTuple
+import time
 
 from . import _core
 from .base import checked_base
-from .command import Command, ConstraintReport, base_output, contact_output, level_reports
+from .command import Command, ConstraintReport, CoreEngine, level_reports
 from .contacts import checked_contacts, contact_reports
 from .errors import QpwbcError, require_between
 from .level_cascade import REGULARISERS, LevelByLevelCascade
@@ -119,9 +119,10 @@ class QPController:
         self.band = band
         self.eps, self.regulariser, self.tol, self.warm_start = eps, regulariser, tol, warm_start
         limits, core_base, core_contacts = [c.core for c in self.constraints], self.base.core, self.contacts.core
+        actuated = self.base.kind != "free_floating"
         self._switch = Switcher(self.stack, self.constraints,
-                                lambda fixed: _core.CascadeController(robot.n, fixed.bind(robot), limits, settings,
-                                                                      core_base, core_contacts),
+                                lambda fixed: CoreEngine(_core.CascadeController(robot.n, fixed.bind(robot), limits, settings,
+                                                                                 core_base, core_contacts), actuated),
                                 self._solve_on, self.base, self.contacts)
 
     def reset(self) -> None:
@@ -134,47 +135,35 @@ class QPController:
         self.robot.check_state(state)
         return self._switch.solve(state)
 
-    def _solve_on(self, core, state) -> Command:
+    def _solve_on(self, engine: CoreEngine, state) -> Command:
         """One core cascade's command at ``state`` (tasks prepared)."""
         try:
-            result = core.solve(state.sample)
+            step = engine.solve(state.sample)
         except (ValueError, RuntimeError) as err:   # non-finite rows (a gain or target overflowed), a degenerate contact
             raise QpwbcError(str(err), "QPController.solve") from None
-        tau, qdd = result.torque.copy(), result.acceleration.copy()   # views of the core's buffers
-        reports, times = result.levels, result.times   # copies
-        solution = core.solution
-        outcome = SolveOutcome(solution.relaxed, solution.iterations, solution.capped_level >= 0,
-                               result.fallback != 0)
-        limit_reports, names, clock = core.limit_reports, self.robot.joint_names, state.clock
-        contacts = result.contact_reports if self.contacts.limited else []   # a copy
-        return Command(tau, qdd, lambda: level_reports(reports, "QR pivot"), lambda: cascade_timings(clock.timings(times.reduction), times, outcome),
-                       lambda: [ConstraintReport(r.name, r.active, r.violated, r.violation, [names[i] for i in r.joints])
-                                for r in limit_reports] + contact_reports(contacts, self.contacts.limited),
-                       base=base_output(result, self.base), forces=contact_output(result, self.contacts))
+        report, names, clock, limited = step.report, self.robot.joint_names, state.clock, self.contacts.limited
+        copied = 0.0   # set once the command exists: its timings, read later, see the final value
+        cmd = Command(step.tau, step.qdd, lambda: level_reports(report.levels, "QR pivot"),
+                      lambda: cascade_timings(clock.timings(report.sample, report.times.reduction), report, copied),
+                      lambda: [ConstraintReport(r.name, r.active, r.violated, r.violation, [names[i] for i in r.joints])
+                               for r in report.limits] + contact_reports(report.contacts, limited),
+                      base=step.base, forces=step.forces)
+        copied = (time.perf_counter_ns() - step.solved) / 1e3
+        return cmd
 
 
-class SolveOutcome(NamedTuple):
-    """What a core cascade step's solver did: the least-violation level relaxed a bound (``limited``),
-    its active-set ``iterations``, whether the cap stopped it (``capped``), and whether its point broke
-    a torque limit so that the step fell back (``fallback``)."""
-
-    limited: bool
-    iterations: int
-    capped: bool
-    fallback: bool
-
-
-def cascade_timings(dynamics: dict, times, outcome: SolveOutcome) -> dict:
-    """``cmd.timings`` of a core cascade step: the state's stages ``dynamics``, the core's ``times``
-    (its ``StageTimes``) and the solver's ``outcome``."""
-    timings = dynamics
+def cascade_timings(dynamics: dict, report, copied: float) -> dict:
+    """``cmd.timings`` of a core cascade step: the state's stages ``dynamics``, then the core's
+    ``report`` (its ``StepReport``): the step's stage times and what its solver did; ``copied`` [us],
+    copying the command out of the core and building it, is part of ``output``."""
+    timings, times = dynamics, report.times
     timings["tasks"] = times.tasks
     # level 0 prepares the bounds; it is a least-violation solve only when a bound had to give way
-    timings["least_violation" if outcome.limited else "constraints"] = times.least_violation
+    timings["least_violation" if report.relaxed else "constraints"] = times.least_violation
     for k, level_time in enumerate(times.levels):
         timings[f"level[{k}]"] = level_time
     timings["regulariser"] = times.solver - times.least_violation - sum(times.levels)
-    timings["output"] = times.output
-    timings["iterations"], timings["capped"] = outcome.iterations, int(outcome.capped)
-    timings["fallback_solves"] = int(outcome.fallback)   # the solver's point broke a torque limit
+    timings["output"] = times.output + copied
+    timings["iterations"], timings["capped"] = report.iterations, int(report.capped)
+    timings["fallback_solves"] = int(report.fallback != 0)   # the solver's point broke a torque limit
     return timings

@@ -2,8 +2,9 @@
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import numpy as np
 
@@ -95,17 +96,6 @@ for _empty in (NO_WRENCH, NO_THRUST, NO_FORCES):
     _empty.setflags(write=False)
 
 
-def base_output(result, base):
-    """What a command built from the core's ``result`` reports of the base: the core's ``BaseCommand``
-    with an actuated ``base``, ``None`` free floating (the command then shares zeros: nothing to copy)."""
-    return None if base.kind == "free_floating" else result.base
-
-
-def contact_output(result, contacts):
-    """The contact forces of a command built from the core's ``result`` (a copy), ``None`` without contacts."""
-    return result.contact_force if contacts.size else None
-
-
 @dataclass
 class BaseOutput:
     """What a command asks of the base, as the core's ``BaseCommand`` holds it: ``wrench`` (6) in the
@@ -115,6 +105,52 @@ class BaseOutput:
     thrust: np.ndarray
     active: bool = False
     violation: float = 0.0
+
+
+class CoreStep(NamedTuple):
+    """One step of a compiled controller, copied out of it: ``tau`` (n), ``qdd`` (nv), ``forces``
+    (nc; ``None`` without contacts), ``base`` (a :class:`BaseOutput`; ``None`` free floating) and
+    ``report``, its ``qpwbc._core.StepReport`` (levels, stage times, the solver's outcome, limit and
+    contact reports); ``solved``: ``perf_counter_ns`` when the core's solve returned (what follows,
+    the copies and the command, is part of the ``output`` stage)."""
+
+    tau: np.ndarray
+    qdd: np.ndarray
+    forces: np.ndarray | None
+    base: BaseOutput | None
+    report: object
+    solved: int
+
+
+class CoreEngine:
+    """A compiled controller (``qpwbc._core.CascadeController`` or ``AnalyticController``) with a
+    view of its packed outputs, made once (``Command::outputs``, cpp/command.hpp: torque,
+    acceleration, contact forces, base wrench, thrusts, base bound active, its violation). A step
+    is the core's solve, one copy of that array, sliced into the command's arrays, and one copy of
+    the report: every extra conversion between Python and the core costs microseconds a step."""
+
+    def __init__(self, core, actuated: bool):
+        self.core = core
+        command = core.command
+        self._outputs = command.outputs   # the core sized it once, for good
+        sizes = (command.torque.size, command.acceleration.size, command.contact_force.size, 6, command.base.thrust.size)
+        self._ends = tuple(int(end) for end in np.cumsum(sizes))
+        self._contacts, self._actuated = sizes[2] > 0, actuated
+
+    def solve(self, sample) -> CoreStep:
+        """The core's step at ``sample``, copied out (the core's errors propagate)."""
+        self.core.solve(sample)
+        solved = time.perf_counter_ns()
+        out = self._outputs.copy()
+        tau_end, qdd_end, forces_end, wrench_end, thrust_end = self._ends
+        forces = out[qdd_end:forces_end] if self._contacts else None
+        base = (BaseOutput(out[forces_end:wrench_end], out[wrench_end:thrust_end], bool(out[thrust_end]),
+                           float(out[thrust_end + 1])) if self._actuated else None)
+        return CoreStep(out[:tau_end], out[tau_end:qdd_end], forces, base, self.core.report, solved)
+
+    def assess_contacts(self, forces):
+        """The core's unilateral-contact reports for the contact forces ``forces`` at its last state."""
+        return self.core.assess_contacts(forces)
 
 
 class Command:
@@ -134,6 +170,9 @@ class Command:
     never reads them does not pay for them.
     """
 
+    __slots__ = ("tau", "qdd", "_timings", "blend", "forces", "base_wrench", "thrust", "base_active",
+                 "base_violation", "_level_reports", "_levels", "_report", "_constraints", "_own_stages")
+
     def __init__(self, tau: np.ndarray, qdd: np.ndarray, levels: Callable[[], list[LevelReport]],
                  timings: dict[str, float] | Callable[[], dict[str, float]],
                  report: Callable[[], list[ConstraintReport]] = list, blend: float = 1.0, base=None, forces=None):
@@ -141,7 +180,7 @@ class Command:
         self.forces = NO_FORCES if forces is None else forces
         if base is None:   # free floating: shared read-only zeros (no allocation per step)
             self.base_wrench, self.thrust, self.base_active, self.base_violation = NO_WRENCH, NO_THRUST, False, 0.0
-        else:   # the core's BaseCommand, or a BaseOutput
+        else:   # a BaseOutput (slices of the copied outputs, or a blend)
             self.base_wrench, self.thrust = base.wrench, base.thrust
             self.base_active, self.base_violation = base.active, base.violation
         self._level_reports, self._levels = levels, None

@@ -30,26 +30,24 @@ class Workspace:
 
 
 class DynamicsClock(NamedTuple):
-    """When a :class:`State` was computed (``perf_counter_ns``: start, arrays ready, done) and the core's
-    ``stages`` (its ``SampleTimes``): what a command keeps to report the state's stages without
-    keeping the state (and its pooled workspace) alive."""
+    """When a :class:`State` was computed (``perf_counter_ns``: start, arrays ready, done): what a
+    command keeps to report the state's stages without keeping the state (and its pooled workspace)
+    alive; the core's stage times come with the command's report (``StepReport.sample``)."""
 
     start: int
     tick: int
     now: int
-    stages: _core.SampleTimes
 
     @property
     def dynamics(self) -> float:
         """The whole state's computation [us]."""
         return (self.now - self.start) / 1e3
 
-    def timings(self, reduction: float = 0.0) -> dict[str, float]:
-        """``input`` (the arrays, a workspace from the pool), the core's ``crba``, ``nle``, ``kinematics``
-        and ``factorisation``, and their sum ``dynamics`` [us]; ``reduction`` [us], the free-floating
-        reduction made after the state was computed (by the first controller that needed it), is part
-        of ``factorisation``."""
-        stages = self.stages
+    def timings(self, stages: _core.SampleTimes, reduction: float = 0.0) -> dict[str, float]:
+        """``input`` (the arrays, a workspace from the pool), the core's ``stages`` ``crba``, ``nle``,
+        ``kinematics`` and ``factorisation``, and their sum ``dynamics`` [us]; ``reduction`` [us], the
+        free-floating reduction made after the state was computed (by the first controller that
+        needed it), is part of ``factorisation``."""
         return {"input": (self.tick - self.start) / 1e3, "crba": stages.crba, "nle": stages.nle,
                 "kinematics": stages.kinematics, "factorisation": stages.factorisation + reduction,
                 "dynamics": self.dynamics + reduction}
@@ -97,7 +95,7 @@ class State:
         except ValueError as err:
             robot.check_configuration(q, v)   # names the field and what was wrong
             raise QpwbcError(str(err), "q, v") from None   # refused within rounding of Python's check
-        self.clock = DynamicsClock(start, tick, time.perf_counter_ns(), sample.times)
+        self.clock = DynamicsClock(start, tick, time.perf_counter_ns())
         if not positive_definite:
             raise np.linalg.LinAlgError("the inertia A_bb is not positive definite")
 
@@ -105,7 +103,8 @@ class State:
     def timings(self) -> dict[str, float]:
         """The stages of this state's computation [us] (:meth:`DynamicsClock.timings`), the reduction
         included once it is made."""
-        return self.clock.timings(self.sample.times.factorisation - self.clock.stages.factorisation)
+        stages = self.sample.times
+        return self.clock.timings(stages, stages.reduction)
 
     def __del__(self):
         workspace = getattr(self, "_workspace", None)

@@ -162,10 +162,11 @@ class LevelByLevelCascade:
         does it once for every configuration it solves); ``cmd.levels`` reports rank, residual, QP use,
         limits and the singularity status per level."""
         start = time.perf_counter_ns()
-        factorised = state.sample.times.factorisation
+        reduced = state.sample.times.reduction
         U = cholesky_upper(state.A_star)
-        made = state.sample.times.factorisation - factorised   # the state's reduction, if made here: its factorisation
-        timings = state.clock.timings(made)
+        stages = state.sample.times
+        made = stages.reduction - reduced   # the state's reduction, if made here: part of its factorisation
+        timings = state.clock.timings(stages, made)
         U_inverse = lapack.dtrtri(U, lower=0)[0]
         z_0 = U @ state.zero_torque_acceleration
         levels = [LevelRows(level, state, U_inverse) for level in self._levels]

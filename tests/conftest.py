@@ -133,4 +133,5 @@ def decomposed_matrices(robot, stack, state) -> list:
     from qpwbc import _core
 
     core = _core.AnalyticController(robot.n, stack.bind(robot), _core.AnalyticSettings())
-    return [level.decomposed for level in core.solve(state.sample).levels]
+    core.solve(state.sample)
+    return [level.decomposed for level in core.report.levels]

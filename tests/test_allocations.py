@@ -46,7 +46,7 @@ for name in sys.argv[1:]:
         phase = s.stack.phase(state.t)
         s.stack.prepare(state)
         for key, controller in controllers.items():
-            core = controller._switch.engine(phase.new)
+            core = controller._switch.engine(phase.new).core
             counter.qpwbc_count_start()
             core.solve(state.sample)
             allocations = counter.qpwbc_count_stop()

@@ -276,7 +276,7 @@ def test_a_free_floating_step_counts_the_reduction_in_the_states_factorisation()
     command counts only the state's own stages."""
     scenario = load_scenario("bench_talos")
     state = scenario.robot.state(scenario.q0, scenario.v0)
-    state_only = state.clock.stages.factorisation
+    state_only = state.timings["factorisation"]   # no reduction made yet
     first = scenario.controller("qp").solve(state)
     made = state.timings["factorisation"]
     assert made > state_only

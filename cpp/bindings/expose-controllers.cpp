@@ -13,6 +13,19 @@ using namespace nb::literals;
 
 namespace qpwbc::bindings {
 
+namespace {
+/// What both controllers' classes share: `solve(sample)` (one step), `command` (its numbers, in the
+/// controller's buffers: its packed `outputs` are the one array Python copies a step) and `report`
+/// (a copy of the step's report, kept by the Python command).
+template <class Controller>
+void expose_step(nb::class_<Controller>& cls) {
+  cls.def("solve", [](Controller& c, RobotSample& sample) { c.solve(sample); }, "sample"_a,
+          "one step: its numbers in `command`, its report in `report`")
+      .def_prop_ro("command", &Controller::command, nb::rv_policy::reference_internal)
+      .def_prop_ro("report", [](const Controller& c) { return c.command().report; }, "a copy");
+}
+}  // namespace
+
 void expose_controllers(nb::module_& m) {
   nb::class_<SingularityRobustness>(m, "SingularityRobustness", "the band of the singularity-robust inverse")
       .def(nb::init<>())
@@ -65,31 +78,37 @@ void expose_controllers(nb::module_& m) {
       .def_ro("thrust", &BaseCommand::thrust, nb::rv_policy::copy)
       .def_ro("active", &BaseCommand::active)
       .def_ro("violation", &BaseCommand::violation);
+  // a controller's `report` is a copy, so its lists are read from that copy (no second copy)
+  nb::class_<StepReport>(m, "StepReport")
+      .def_ro("levels", &StepReport::levels)
+      .def_ro("times", &StepReport::times)
+      .def_ro("sample", &StepReport::sample)
+      .def_ro("relaxed", &StepReport::relaxed)
+      .def_ro("iterations", &StepReport::iterations)
+      .def_ro("capped", &StepReport::capped)
+      .def_prop_ro("fallback", [](const StepReport& r) { return int(r.fallback); })
+      .def_ro("limits", &StepReport::limits)
+      .def_ro("contacts", &StepReport::contacts);
   nb::class_<Command>(m, "Command")
-      .def_ro("base", &Command::base)
-      // views of the controller's buffers, overwritten by its next step: copy what you keep (a view
-      // and its copy cost about half of a copied conversion)
+      // views of the controller's buffers, overwritten by its next step: copy what you keep
       .def_ro("torque", &Command::torque, nb::rv_policy::reference_internal)
       .def_ro("acceleration", &Command::acceleration, nb::rv_policy::reference_internal)
-      .def_ro("contact_force", &Command::contact_force, nb::rv_policy::copy)
-      .def_ro("contact_reports", &Command::contact_reports, nb::rv_policy::copy)
-      // copies: a command's reports and times are read after the next step overwrote the core's
-      .def_ro("levels", &Command::levels, nb::rv_policy::copy)
-      .def_ro("times", &Command::times, nb::rv_policy::copy)
-      .def_prop_ro("fallback", [](const Command& c) { return int(c.fallback); });
+      .def_ro("contact_force", &Command::contact_force, nb::rv_policy::reference_internal)
+      .def_ro("base", &Command::base)
+      .def_ro("outputs", &Command::outputs, nb::rv_policy::reference_internal);
 
   nb::class_<AnalyticSettings>(m, "AnalyticSettings")
       .def(nb::init<>())
       .def_rw("eps", &AnalyticSettings::eps)
       .def_rw("floor", &AnalyticSettings::floor)
       .def_rw("robustness", &AnalyticSettings::robustness);
-  nb::class_<AnalyticController>(m, "AnalyticController", "nested dynamically consistent null-space torques")
+  auto analytic = nb::class_<AnalyticController>(m, "AnalyticController", "nested dynamically consistent null-space torques")
       .def(nb::init<int, std::vector<std::shared_ptr<TaskLevel>>, AnalyticSettings, std::shared_ptr<const BaseActuation>,
                     std::shared_ptr<const ContactSet>>(),
            "n"_a, "levels"_a, "settings"_a, "base"_a.none() = nb::none(), "contacts"_a.none() = nb::none())
-      .def("solve", &AnalyticController::solve, "sample"_a, nb::rv_policy::reference_internal)
       .def("assess_contacts", &AnalyticController::assess_contacts, "force"_a)
       .def("reset", &AnalyticController::reset);
+  expose_step(analytic);
 
   nb::enum_<FinalLevel>(m, "FinalLevel").value("inertia", FinalLevel::inertia).value("euclidean", FinalLevel::euclidean);
   nb::class_<CascadeSettings>(m, "CascadeSettings")
@@ -97,15 +116,13 @@ void expose_controllers(nb::module_& m) {
       .def_rw("solver", &CascadeSettings::solver)
       .def_rw("final_level", &CascadeSettings::final_level)
       .def_rw("robustness", &CascadeSettings::robustness);
-  nb::class_<CascadeController>(m, "CascadeController", "strict-priority cascade over the metric coordinates z = U x (A_a = U^T U; x = qdd_r when free floating) with the hierarchical solver")
+  auto cascade = nb::class_<CascadeController>(m, "CascadeController", "strict-priority cascade over the metric coordinates z = U x (A_a = U^T U; x = qdd_r when free floating) with the hierarchical solver")
       .def(nb::init<int, std::vector<std::shared_ptr<TaskLevel>>, std::vector<std::shared_ptr<JointLimit>>,
                     CascadeSettings, std::shared_ptr<const BaseActuation>, std::shared_ptr<const ContactSet>>(),
            "n"_a, "levels"_a, "limits"_a, "settings"_a, "base"_a.none() = nb::none(), "contacts"_a.none() = nb::none())
-      .def("solve", &CascadeController::solve, "sample"_a, nb::rv_policy::reference_internal)
       .def("assess_contacts", &CascadeController::assess_contacts, "force"_a)
-      .def_prop_ro("limit_reports", &CascadeController::limit_reports, nb::rv_policy::copy)
-      .def_prop_ro("solution", &CascadeController::solution, nb::rv_policy::reference_internal)
       .def("reset", &CascadeController::reset);
+  expose_step(cascade);
 }
 
 }  // namespace qpwbc::bindings

@@ -50,7 +50,8 @@ void expose_tasks(nb::module_& m) {
       .def_ro("crba", &SampleTimes::crba)
       .def_ro("nle", &SampleTimes::nle)
       .def_ro("kinematics", &SampleTimes::kinematics)
-      .def_ro("factorisation", &SampleTimes::factorisation);
+      .def_ro("factorisation", &SampleTimes::factorisation)
+      .def_ro("reduction", &SampleTimes::reduction);
 
   nb::class_<TaskRows>(m, "TaskRows", "J qdd + drift = acc rows of one task (the first `rows` rows)")
       .def(nb::init<>())
