@@ -511,9 +511,10 @@ def test_degenerate_vertices_are_optimal(generator, count):
     Measured: first-order gaps up to 1.5e-12 (star trees) and 1.2e-7 (vertex starts, whose rows are
     dependent to 1e-8) relative on an AVX-512 build; 4.8e-9 and 4.1e-7 on an AVX2 build (AMD EPYC),
     where one star tree's second level starts with only rounding left in its null space (2e-15 of
-    gradient: relative to that, its 3e-17 gap read 0.014); ||s|| within 4.7e-10 of DAQP's (bit-identical to the least violation
-    before the fixes on that state). Rows that the levels above fix, held with their rounding as a
-    direction, left 15 of the 2000 star trees with gaps of up to 0.9."""
+    gradient: relative to that, its 3e-17 gap read 0.014); ||s|| within 4.7e-10 of DAQP's
+    (bit-identical to the least violation before the fixes on that state). Rows that the levels
+    above fix, held with their rounding as a direction, left 15 of the 2000 star trees with gaps of
+    up to 0.9."""
     worst_gap = worst_s = 0.0
     for seed in range(count):
         p = generator(np.random.default_rng(seed))
