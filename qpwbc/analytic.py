@@ -2,11 +2,10 @@
 from __future__ import annotations
 
 import math
-import time
 
 from . import _core
 from .base import checked_base
-from .command import Command, CoreEngine, level_reports
+from .command import Command, CoreEngine, Reports, level_reports
 from .contacts import checked_contacts, contact_reports
 from .errors import QpwbcError, require_between
 from .schedule import Switcher
@@ -59,10 +58,12 @@ class AnalyticController:
         settings.robustness = robustness(band)
         core_base, core_contacts = self.base.core, self.contacts.core
         actuated = self.base.kind != "free_floating"
+        reports = AnalyticReports(self.constraints, self.contacts.limited)
         self._switch = Switcher(self.stack, self.constraints,
                                 lambda fixed: CoreEngine(_core.AnalyticController(robot.n, fixed.bind(robot), settings,
-                                                                                  core_base, core_contacts), actuated),
-                                self._solve_on, self.base, self.contacts)
+                                                                                  core_base, core_contacts), actuated,
+                                                         reports, "AnalyticController.solve"),
+                                self.base, self.contacts)
 
     def reset(self) -> None:
         """Forget the level monitors' history (the hysteresis of ``cmd.levels[k].status``)."""
@@ -70,23 +71,33 @@ class AnalyticController:
 
     def solve(self, state) -> Command:
         """Torques ``Gamma_N`` for ``state``; ``cmd.levels`` has each level's rank and residual."""
-        self.robot.check_state(state)
+        if state.robot is not self.robot:
+            self.robot.check_state(state)
         return self._switch.solve(state)
 
-    def _solve_on(self, engine: CoreEngine, state) -> Command:
-        """One core controller's command at ``state`` (tasks prepared)."""
-        try:
-            step = engine.solve(state.sample)
-        except RuntimeError as err:   # a contact whose reduction is degenerate at this state
-            raise QpwbcError(str(err), "AnalyticController.solve") from None
-        report, clock, limited, tau, qdd = step.report, state.clock, self.contacts.limited, step.tau, step.qdd
-        copied = 0.0   # set once the command exists: its timings, read later, see the final value
-        cmd = Command(tau, qdd, lambda: level_reports(report.levels),
-                      lambda: analytic_timings(clock.timings(report.sample, report.times.reduction), report.times, copied),
-                      lambda: [c.report(state, tau, qdd) for c in self.constraints] +
-                      contact_reports(report.contacts, limited), base=step.base, forces=step.forces)
-        copied = (time.perf_counter_ns() - step.solved) / 1e3
-        return cmd
+class AnalyticReports(Reports):
+    """The reports of a core analytic command, from its record ``(report, clock, solved, state)``
+    (:class:`~qpwbc.command.CoreEngine`): levels and stage times from the core's ``StepReport``; the
+    constraints, which the controller only evaluates, from ``constraints`` at the state; ``limited``:
+    the unilateral contacts' names."""
+
+    keeps_state = True
+
+    def __init__(self, constraints: list, limited: list[str]):
+        self._constraints, self.limited = constraints, limited
+
+    def levels(self, cmd):
+        return level_reports(cmd._record[0].levels)
+
+    def constraints(self, cmd):
+        report, _, _, state = cmd._record
+        return [c.report(state, cmd.tau, cmd.qdd) for c in self._constraints] + \
+            contact_reports(report.contacts, self.limited)
+
+    def timings(self, cmd, handed):
+        report, clock, solved, _ = cmd._record
+        copied = 0.0 if handed is None else (handed - solved) / 1e3
+        return analytic_timings(clock.timings(report.sample, report.times.reduction), report.times, copied)
 
 
 def analytic_timings(dynamics: dict, times, copied: float) -> dict:

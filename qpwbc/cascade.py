@@ -18,11 +18,10 @@ keeps every hard constraint (:mod:`qpwbc.schedule`).
 """
 from __future__ import annotations
 
-import time
 
 from . import _core
 from .base import checked_base
-from .command import Command, ConstraintReport, CoreEngine, level_reports
+from .command import Command, ConstraintReport, CoreEngine, Reports, level_reports
 from .contacts import checked_contacts, contact_reports
 from .errors import QpwbcError, require_between
 from .level_cascade import REGULARISERS, LevelByLevelCascade
@@ -99,7 +98,7 @@ class QPController:
             def build(fixed):
                 return LevelByLevelCascade(robot, fixed, constraints, solver, eps, regulariser, always_qp, tol, warm_start,
                                            band)
-            self._switch = Switcher(self.stack, self.constraints, build, LevelByLevelCascade.solve)
+            self._switch = Switcher(self.stack, self.constraints, build)
             return
         if regulariser not in REGULARISERS:
             raise QpwbcError(f"expected one of {REGULARISERS}, got '{regulariser}'", "regulariser")
@@ -120,10 +119,12 @@ class QPController:
         self.eps, self.regulariser, self.tol, self.warm_start = eps, regulariser, tol, warm_start
         limits, core_base, core_contacts = [c.core for c in self.constraints], self.base.core, self.contacts.core
         actuated = self.base.kind != "free_floating"
+        reports = CascadeReports(robot.joint_names, self.contacts.limited)
         self._switch = Switcher(self.stack, self.constraints,
                                 lambda fixed: CoreEngine(_core.CascadeController(robot.n, fixed.bind(robot), limits, settings,
-                                                                                 core_base, core_contacts), actuated),
-                                self._solve_on, self.base, self.contacts)
+                                                                                 core_base, core_contacts), actuated,
+                                                         reports, "QPController.solve"),
+                                self.base, self.contacts)
 
     def reset(self) -> None:
         """Forget the warm-start memory of every configuration's solver: the next step starts cold."""
@@ -132,24 +133,30 @@ class QPController:
     def solve(self, state) -> Command:
         """Torques for ``state``; ``cmd.levels`` reports rank, residual, whether a bound was active and
         whether one cost the level accuracy; ``cmd.constraints`` one report per constraint."""
-        self.robot.check_state(state)
+        if state.robot is not self.robot:
+            self.robot.check_state(state)
         return self._switch.solve(state)
 
-    def _solve_on(self, engine: CoreEngine, state) -> Command:
-        """One core cascade's command at ``state`` (tasks prepared)."""
-        try:
-            step = engine.solve(state.sample)
-        except (ValueError, RuntimeError) as err:   # non-finite rows (a gain or target overflowed), a degenerate contact
-            raise QpwbcError(str(err), "QPController.solve") from None
-        report, names, clock, limited = step.report, self.robot.joint_names, state.clock, self.contacts.limited
-        copied = 0.0   # set once the command exists: its timings, read later, see the final value
-        cmd = Command(step.tau, step.qdd, lambda: level_reports(report.levels, "QR pivot"),
-                      lambda: cascade_timings(clock.timings(report.sample, report.times.reduction), report, copied),
-                      lambda: [ConstraintReport(r.name, r.active, r.violated, r.violation, [names[i] for i in r.joints])
-                               for r in report.limits] + contact_reports(report.contacts, limited),
-                      base=step.base, forces=step.forces)
-        copied = (time.perf_counter_ns() - step.solved) / 1e3
-        return cmd
+class CascadeReports(Reports):
+    """The reports of a core cascade's command, from its record ``(report, clock, solved, None)``
+    (:class:`~qpwbc.command.CoreEngine`): the core's ``StepReport`` holds them all. ``names``: the
+    robot's joint names; ``limited``: the unilateral contacts' names."""
+
+    def __init__(self, names: list[str], limited: list[str]):
+        self.names, self.limited = names, limited
+
+    def levels(self, cmd):
+        return level_reports(cmd._record[0].levels, "QR pivot")
+
+    def constraints(self, cmd):
+        report, names = cmd._record[0], self.names
+        return [ConstraintReport(r.name, r.active, r.violated, r.violation, [names[i] for i in r.joints])
+                for r in report.limits] + contact_reports(report.contacts, self.limited)
+
+    def timings(self, cmd, handed):
+        report, clock, solved, _ = cmd._record
+        copied = 0.0 if handed is None else (handed - solved) / 1e3
+        return cascade_timings(clock.timings(report.sample, report.times.reduction), report, copied)
 
 
 def cascade_timings(dynamics: dict, report, copied: float) -> dict:

@@ -4,9 +4,11 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Callable, NamedTuple
+from typing import Callable
 
 import numpy as np
+
+from .errors import QpwbcError
 
 
 @dataclass
@@ -107,19 +109,43 @@ class BaseOutput:
     violation: float = 0.0
 
 
-class CoreStep(NamedTuple):
-    """One step of a compiled controller, copied out of it: ``tau`` (n), ``qdd`` (nv), ``forces``
-    (nc; ``None`` without contacts), ``base`` (a :class:`BaseOutput`; ``None`` free floating) and
-    ``report``, its ``qpwbc._core.StepReport`` (levels, stage times, the solver's outcome, limit and
-    contact reports); ``solved``: ``perf_counter_ns`` when the core's solve returned (what follows,
-    the copies and the command, is part of the ``output`` stage)."""
+class Reports:
+    """How a command makes its reports from its ``record`` (what its controller kept of the step), on
+    first read: one instance per controller, so that a step allocates nothing for reports it may
+    never read. ``handed`` is when the command reached the stack's switcher (``perf_counter_ns``;
+    ``None`` when it was solved outside one): the time spent copying it out of the core and building
+    it, up to then, is part of the ``output`` stage."""
 
-    tau: np.ndarray
-    qdd: np.ndarray
-    forces: np.ndarray | None
-    base: BaseOutput | None
-    report: object
-    solved: int
+    #: the record holds the state until the constraint reports, computed from it, are made
+    keeps_state = False
+
+    def levels(self, cmd: "Command") -> list[LevelReport]:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def constraints(self, cmd: "Command") -> list[ConstraintReport]:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def timings(self, cmd: "Command", handed: int | None) -> dict[str, float]:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+
+class DeferredReports(Reports):
+    """Reports given as functions, ``record = (levels, timings, constraints)``: ``levels()`` and
+    ``constraints()`` (called once), ``timings`` a dict or a function returning one."""
+
+    def levels(self, cmd):
+        return cmd._record[0]()
+
+    def constraints(self, cmd):
+        return cmd._record[2]()
+
+    def timings(self, cmd, handed):
+        timings = cmd._record[1]
+        return timings() if callable(timings) else timings
+
+
+#: the one DeferredReports every command made of functions shares
+DEFERRED = DeferredReports()
 
 
 class CoreEngine:
@@ -127,26 +153,39 @@ class CoreEngine:
     view of its packed outputs, made once (``Command::outputs``, cpp/command.hpp: torque,
     acceleration, contact forces, base wrench, thrusts, base bound active, its violation). A step
     is the core's solve, one copy of that array, sliced into the command's arrays, and one copy of
-    the report: every extra conversion between Python and the core costs microseconds a step."""
+    the core's ``StepReport``, which ``reports`` decodes when the command's reports are read: every
+    extra conversion or Python call between the core and the command costs microseconds a step.
 
-    def __init__(self, core, actuated: bool):
-        self.core = core
+    The command's record is ``(report, clock, solved, state)``: the ``StepReport``, the state's
+    :class:`~qpwbc.dynamics.DynamicsClock`, when the core's solve returned (``perf_counter_ns``) and
+    the state itself where ``reports.keeps_state`` (a report computed from it), else ``None``. The
+    core's ``ValueError`` and ``RuntimeError`` (non-finite rows, a degenerate contact) become a
+    :class:`~qpwbc.errors.QpwbcError` located at ``where``.
+    """
+
+    def __init__(self, core, actuated: bool, reports: Reports, where: str):
+        self.core, self._reports, self._where = core, reports, where
+        self._keeps_state = reports.keeps_state
         command = core.command
         self._outputs = command.outputs   # the core sized it once, for good
         sizes = (command.torque.size, command.acceleration.size, command.contact_force.size, 6, command.base.thrust.size)
         self._ends = tuple(int(end) for end in np.cumsum(sizes))
         self._contacts, self._actuated = sizes[2] > 0, actuated
 
-    def solve(self, sample) -> CoreStep:
-        """The core's step at ``sample``, copied out (the core's errors propagate)."""
-        self.core.solve(sample)
+    def solve(self, state) -> "Command":
+        """The command at ``state`` (its tasks prepared), copied out of the core."""
+        try:
+            self.core.solve(state.sample)
+        except (ValueError, RuntimeError) as err:
+            raise QpwbcError(str(err), self._where) from None
         solved = time.perf_counter_ns()
         out = self._outputs.copy()
         tau_end, qdd_end, forces_end, wrench_end, thrust_end = self._ends
         forces = out[qdd_end:forces_end] if self._contacts else None
         base = (BaseOutput(out[forces_end:wrench_end], out[wrench_end:thrust_end], bool(out[thrust_end]),
                            float(out[thrust_end + 1])) if self._actuated else None)
-        return CoreStep(out[:tau_end], out[tau_end:qdd_end], forces, base, self.core.report, solved)
+        record = (self.core.report, state.clock, solved, state if self._keeps_state else None)
+        return Command(out[:tau_end], out[tau_end:qdd_end], self._reports, record, base=base, forces=forces)
 
     def assess_contacts(self, forces):
         """The core's unilateral-contact reports for the contact forces ``forces`` at its last state."""
@@ -165,60 +204,66 @@ class Command:
     fraction ``s`` of the new configuration during a task change's ramp (1 outside one;
     :mod:`qpwbc.schedule`).
 
-    The level and constraint reports and the timings are computed on first access (``levels``,
-    ``report`` and, when it is not a dict, ``timings`` are functions called once), so a loop that
-    never reads them does not pay for them.
+    The level and constraint reports and the timings are made on first access, by ``reports`` (a
+    :class:`Reports`) from ``record``, so a loop that never reads them does not pay for them.
     """
 
-    __slots__ = ("tau", "qdd", "_timings", "blend", "forces", "base_wrench", "thrust", "base_active",
-                 "base_violation", "_level_reports", "_levels", "_report", "_constraints", "_own_stages")
+    __slots__ = ("tau", "qdd", "blend", "forces", "base_wrench", "thrust", "base_active", "base_violation",
+                 "_reports", "_record", "_levels", "_constraints", "_timings", "_own_stages")
 
-    def __init__(self, tau: np.ndarray, qdd: np.ndarray, levels: Callable[[], list[LevelReport]],
-                 timings: dict[str, float] | Callable[[], dict[str, float]],
-                 report: Callable[[], list[ConstraintReport]] = list, blend: float = 1.0, base=None, forces=None):
-        self.tau, self.qdd, self._timings, self.blend = tau, qdd, timings, blend
+    def __init__(self, tau: np.ndarray, qdd: np.ndarray, reports: Reports, record=None, blend: float = 1.0,
+                 base=None, forces=None):
+        self.tau, self.qdd, self._reports, self._record, self.blend = tau, qdd, reports, record, blend
         self.forces = NO_FORCES if forces is None else forces
         if base is None:   # free floating: shared read-only zeros (no allocation per step)
             self.base_wrench, self.thrust, self.base_active, self.base_violation = NO_WRENCH, NO_THRUST, False, 0.0
         else:   # a BaseOutput (slices of the copied outputs, or a blend)
             self.base_wrench, self.thrust = base.wrench, base.thrust
             self.base_active, self.base_violation = base.active, base.violation
-        self._level_reports, self._levels = levels, None
-        self._report, self._constraints = report, None
-        self._own_stages = None
+        self._levels = self._constraints = self._timings = self._own_stages = None
+
+    @classmethod
+    def deferred(cls, tau: np.ndarray, qdd: np.ndarray, levels: Callable[[], list[LevelReport]],
+                 timings: dict[str, float] | Callable[[], dict[str, float]],
+                 constraints: Callable[[], list[ConstraintReport]] = list, blend: float = 1.0, base=None,
+                 forces=None) -> "Command":
+        """A command whose reports are functions (:class:`DeferredReports`), each called once."""
+        return cls(tau, qdd, DEFERRED, (levels, timings, constraints), blend, base, forces)
 
     @property
     def timings(self) -> dict[str, float]:
-        """Per stage [us], and the counts of :data:`qpwbc.profiling.COUNTS` (a dict, built on first read)."""
-        if callable(self._timings):
-            self._timings = self._timings()
-        if self._own_stages is not None:
-            prepared, bookkeeping, total = self._own_stages
-            self._own_stages = None
-            timings = self._timings
-            timings["tasks"] = timings.get("tasks", 0.0) + prepared
-            timings["output"] = timings.get("output", 0.0) + bookkeeping
-            timings["total"] = total
+        """Per stage [us], and the counts of :data:`qpwbc.profiling.COUNTS` (a dict, made on first read)."""
+        if self._timings is None:
+            own = self._own_stages
+            self._timings = timings = self._reports.timings(self, None if own is None else own[1])
+            if own is not None:
+                prepared, handed, end, total = own
+                timings["tasks"] = timings.get("tasks", 0.0) + prepared
+                timings["output"] = timings.get("output", 0.0) + (end - handed) / 1e3
+                timings["total"] = total
         return self._timings
 
-    def add_own_stages(self, prepared: float, bookkeeping: float, total: float) -> None:
-        """A wrapper's own time [us], added when the timings are first read: ``prepared`` (the tasks'
-        targets) to ``tasks``, ``bookkeeping`` (a blend, the reports' order) to ``output``; ``total`` is
-        the whole step, the state's dynamics included."""
-        self._own_stages = (prepared, bookkeeping, total)
+    def add_own_stages(self, prepared: float, handed: int, end: int, total: float) -> None:
+        """A switcher's own share of the step, added when the timings are first read: ``prepared``
+        [us] (the tasks' targets) to ``tasks``; from ``handed`` (the command reached it) to ``end``
+        (``perf_counter_ns``: a blend, the reports' order) to ``output``; ``total`` [us] is the whole
+        step, the state's dynamics included."""
+        self._own_stages = (prepared, handed, end, total)
 
     @property
     def levels(self) -> list[LevelReport]:
         """One :class:`LevelReport` per priority level, highest first."""
         if self._levels is None:
-            self._levels, self._level_reports = self._level_reports(), None
+            self._levels = self._reports.levels(self)
         return self._levels
 
     @property
     def constraints(self) -> list[ConstraintReport]:
         """One :class:`ConstraintReport` per hard constraint."""
         if self._constraints is None:
-            self._constraints, self._report = self._report(), None   # and let go of the state
+            self._constraints = self._reports.constraints(self)
+            if self._reports.keeps_state:   # let go of the state (and its pooled workspace)
+                self._record = self._record[:3] + (None,)
         return self._constraints
 
     def dump_status(self) -> str:

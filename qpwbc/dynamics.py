@@ -85,8 +85,9 @@ class State:
         self.robot = robot
         self.q, self.v = q, v = robot.configuration_arrays(q, v)
         self.t = float(t)
-        self._workspace = robot.acquire_workspace()
-        self.sample = sample = self._workspace.sample
+        pool = robot._workspaces   # Robot.acquire_workspace, without its call when the pool has one
+        self._workspace = workspace = pool.pop() if pool else robot.acquire_workspace()
+        self.sample = sample = workspace.sample
         self.n = robot.n
 
         tick = time.perf_counter_ns()   # q and v as arrays, a workspace from the pool: the stage "input"
@@ -95,7 +96,8 @@ class State:
         except ValueError as err:
             robot.check_configuration(q, v)   # names the field and what was wrong
             raise QpwbcError(str(err), "q, v") from None   # refused within rounding of Python's check
-        self.clock = DynamicsClock(start, tick, time.perf_counter_ns())
+        # DynamicsClock(start, tick, now), without the Python-level __new__ of a NamedTuple
+        self.clock = tuple.__new__(DynamicsClock, (start, tick, time.perf_counter_ns()))
         if not positive_definite:
             raise np.linalg.LinAlgError("the inertia A_bb is not positive definite")
 
@@ -109,7 +111,7 @@ class State:
     def __del__(self):
         workspace = getattr(self, "_workspace", None)
         if workspace is not None:
-            self.robot.release_workspace(workspace)
+            self.robot._workspaces.append(workspace)   # Robot.release_workspace
 
     # --- what the core holds -------------------------------------------------------------------
     def _frame(self, frame_id: int):

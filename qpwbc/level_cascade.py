@@ -192,12 +192,12 @@ class LevelByLevelCascade:
         tau = state.A_star @ qdd_r + state.h_star
         qdd = state.full_acceleration(qdd_r)
         timings["output"] = (time.perf_counter_ns() - tick) / 1e3
-        return Command(tau, qdd,
-                       lambda: [LevelReport(level.name, t.rows, o.rank, o.smallest, o.condition, t.residual(qdd),
-                                            o.rank == t.rows, o.limited, o.qp, "singular value", o.status, o.ratio,
-                                            o.damping)
-                                for level, t, o in zip(self.stack.levels, levels, info)],
-                       timings, lambda: [c.report(state, tau, qdd) for c in self.constraints])
+        return Command.deferred(tau, qdd,
+                                lambda: [LevelReport(level.name, t.rows, o.rank, o.smallest, o.condition, t.residual(qdd),
+                                                     o.rank == t.rows, o.limited, o.qp, "singular value", o.status,
+                                                     o.ratio, o.damping)
+                                         for level, t, o in zip(self.stack.levels, levels, info)],
+                                timings, lambda: [c.report(state, tau, qdd) for c in self.constraints])
 
     def _band(self, lo, hi):
         """The bounds widened by the tolerance: ``lo - tol (1 + |lo|)``, ``hi + tol (1 + |hi|)``."""

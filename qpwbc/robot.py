@@ -138,6 +138,7 @@ class Robot:
         self._workspaces: list = []
         self._same_models = weakref.WeakSet()   # other Robot objects found to hold this same model
         self.nq, self.nv, self.n = model.nq, model.nv, model.nv - 6
+        self._q_shape, self._v_shape = (self.nq,), (self.nv,)
         self.lower_triangle = np.tril(np.ones((self.nv, self.nv), dtype=bool), -1)
         self.zero_velocity = np.zeros(self.nv)
         self.joint_names: list[str] = []
@@ -255,7 +256,13 @@ class Robot:
     def configuration_arrays(self, q, v) -> tuple[np.ndarray, np.ndarray]:
         """``(q, v)`` as 1-D float arrays; error on another shape (values unchecked: see
         :meth:`check_configuration`)."""
-        return self._vector(q, self.nq, "q"), self._vector(v, self.nv, "v")
+        try:   # the usual case in one call: a control loop makes a state each step
+            q_array, v_array = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
+            if q_array.shape == self._q_shape and v_array.shape == self._v_shape:
+                return q_array, v_array
+        except (TypeError, ValueError):
+            pass
+        return self._vector(q, self.nq, "q"), self._vector(v, self.nv, "v")   # the located error
 
     def check_configuration(self, q, v) -> tuple[np.ndarray, np.ndarray]:
         """``(q, v)`` as 1-D float arrays; error on another shape, non-finite or unnormalised quaternion."""

@@ -258,16 +258,17 @@ class Switcher:
     """What both controllers share: one solver ("engine") per configuration met, and the blend.
 
     ``build(stack)`` makes an engine over a fixed stack (the configuration's active levels, see
-    :meth:`qpwbc.stack.Stack.fixed`); ``solve(engine, state)`` returns its :class:`Command` at a
-    state whose tasks are prepared. Engines of the configurations the stack's timeline already
-    knows are built here, others when first needed, never per step. ``base`` (:mod:`qpwbc.base`)
-    reports the bounds of a blended base command.
+    :meth:`qpwbc.stack.Stack.fixed`), whose ``solve(state)`` returns its :class:`Command` at a
+    state whose tasks are prepared (a :class:`~qpwbc.command.CoreEngine`, or a level-by-level
+    cascade). Engines of the configurations the stack's timeline already knows are built here,
+    others when first needed, never per step. ``base`` (:mod:`qpwbc.base`) reports the bounds of a
+    blended base command.
     """
 
-    def __init__(self, stack, constraints, build: Callable, solve: Callable[[object, object], Command],
-                 base=FREE_FLOATING, contacts=None):
-        self.stack, self.constraints, self._build, self._solve, self.base = stack, constraints, build, solve, base
+    def __init__(self, stack, constraints, build: Callable, base=FREE_FLOATING, contacts=None):
+        self.stack, self.constraints, self._build, self.base = stack, constraints, build, base
         self.contacts = contacts   # qpwbc.contacts.Contacts: a blend's contact forces are assessed by the engine
+        self._timeline = stack.timeline
         self._engines: dict[Configuration, object] = {}
         self._last: tuple = (None, None)    # the configuration of the last step and its engine
         for config in stack.timeline.configurations():
@@ -291,15 +292,17 @@ class Switcher:
         ``(1 - s) cmd_old + s cmd_new`` (torques, accelerations, base wrench and thrusts) with the new configuration's level
         reports; ``cmd.levels`` has one report per declared level, ``cmd.blend`` is ``s``."""
         start = time.perf_counter_ns()
-        phase = self.stack.phase(state.t)
+        phase = self._timeline.phase(state.t)
         self.stack.prepare(state)
         prepared = (time.perf_counter_ns() - start) / 1e3
-        new = self._solve(self.engine(phase.new), state)
-        old = None if phase.old is None else self._solve(self.engine(phase.old), state)
-        solved = time.perf_counter_ns()
+        last_config, engine = self._last
+        new = (engine if phase.new is last_config else self.engine(phase.new)).solve(state)
+        old = None if phase.old is None else self.engine(phase.old).solve(state)
+        handed = time.perf_counter_ns()
         cmd = new if old is None and phase.new.complete else self._declared(old, new, phase, state)
         end = time.perf_counter_ns()
-        cmd.add_own_stages(prepared, (end - solved) / 1e3, (end - start) / 1e3 + state.clock.dynamics)
+        clock = state.clock
+        cmd.add_own_stages(prepared, handed, end, (end - start + clock.now - clock.start) / 1e3)
         return cmd
 
     def _declared(self, old: Command | None, new: Command, phase: Phase, state) -> Command:
@@ -321,8 +324,8 @@ class Switcher:
                 if stage not in state_stages:
                     timings[stage] = timings.get(stage, 0) + value
             report = lambda: self._blend_reports(self.engine(phase.new), state, tau, qdd, forces)   # noqa: E731
-        return Command(tau, qdd, lambda: self._declared_levels(new.levels, phase.new), timings, report, phase.s,
-                       base=base, forces=forces)
+        return Command.deferred(tau, qdd, lambda: self._declared_levels(new.levels, phase.new), timings, report, phase.s,
+                                base=base, forces=forces)
 
     def _blend_reports(self, engine, state, tau, qdd, forces) -> list:
         """The constraint reports of a blended command: each limit's, then each unilateral contact's."""

@@ -123,8 +123,10 @@ class Stack:
 
     def prepare(self, state) -> None:
         """Every task ready for ``state``: bound to its robot, time-varying targets sent (see :meth:`Task.prepare`)."""
+        robot = state.robot
         for task in self._tasks:
-            task.prepare(state)
+            if task.time_varying or task._robot is not robot:   # else the core has all it needs
+                task.prepare(state)
 
     def __len__(self) -> int:
         return len(self.levels)

@@ -71,6 +71,8 @@ class Task:
     """
 
     size = 0  # rows before masking
+    # until set (a subclass may set its target before calling Task.__init__)
+    _target = _constant = _target_velocity = _target_acceleration = None
 
     def __init__(self, name: str, kp=10.0, kd=None, mask=None, weight: float = 1.0,
                  target_velocity=None, target_acceleration=None):
@@ -86,10 +88,10 @@ class Task:
         if not (np.isfinite(weight) and weight > 0):
             raise QpwbcError(f"expected a positive finite weight, got {weight}", f"{name}.weight")
         self.weight = float(weight)
-        self.target_velocity = target_velocity
-        self.target_acceleration = target_acceleration
         self.core = None        # the core's task, built on first use with a robot
         self._robot = None
+        self.target_velocity = target_velocity
+        self.target_acceleration = target_acceleration
         self._rows = _core.TaskRows()
 
     def _per_axis(self, gain, field: str) -> np.ndarray:
@@ -109,8 +111,39 @@ class Task:
     def target(self, value) -> None:
         self._target = value
         self._constant = None if value is None or callable(value) else self.check_target(value)
+        self._note_time_dependence()
         if self.core is not None and self._constant is not None:
             self._send_target(self._constant)
+
+    @property
+    def target_velocity(self):
+        """The feed-forward velocity (``size`` values, one for all, or ``None``): a constant or a function of time."""
+        return self._target_velocity
+
+    @target_velocity.setter
+    def target_velocity(self, value) -> None:
+        self._target_velocity = value
+        self._feedforward_changed()
+
+    @property
+    def target_acceleration(self):
+        """The feed-forward acceleration (as :attr:`target_velocity`)."""
+        return self._target_acceleration
+
+    @target_acceleration.setter
+    def target_acceleration(self, value) -> None:
+        self._target_acceleration = value
+        self._feedforward_changed()
+
+    def _feedforward_changed(self) -> None:
+        self._note_time_dependence()
+        if self.core is not None and not self.time_varying:   # a constant reaches the core now, not per step
+            self._send_feedforward(0.0)
+
+    def _note_time_dependence(self) -> None:
+        #: whether the target or a feed-forward is a function of time (sent to the core every step)
+        self.time_varying = self._constant is None or callable(self._target_velocity) or \
+            callable(self._target_acceleration)
 
     def target_at(self, t: float):
         """The checked target at time ``t`` [s]."""
@@ -119,11 +152,6 @@ class Task:
         if self._target is None:
             raise QpwbcError("no target set", f"{self.name}.target")
         return self.check_target(self._target(t))
-
-    @property
-    def time_varying(self) -> bool:
-        """Whether the target or a feed-forward is a function of time (sent to the core every step)."""
-        return self._constant is None or callable(self.target_velocity) or callable(self.target_acceleration)
 
     def check_target(self, value):  # pragma: no cover - abstract
         """``value`` in the task's form, or a located error."""
