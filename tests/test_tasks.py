@@ -407,3 +407,25 @@ def test_posture_shortcut_changes_nothing(robots, name, controller):
     for task in (shuffled, masked):
         task.compute(state)
         assert not task.identity
+
+
+@pytest.mark.parametrize("name", ROBOT_NAMES)
+def test_feedforward_set_after_binding_reaches_the_core(robots, name):
+    """A constant feed-forward set on a bound task is in its next rows: ``acc = a_ff + Kd (v_ff - J v)
+    + Kp e``, so the rows move by ``a_ff + Kd v_ff`` (the PD law, per joint of a posture task)."""
+    robot = robots[name]
+    rng = np.random.default_rng(3)
+    q, v = random_state(robot, rng)
+    state = robot.state(q, v)
+    task = PostureTask(random_posture(robot, rng), kp=KP)
+    QPController(robot, Stack([task])).solve(state)   # binds the task
+    before = task.compute(state).acc.copy()
+    velocity, acceleration = rng.normal(size=robot.n), rng.normal(size=robot.n)
+    task.target_velocity, task.target_acceleration = velocity, acceleration
+    assert not task.time_varying   # constants: sent once, not every step
+    moved = task.compute(state).acc - before
+    assert rel(moved, acceleration + task.kd * velocity) < 1e-12
+    task.target_velocity = lambda t: velocity * (1.0 + t)
+    assert task.time_varying
+    later = robot.state(q, v, 0.5)
+    assert rel(task.compute(later).acc - before, acceleration + task.kd * velocity * 1.5) < 1e-12
