@@ -9,6 +9,18 @@ if(NOT CMAKE_BUILD_TYPE)
   set(CMAKE_BUILD_TYPE Release)
 endif()
 option(QPWBC_NATIVE "Optimise for the building machine (-march=native); OFF for portable wheels" ON)
+# Profile-guided optimisation (`make pgo`): `generate` builds an instrumented core, whose runs write
+# their profile to QPWBC_PGO_DIR; `use` builds the core again, laid out and inlined by that profile.
+# A profile belongs to one build directory and one state of the sources: a source changed since it
+# was taken is optimised without it (and warned about).
+set(QPWBC_PGO "" CACHE STRING "profile-guided optimisation: generate, use, or empty (none)")
+set(QPWBC_PGO_DIR "${CMAKE_SOURCE_DIR}/build/pgo" CACHE PATH "where the instrumented core writes its profile")
+if(NOT QPWBC_PGO MATCHES "^(|generate|use)$")
+  message(FATAL_ERROR "QPWBC_PGO: expected generate, use or empty, got '${QPWBC_PGO}'")
+endif()
+if(QPWBC_PGO STREQUAL "use" AND NOT IS_DIRECTORY "${QPWBC_PGO_DIR}")
+  message(FATAL_ERROR "QPWBC_PGO=use: no profile in ${QPWBC_PGO_DIR} (build with QPWBC_PGO=generate and run it first)")
+endif()
 
 find_package(Python 3.10 REQUIRED COMPONENTS Interpreter Development.Module)
 
@@ -78,6 +90,19 @@ nanobind_add_module(_core NB_STATIC NOMINSIZE ${QPWBC_BINDINGS})
 target_link_libraries(_core PRIVATE qpwbc_numerics)
 target_compile_options(_core PRIVATE ${QPWBC_WARNINGS})
 target_compile_definitions(_core PRIVATE QPWBC_NATIVE_BUILD=$<BOOL:${QPWBC_NATIVE}>)
+
+if(QPWBC_PGO STREQUAL "generate")
+  set(QPWBC_PGO_FLAGS "-fprofile-generate=${QPWBC_PGO_DIR}" -fprofile-update=single)
+  set(QPWBC_PGO_LINK "-fprofile-generate=${QPWBC_PGO_DIR}")
+elseif(QPWBC_PGO STREQUAL "use")
+  # code the training never ran keeps its ordinary optimisation; a stale profile is a warning
+  set(QPWBC_PGO_FLAGS "-fprofile-use=${QPWBC_PGO_DIR}" -fprofile-partial-training -Wno-missing-profile
+      -Wno-error=coverage-mismatch)
+endif()
+foreach(target qpwbc_rigid_body qpwbc_numerics _core)
+  target_compile_options(${target} PRIVATE ${QPWBC_PGO_FLAGS})
+  target_link_options(${target} PRIVATE ${QPWBC_PGO_LINK})
+endforeach()
 
 # _core finds libqpwbc_rigid_body next to it
 set_target_properties(_core PROPERTIES INSTALL_RPATH "$ORIGIN")

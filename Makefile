@@ -6,7 +6,7 @@ VENV   ?= .venv
 BIN     = $(VENV)/bin
 CORE    = pyproject.toml CMakeLists.txt $(wildcard cpp/*.hpp cpp/*.cpp cpp/bindings/*.hpp cpp/bindings/*.cpp)
 
-.PHONY: run test install clean
+.PHONY: run test install pgo clean
 
 install: $(VENV)/.installed
 
@@ -15,6 +15,16 @@ $(VENV)/.installed: $(CORE)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[test]'
 	touch $@
+
+# profile-guided optimisation of the core, on top of `make install`: an instrumented build, the
+# training workload (examples/pgo_training.py, which leaves the benchmark's scenario out), then the
+# build that uses its profile. A later `make install` (after a source change) builds without it.
+pgo: install
+	rm -rf build/pgo
+	QPWBC_PGO=generate $(BIN)/python -m pip install --quiet --no-deps -e .
+	$(BIN)/python examples/pgo_training.py
+	QPWBC_PGO=use $(BIN)/python -m pip install --quiet --no-deps -e .
+	touch $(VENV)/.installed
 
 run: install
 	MPLBACKEND=Agg $(BIN)/qpwbc run
