@@ -20,6 +20,7 @@ $(VENV)/.installed: $(CORE)
 # training workload (examples/pgo_training.py, which leaves the benchmark's scenario out), then the
 # build that uses its profile. A later `make install` (after a source change) builds without it.
 pgo: install
+	rm -f $(VENV)/.installed   # until the optimised build is in: a failed run leaves no instrumented core "installed"
 	rm -rf build/pgo
 	QPWBC_PGO=generate $(BIN)/python -m pip install --quiet --no-deps -e .
 	$(BIN)/python examples/pgo_training.py

@@ -7,7 +7,7 @@ from . import _core
 from .base import checked_base
 from .command import Command, CoreEngine, Reports, level_reports
 from .contacts import checked_contacts, contact_reports
-from .errors import QpwbcError, require_between
+from .errors import require_between
 from .schedule import Switcher
 from .singularity import DEFAULT_BAND, robustness
 from .stack import Stack, checked_stack
@@ -75,6 +75,7 @@ class AnalyticController:
             self.robot.check_state(state)
         return self._switch.solve(state)
 
+
 class AnalyticReports(Reports):
     """The reports of a core analytic command, from its record ``(report, clock, solved, state)``
     (:class:`~qpwbc.command.CoreEngine`): levels and stage times from the core's ``StepReport``; the
@@ -94,10 +95,13 @@ class AnalyticReports(Reports):
         return [c.report(state, cmd.tau, cmd.qdd) for c in self._constraints] + \
             contact_reports(report.contacts, self.limited)
 
-    def timings(self, cmd, handed):
+    def timings(self, cmd):
         report, clock, solved, _ = cmd._record
-        copied = 0.0 if handed is None else (handed - solved) / 1e3
+        copied = (cmd._built - solved) / 1e3
         return analytic_timings(clock.timings(report.sample, report.times.reduction), report.times, copied)
+
+    def release(self, record, part):
+        return record[:3] + (None,) if part == "constraints" else record   # the state served the constraints only
 
 
 def analytic_timings(dynamics: dict, times, copied: float) -> dict:

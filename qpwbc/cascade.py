@@ -18,7 +18,6 @@ keeps every hard constraint (:mod:`qpwbc.schedule`).
 """
 from __future__ import annotations
 
-
 from . import _core
 from .base import checked_base
 from .command import Command, ConstraintReport, CoreEngine, Reports, level_reports
@@ -137,6 +136,7 @@ class QPController:
             self.robot.check_state(state)
         return self._switch.solve(state)
 
+
 class CascadeReports(Reports):
     """The reports of a core cascade's command, from its record ``(report, clock, solved, None)``
     (:class:`~qpwbc.command.CoreEngine`): the core's ``StepReport`` holds them all. ``names``: the
@@ -153,9 +153,9 @@ class CascadeReports(Reports):
         return [ConstraintReport(r.name, r.active, r.violated, r.violation, [names[i] for i in r.joints])
                 for r in report.limits] + contact_reports(report.contacts, self.limited)
 
-    def timings(self, cmd, handed):
+    def timings(self, cmd):
         report, clock, solved, _ = cmd._record
-        copied = 0.0 if handed is None else (handed - solved) / 1e3
+        copied = (cmd._built - solved) / 1e3
         return cascade_timings(clock.timings(report.sample, report.times.reduction), report, copied)
 
 

@@ -112,11 +112,10 @@ class BaseOutput:
 class Reports:
     """How a command makes its reports from its ``record`` (what its controller kept of the step), on
     first read: one instance per controller, so that a step allocates nothing for reports it may
-    never read. ``handed`` is when the command reached the stack's switcher (``perf_counter_ns``;
-    ``None`` when it was solved outside one): the time spent copying it out of the core and building
-    it, up to then, is part of the ``output`` stage."""
+    never read. Once a part is made, :meth:`release` returns the record without what only that part
+    needed (a state, and with it its pooled workspace, is let go as soon as nothing needs it)."""
 
-    #: the record holds the state until the constraint reports, computed from it, are made
+    #: the record holds the state (a report is computed from it)
     keeps_state = False
 
     def levels(self, cmd: "Command") -> list[LevelReport]:  # pragma: no cover - abstract
@@ -125,13 +124,20 @@ class Reports:
     def constraints(self, cmd: "Command") -> list[ConstraintReport]:  # pragma: no cover - abstract
         raise NotImplementedError
 
-    def timings(self, cmd: "Command", handed: int | None) -> dict[str, float]:  # pragma: no cover - abstract
+    def timings(self, cmd: "Command") -> dict[str, float]:  # pragma: no cover - abstract
         raise NotImplementedError
+
+    def release(self, record, part: str):
+        """``record`` once ``part`` (``"levels"``, ``"constraints"`` or ``"timings"``) is made."""
+        return record
 
 
 class DeferredReports(Reports):
     """Reports given as functions, ``record = (levels, timings, constraints)``: ``levels()`` and
-    ``constraints()`` (called once), ``timings`` a dict or a function returning one."""
+    ``constraints()`` (called once), ``timings`` a dict or a function returning one; each is dropped
+    once used (the functions may hold a state)."""
+
+    PARTS = ("levels", "timings", "constraints")
 
     def levels(self, cmd):
         return cmd._record[0]()
@@ -139,9 +145,13 @@ class DeferredReports(Reports):
     def constraints(self, cmd):
         return cmd._record[2]()
 
-    def timings(self, cmd, handed):
+    def timings(self, cmd):
         timings = cmd._record[1]
         return timings() if callable(timings) else timings
+
+    def release(self, record, part):
+        index = self.PARTS.index(part)
+        return record[:index] + (None,) + record[index + 1:]
 
 
 #: the one DeferredReports every command made of functions shares
@@ -157,7 +167,8 @@ class CoreEngine:
     extra conversion or Python call between the core and the command costs microseconds a step.
 
     The command's record is ``(report, clock, solved, state)``: the ``StepReport``, the state's
-    :class:`~qpwbc.dynamics.DynamicsClock`, when the core's solve returned (``perf_counter_ns``) and
+    :class:`~qpwbc.dynamics.DynamicsClock`, when the core's solve returned (``perf_counter_ns``; the
+    copies and the command made after it, until ``cmd._built``, are part of the ``output`` stage) and
     the state itself where ``reports.keeps_state`` (a report computed from it), else ``None``. The
     core's ``ValueError`` and ``RuntimeError`` (non-finite rows, a degenerate contact) become a
     :class:`~qpwbc.errors.QpwbcError` located at ``where``.
@@ -185,7 +196,9 @@ class CoreEngine:
         base = (BaseOutput(out[forces_end:wrench_end], out[wrench_end:thrust_end], bool(out[thrust_end]),
                            float(out[thrust_end + 1])) if self._actuated else None)
         record = (self.core.report, state.clock, solved, state if self._keeps_state else None)
-        return Command(out[:tau_end], out[tau_end:qdd_end], self._reports, record, base=base, forces=forces)
+        cmd = Command(out[:tau_end], out[tau_end:qdd_end], self._reports, record, base=base, forces=forces)
+        cmd._built = time.perf_counter_ns()
+        return cmd
 
     def assess_contacts(self, forces):
         """The core's unilateral-contact reports for the contact forces ``forces`` at its last state."""
@@ -209,7 +222,7 @@ class Command:
     """
 
     __slots__ = ("tau", "qdd", "blend", "forces", "base_wrench", "thrust", "base_active", "base_violation",
-                 "_reports", "_record", "_levels", "_constraints", "_timings", "_own_stages")
+                 "_reports", "_record", "_levels", "_constraints", "_timings", "_own_stages", "_built")
 
     def __init__(self, tau: np.ndarray, qdd: np.ndarray, reports: Reports, record=None, blend: float = 1.0,
                  base=None, forces=None):
@@ -220,7 +233,7 @@ class Command:
         else:   # a BaseOutput (slices of the copied outputs, or a blend)
             self.base_wrench, self.thrust = base.wrench, base.thrust
             self.base_active, self.base_violation = base.active, base.violation
-        self._levels = self._constraints = self._timings = self._own_stages = None
+        self._levels = self._constraints = self._timings = self._own_stages = self._built = None
 
     @classmethod
     def deferred(cls, tau: np.ndarray, qdd: np.ndarray, levels: Callable[[], list[LevelReport]],
@@ -235,7 +248,8 @@ class Command:
         """Per stage [us], and the counts of :data:`qpwbc.profiling.COUNTS` (a dict, made on first read)."""
         if self._timings is None:
             own = self._own_stages
-            self._timings = timings = self._reports.timings(self, None if own is None else own[1])
+            self._timings = timings = self._reports.timings(self)
+            self._record = self._reports.release(self._record, "timings")
             if own is not None:
                 prepared, handed, end, total = own
                 timings["tasks"] = timings.get("tasks", 0.0) + prepared
@@ -255,6 +269,7 @@ class Command:
         """One :class:`LevelReport` per priority level, highest first."""
         if self._levels is None:
             self._levels = self._reports.levels(self)
+            self._record = self._reports.release(self._record, "levels")
         return self._levels
 
     @property
@@ -262,8 +277,7 @@ class Command:
         """One :class:`ConstraintReport` per hard constraint."""
         if self._constraints is None:
             self._constraints = self._reports.constraints(self)
-            if self._reports.keeps_state:   # let go of the state (and its pooled workspace)
-                self._record = self._record[:3] + (None,)
+            self._record = self._reports.release(self._record, "constraints")
         return self._constraints
 
     def dump_status(self) -> str:

@@ -111,7 +111,7 @@ class State:
     def __del__(self):
         workspace = getattr(self, "_workspace", None)
         if workspace is not None:
-            self.robot._workspaces.append(workspace)   # Robot.release_workspace
+            self.robot._workspaces.append(workspace)   # back in the robot's pool
 
     # --- what the core holds -------------------------------------------------------------------
     def _frame(self, frame_id: int):

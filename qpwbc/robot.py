@@ -220,14 +220,11 @@ class Robot:
         """A core sample (with its own C++ pinocchio ``Data``) no live :class:`State` uses: a
         :class:`~qpwbc.dynamics.Workspace`. Creating one costs ~0.2 ms on Talos, so an empty pool
         makes :data:`WORKSPACE_BATCH` at once: a control loop holds the last step's state while it
-        computes the next, and its second step then finds one ready."""
+        computes the next, and its second step then finds one ready. A state puts its workspace back
+        in the pool (``_workspaces``) when it is freed."""
         if not self._workspaces:
             self._workspaces.extend(Workspace(_core.RobotSample(self.rigid_body)) for _ in range(WORKSPACE_BATCH))
         return self._workspaces.pop()
-
-    def release_workspace(self, workspace) -> None:
-        """Give back a workspace from :meth:`acquire_workspace` (a state does it when it is freed)."""
-        self._workspaces.append(workspace)
 
     # --- configurations --------------------------------------------------------------------
     def neutral(self) -> np.ndarray:

@@ -67,12 +67,15 @@ class Task:
     """Base of all tasks: gains, axis mask, weight and the PD law.
 
     Subclasses build the core task in :meth:`_build` (names resolved against the robot) and hand
-    it a checked target in :meth:`_send_target`.
+    it a checked target in :meth:`_send_target`. ``time_varying``: the target or a feed-forward is a
+    function of time, sent to the core every step (kept up to date by their setters; a constant
+    reaches the core when it is set).
     """
 
     size = 0  # rows before masking
     # until set (a subclass may set its target before calling Task.__init__)
     _target = _constant = _target_velocity = _target_acceleration = None
+    core = _robot = None
 
     def __init__(self, name: str, kp=10.0, kd=None, mask=None, weight: float = 1.0,
                  target_velocity=None, target_acceleration=None):
@@ -122,7 +125,7 @@ class Task:
 
     @target_velocity.setter
     def target_velocity(self, value) -> None:
-        self._target_velocity = value
+        self._target_velocity = self._checked_feedforward(value)
         self._feedforward_changed()
 
     @property
@@ -132,8 +135,14 @@ class Task:
 
     @target_acceleration.setter
     def target_acceleration(self, value) -> None:
-        self._target_acceleration = value
+        self._target_acceleration = self._checked_feedforward(value)
         self._feedforward_changed()
+
+    def _checked_feedforward(self, value):
+        """``value``, a constant checked now (a function is checked at each step)."""
+        if value is not None and not callable(value):
+            self._feedforward(value, 0.0)
+        return value
 
     def _feedforward_changed(self) -> None:
         self._note_time_dependence()
@@ -141,7 +150,6 @@ class Task:
             self._send_feedforward(0.0)
 
     def _note_time_dependence(self) -> None:
-        #: whether the target or a feed-forward is a function of time (sent to the core every step)
         self.time_varying = self._constant is None or callable(self._target_velocity) or \
             callable(self._target_acceleration)
 

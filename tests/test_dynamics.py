@@ -284,3 +284,37 @@ def test_a_free_floating_step_counts_the_reduction_in_the_states_factorisation()
     second = scenario.controller("analytic").solve(state)
     assert second.timings["factorisation"] == pytest.approx(state_only, rel=1e-12)
     assert first.timings["dynamics"] - state.clock.dynamics == pytest.approx(made - state_only, rel=1e-9)
+
+
+@pytest.mark.parametrize("controller, ramp", [("analytic", False), ("qp", False), ("daqp", False),
+                                              ("analytic", True), ("qp", True)])
+def test_a_command_lets_go_of_its_state_once_its_reports_are_read(sample_humanoid, controller, ramp):
+    """A state holds a pooled workspace (its own pinocchio Data): a command kept after its reports
+    were read must not keep it, whichever controller, backend or ramp made the command."""
+    import gc
+    import weakref
+
+    from qpwbc import AnalyticController, JointPositionLimits, PositionTask, PostureTask, QPController, Stack
+
+    robot = sample_humanoid
+    q, v = random_state(robot, np.random.default_rng(5))
+    hand = PositionTask(FRAMES["sample_humanoid"][0], robot.state(q, v).frame_placement(
+        robot.frame_id(FRAMES["sample_humanoid"][0])).translation + 0.05)
+    stack = Stack([hand, PostureTask(np.zeros(robot.n))])
+    limits = [JointPositionLimits(robot, dt=1e-3)]
+    make = {"analytic": lambda: AnalyticController(robot, stack, limits),
+            "qp": lambda: QPController(robot, stack, limits),
+            "daqp": lambda: QPController(robot, stack, limits, solver="daqp")}[controller]
+    ctrl = make()
+    ctrl.solve(robot.state(q, v, 0.0))
+    if ramp:
+        stack.deactivate(hand.name, ramp=0.2)
+        ctrl.solve(robot.state(q, v, 0.0))   # the ramp starts here
+    state = robot.state(q, v, 0.1)
+    cmd = ctrl.solve(state)
+    assert cmd.blend == (0.5 if ramp else 1.0)
+    alive = weakref.ref(state)
+    cmd.levels, cmd.constraints, cmd.timings
+    del state
+    gc.collect()
+    assert alive() is None
