@@ -251,18 +251,17 @@ class Command:
             self._timings = timings = self._reports.timings(self)
             self._record = self._reports.release(self._record, "timings")
             if own is not None:
-                prepared, handed, end, total = own
+                prepared, bookkeeping, total = own
                 timings["tasks"] = timings.get("tasks", 0.0) + prepared
-                timings["output"] = timings.get("output", 0.0) + (end - handed) / 1e3
+                timings["output"] = timings.get("output", 0.0) + bookkeeping
                 timings["total"] = total
         return self._timings
 
-    def add_own_stages(self, prepared: float, handed: int, end: int, total: float) -> None:
-        """A switcher's own share of the step, added when the timings are first read: ``prepared``
-        [us] (the tasks' targets) to ``tasks``; from ``handed`` (the command reached it) to ``end``
-        (``perf_counter_ns``: a blend, the reports' order) to ``output``; ``total`` [us] is the whole
-        step, the state's dynamics included."""
-        self._own_stages = (prepared, handed, end, total)
+    def add_own_stages(self, prepared: float, bookkeeping: float, total: float) -> None:
+        """A switcher's own share of the step [us], added when the timings are first read:
+        ``prepared`` (the tasks' targets) to ``tasks``, ``bookkeeping`` (a blend, the reports' order)
+        to ``output``; ``total`` is the whole step, the state's dynamics included."""
+        self._own_stages = (prepared, bookkeeping, total)
 
     @property
     def levels(self) -> list[LevelReport]:

@@ -302,7 +302,7 @@ class Switcher:
         cmd = new if old is None and phase.new.complete else self._declared(old, new, phase, state)
         end = time.perf_counter_ns()
         clock = state.clock
-        cmd.add_own_stages(prepared, handed, end, (end - start + clock.now - clock.start) / 1e3)
+        cmd.add_own_stages(prepared, (end - handed) / 1e3, (end - start + clock.now - clock.start) / 1e3)
         return cmd
 
     def _declared(self, old: Command | None, new: Command, phase: Phase, state) -> Command:
