@@ -9,6 +9,10 @@ if(NOT CMAKE_BUILD_TYPE)
   set(CMAKE_BUILD_TYPE Release)
 endif()
 option(QPWBC_NATIVE "Optimise for the building machine (-march=native); OFF for portable wheels" ON)
+# Link-time optimisation: one copy of each Eigen kernel (a unit's constant-propagated clones of the
+# GEMM, GEMV and triangular kernels are otherwise private to it, so a step ran several copies of
+# the same code) and inlining across units. OFF for a quicker debug build.
+option(QPWBC_LTO "Link-time optimisation of the core (-flto)" ON)
 # Profile-guided optimisation (`make pgo`): `generate` builds an instrumented core, whose runs write
 # their profile to QPWBC_PGO_DIR; `use` builds the core again, laid out and inlined by that profile.
 # A profile belongs to one build directory and one state of the sources: a source changed since it
@@ -23,6 +27,15 @@ if(QPWBC_PGO AND NOT CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
 endif()
 if(QPWBC_PGO STREQUAL "use" AND NOT IS_DIRECTORY "${QPWBC_PGO_DIR}")
   message(FATAL_ERROR "QPWBC_PGO=use: no profile in ${QPWBC_PGO_DIR} (build with QPWBC_PGO=generate and run it first)")
+endif()
+
+if(QPWBC_LTO)
+  include(CheckIPOSupported)
+  check_ipo_supported(RESULT QPWBC_LTO_SUPPORTED OUTPUT QPWBC_LTO_ERROR LANGUAGES CXX)
+  if(NOT QPWBC_LTO_SUPPORTED)
+    message(FATAL_ERROR "QPWBC_LTO: this toolchain cannot link-time optimise (${QPWBC_LTO_ERROR}); set QPWBC_LTO=OFF")
+  endif()
+  set(CMAKE_INTERPROCEDURAL_OPTIMIZATION ON)  # every target below, nanobind's own library included
 endif()
 
 find_package(Python 3.10 REQUIRED COMPONENTS Interpreter Development.Module)
