@@ -38,6 +38,7 @@
 #include <Eigen/QR>
 
 #include "base_actuation.hpp"
+#include "cholesky.hpp"
 #include "command.hpp"
 #include "singularity_robust.hpp"
 #include "task_level.hpp"
@@ -102,7 +103,7 @@ class AnalyticController {
     VectorXd householder;        // workspace applying Y's reflectors
     bool damped = false;         // lambda_k > 0 at this level
     Eigen::SelfAdjointEigenSolver<MatrixXd> eigen;
-    Eigen::LLT<MatrixXd> decomposed_llt;
+    Cholesky decomposed_llt;
     Eigen::HouseholderQR<MatrixXd> controlled_qr;  // of the kept rows above, for Y
     Eigen::HouseholderQR<MatrixXd> range_qr;       // of A_k Y, for Q
 

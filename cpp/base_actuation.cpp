@@ -103,7 +103,7 @@ ActuatedDynamics::ActuatedDynamics(int nv, const BaseActuation& base)
   actuated_directions_ = base.actuated_directions();
   rotated_.setZero(nv, nv);
   rotated_bias_.setZero(nv);
-  unactuated_llt_ = Eigen::LLT<MatrixXd>(o_);
+  unactuated_llt_ = Cholesky(o_);
   coupling_.setZero(o_, na);
   coupling_bias_.setZero(o_);
   base_coupling_.setZero(6, na);

@@ -107,7 +107,7 @@ class ActuatedDynamics : public FormedSystem {
   Eigen::Matrix<double, 6, 6> rotation_;  // T = [P_perp P]
   MatrixXd rotated_;                // A' (nv x nv)
   VectorXd rotated_bias_;           // h'
-  Eigen::LLT<MatrixXd> unactuated_llt_;  // A'_oo
+  Cholesky unactuated_llt_;  // A'_oo
   MatrixXd coupling_;               // A'_oo^-1 A'_oa (o x (r + n))
   VectorXd coupling_bias_;          // A'_oo^-1 h'_o (o)
   Matrix6Xd actuated_directions_;   // P

@@ -106,7 +106,7 @@ ContactDynamics::ContactDynamics(int nv, std::shared_ptr<const ContactSet> conta
   base_bias_.setZero();
   free_base_.setZero(6, o_);
   free_inertia_.setZero(o_, o_);
-  free_llt_ = Eigen::LLT<MatrixXd>(o_);
+  free_llt_ = Cholesky(o_);
   free_coupling_.setZero(o_, n_);
   free_bias_.setZero(o_);
   free_rows_.setZero(o_, n_);

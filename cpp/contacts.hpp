@@ -49,7 +49,6 @@
 #include <string>
 #include <vector>
 
-#include <Eigen/Cholesky>
 #include <Eigen/Core>
 #include <Eigen/QR>
 
@@ -194,7 +193,7 @@ class ContactDynamics : public FormedSystem {
   Vector6d base_bias_;                   // A_bb k_0 + h_b
   MatrixXd free_base_;                   // A_bb V_2 (6 x o)
   MatrixXd free_inertia_;                // A'_yy (o x o)
-  Eigen::LLT<MatrixXd> free_llt_;
+  Cholesky free_llt_;
   MatrixXd free_coupling_;               // A'_yx, then A'_yy^-1 A'_yx (o x n)
   VectorXd free_bias_;                   // h'_y, then A'_yy^-1 h'_y (o)
   MatrixXd free_rows_;                   // A'_yx before the solve (o x n)

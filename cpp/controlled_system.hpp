@@ -15,9 +15,9 @@
 // close a chain, qdd_r = P x + q_0 and Gamma = P f + P_perp nu (joint_map() below).
 #pragma once
 
-#include <Eigen/Cholesky>
 #include <Eigen/Core>
 
+#include "cholesky.hpp"
 #include "triangular_inverse.hpp"
 
 namespace qpwbc {
@@ -52,7 +52,7 @@ class ControlledSystem {
   virtual void full_acceleration(const Eigen::Ref<const Eigen::VectorXd>& x,
                                  Eigen::Ref<Eigen::VectorXd> acceleration) const = 0;
   virtual const Eigen::MatrixXd& actuated_inertia() const = 0;                ///< A_a, symmetric
-  virtual const Eigen::LLT<Eigen::MatrixXd>& actuated_inertia_llt() const = 0;  ///< A_a = L L^T
+  virtual const Cholesky& actuated_inertia_llt() const = 0;  ///< A_a = L L^T
   /// U^-1 for A_a = U^T U (U = L^T; upper triangular, its zeros stored): A_a^-1 = U^-1 U^-T, the
   /// cascade's metric coordinates z = U x, and the analytic controller's solves as products
   virtual const RowMatrixXd& actuated_inverse_factor() const = 0;
@@ -72,7 +72,7 @@ class FormedSystem : public ControlledSystem {
     force.noalias() += inertia_ * x;
   }
   const Eigen::MatrixXd& actuated_inertia() const override { return inertia_; }
-  const Eigen::LLT<Eigen::MatrixXd>& actuated_inertia_llt() const override { return llt_; }
+  const Cholesky& actuated_inertia_llt() const override { return llt_; }
   const RowMatrixXd& actuated_inverse_factor() const override { return inverse_factor_; }
   const Eigen::VectorXd& actuated_bias() const override { return bias_; }
   const Eigen::VectorXd& zero_force_acceleration() const override { return zero_force_acceleration_; }
@@ -99,7 +99,7 @@ class FormedSystem : public ControlledSystem {
   }
 
   Eigen::MatrixXd inertia_;      // A_a
-  Eigen::LLT<Eigen::MatrixXd> llt_;
+  Cholesky llt_;
   RowMatrixXd inverse_factor_;   // U^-1
   Eigen::VectorXd bias_;         // h_a
   Eigen::VectorXd zero_force_acceleration_;

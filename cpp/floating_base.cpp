@@ -23,7 +23,11 @@ bool FloatingBaseDynamics::update(const ConstMatrixRef& inertia) {
 
 bool FloatingBaseDynamics::reduce_joints(const ConstVectorRef& nonlinear) {
   const auto A_br = inertia_.topRightCorner(6, n_);
-  base_coupling_ = base_llt_.solve(A_br);
+  for (int j = 0; j < n_; ++j) {  // column by column: fixed-size solves, inlined (no blocked triangular solve)
+    Eigen::Matrix<double, 6, 1> column = A_br.col(j);
+    base_llt_.solveInPlace(column);
+    base_coupling_.col(j) = column;
+  }
   base_bias_ = base_llt_.solve(nonlinear.head<6>());
   joint_inertia_.noalias() = inertia_.bottomRightCorner(n_, n_);
   joint_inertia_.noalias() -= A_br.transpose() * base_coupling_;

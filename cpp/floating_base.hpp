@@ -53,7 +53,7 @@ class FloatingBaseDynamics : public ControlledSystem {
   int base_size() const override { return 0; }
   void force(const ConstVectorRef& x, VectorRef force) const override { torque(x, force); }
   const MatrixXd& actuated_inertia() const override { return joint_inertia_; }
-  const Eigen::LLT<MatrixXd>& actuated_inertia_llt() const override { return joint_inertia_llt_; }
+  const Cholesky& actuated_inertia_llt() const override { return joint_inertia_llt_; }
   const RowMatrixXd& actuated_inverse_factor() const override { return joint_inverse_factor_; }
   const VectorXd& actuated_bias() const override { return joint_bias_; }
   const VectorXd& zero_force_acceleration() const override { return zero_torque_acceleration_; }
@@ -62,7 +62,7 @@ class FloatingBaseDynamics : public ControlledSystem {
   int n() const { return n_; }
   const MatrixXd& inertia() const { return inertia_; }             ///< A, symmetric
   const MatrixXd& joint_inertia() const { return joint_inertia_; } ///< A*, symmetric
-  const Eigen::LLT<MatrixXd>& joint_inertia_llt() const { return joint_inertia_llt_; }
+  const Cholesky& joint_inertia_llt() const { return joint_inertia_llt_; }
   const VectorXd& joint_bias() const { return joint_bias_; }       ///< h*
   /// qdd_r at zero torque: -A*^-1 h* [rad/s^2]
   const VectorXd& zero_torque_acceleration() const { return zero_torque_acceleration_; }
@@ -76,7 +76,7 @@ class FloatingBaseDynamics : public ControlledSystem {
   MatrixXd base_coupling_;
   VectorXd base_bias_;
   MatrixXd joint_inertia_;
-  Eigen::LLT<MatrixXd> joint_inertia_llt_;
+  Cholesky joint_inertia_llt_;
   RowMatrixXd joint_inverse_factor_;  // U^-1, A* = U^T U
   VectorXd joint_bias_;
   VectorXd zero_torque_acceleration_;

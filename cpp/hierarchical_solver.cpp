@@ -1,5 +1,6 @@
 #include "hierarchical_solver.hpp"
 
+#include "cholesky.hpp"
 #include "stopwatch.hpp"
 #include "triangular_inverse.hpp"
 
@@ -990,7 +991,7 @@ void HierarchicalSolver::damp(double band, LevelSolution& report) {
   auto gram = tri_damped_.topLeftCorner(r, r);
   gram.noalias() = T.transpose() * T;
   gram.diagonal().array() += report.damping;
-  Eigen::LLT<Eigen::Ref<Eigen::MatrixXd>> cholesky(gram);  // in place: L in the lower triangle
+  cholesky_in_place(gram);  // L in the lower triangle
   auto beta = beta_.head(r);
   auto projected = rhs_.head(r);
   projected.noalias() = T.transpose() * beta;

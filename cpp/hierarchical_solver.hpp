@@ -72,7 +72,6 @@
 // iterations: the torque rows its steps would otherwise meet one at a time.)
 #pragma once
 
-#include <Eigen/Cholesky>
 #include <Eigen/Core>
 #include <cstdint>
 #include <utility>
