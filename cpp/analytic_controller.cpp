@@ -177,7 +177,10 @@ const Command& AnalyticController::solve(RobotSample& sample) {
     report.status = monitors_[k].update(spectrum, report.rank < std::min(m, d));
     // F_k = Ldamp (b - A qdd_r(Gamma_{k-1})); Gamma_k = Gamma_{k-1} + J|p^T F_k, and qdd_r follows
     w.residual = level.target();
-    w.residual.noalias() -= A * joint_acceleration_;
+    if (identity)
+      w.residual -= joint_acceleration_;  // A = I
+    else
+      w.residual.noalias() -= A * joint_acceleration_;
     const MatrixXd& factor = w.factor();
     w.weights.noalias() = factor.transpose() * w.residual;
     w.force.noalias() = factor * w.weights;

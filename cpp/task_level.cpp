@@ -24,7 +24,23 @@ void TaskLevel::assemble(RobotSample& sample, const ControlledSystem& system) {
     target_.resize(rows_);
     reduced_drift_.resize(rows_);
     residual_rows_.resize(rows_);
+    matrix_is_identity_ = false;
   }
+  // a posture over every joint with x = qdd_r (no closed chain): its rows J = [0 I], drift 0, give
+  // A = I and c_a = 0 on every controlled system, so only b = acc changes; I is written once
+  if (system.joint_map() == nullptr && identity(n)) {
+    TaskRows& rows = task_rows_.front();
+    tasks_.front()->sample_inputs(sample);
+    tasks_.front()->compute(sample, rows);
+    if (!matrix_is_identity_) {
+      matrix_.setIdentity();
+      reduced_drift_.setZero();
+      matrix_is_identity_ = true;
+    }
+    target_ = rows.acc;
+    return;
+  }
+  matrix_is_identity_ = false;
   int at = 0;
   for (std::size_t i = 0; i < tasks_.size(); ++i) {
     TaskRows& rows = task_rows_[i];
@@ -47,6 +63,8 @@ void TaskLevel::assemble(RobotSample& sample, const ControlledSystem& system) {
 }
 
 double TaskLevel::residual(const ConstVectorRef& acceleration) const {
+  if (matrix_is_identity_)  // J = [0 I], drift 0: J qdd is the joints' part of qdd
+    return (acceleration.tail(rows_) - task_rows_.front().acc.head(rows_)).norm();
   int at = 0;
   for (const TaskRows& rows : task_rows_) {
     const int m = rows.rows;

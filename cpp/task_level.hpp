@@ -46,6 +46,7 @@ class TaskLevel {
   int rows_ = 0;
   std::vector<TaskRows> task_rows_;
   RowMatrixXd matrix_;
+  bool matrix_is_identity_ = false;  // matrix_ = I and reduced_drift_ = 0 (the identity level's, see assemble)
   VectorXd target_;
   VectorXd reduced_drift_;
   mutable VectorXd residual_rows_;  // J qdd + drift - acc, residual()'s workspace

@@ -28,6 +28,7 @@ void TaskRows::resize(int size, int nv) {
   error.setZero(size);
   velocity.setZero(size);
   rows = size;
+  constant = false;
 }
 
 Task::Task(TaskSettings settings, int size) : settings_(std::move(settings)), size_(size) {
@@ -145,10 +146,14 @@ bool JointTask::identity(int n) const {
 }
 
 void JointTask::kinematics(const RobotSample& sample, TaskRows& rows) const {
-  rows.jacobian.setZero();
-  rows.drift.setZero();
+  // J = [0 E] and drift = 0 are constant: written once, unless a mask compacts them in place each step
+  if (!rows.constant) {
+    rows.jacobian.setZero();
+    rows.drift.setZero();
+    for (int i = 0; i < size(); ++i) rows.jacobian(i, columns_[i]) = 1.0;
+    rows.constant = Task::rows() == size();  // unmasked
+  }
   for (int i = 0; i < size(); ++i) {
-    rows.jacobian(i, columns_[i]) = 1.0;
     rows.error(i) = target_(i) - sample.q()(q_indices_[i]);
     rows.velocity(i) = sample.v()(columns_[i]);
   }

@@ -20,6 +20,8 @@ struct TaskRows {
   VectorXd error;     ///< position-level error e
   VectorXd velocity;  ///< J v
   int rows = 0;
+  /// jacobian and drift already hold the task's constant rows (an unmasked JointTask): not rewritten
+  bool constant = false;
 
   void resize(int size, int nv);
 };
