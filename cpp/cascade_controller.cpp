@@ -66,12 +66,10 @@ void CascadeController::assemble(RobotSample& sample, const ControlledSystem& sy
   const auto& llt = system.actuated_inertia_llt();  // A_a = L L^T = U^T U
   const auto U = llt.matrixU();
   const RowMatrixXd& U_inverse = system.actuated_inverse_factor();
-  // a level is the identity in x only for joints that are x (no closed chain: qdd_r = P x + q_0)
-  const bool joints_are_x = system.joint_map() == nullptr;
   for (std::size_t k = 0; k < levels_.size(); ++k) {
     TaskLevel& level = *levels_[k];
     level.assemble(sample, system);
-    if (!(joints_are_x && level.identity(na)))  // an identity level's matrix in z is U^-1 itself (views_ below)
+    if (!level.is_identity())  // an identity level's matrix in z is U^-1 itself (views_ below)
       metric_levels_[k].leftCols(na).noalias() = level.matrix() * U_inverse;  // dense: its lower zeros are stored
   }
   int at = 0;
@@ -95,7 +93,7 @@ void CascadeController::assemble(RobotSample& sample, const ControlledSystem& sy
   views_.clear();
   for (std::size_t k = 0; k < levels_.size(); ++k) {
     const ConstRowMatrixRef matrix =
-        joints_are_x && levels_[k]->identity(na) ? ConstRowMatrixRef(U_inverse) : ConstRowMatrixRef(metric_levels_[k]);
+        levels_[k]->is_identity() ? ConstRowMatrixRef(U_inverse) : ConstRowMatrixRef(metric_levels_[k]);
     views_.push_back(Level{matrix, levels_[k]->target(), false, monitors_[k].band()});
   }
   if (settings_.final_level == FinalLevel::inertia) {  // f^T A_a^-1 f = ||z - z_0||^2

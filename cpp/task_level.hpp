@@ -34,6 +34,9 @@ class TaskLevel {
   /// over `system`'s variables.
   void assemble(RobotSample& sample, const ControlledSystem& system);
   const RowMatrixXd& matrix() const { return matrix_; }  ///< A (rows x system size)
+  /// After assemble(): A = I and c_a = 0, a posture over every joint on a system whose variables
+  /// are the joints (no closed chain: x = qdd_r), decided once here for both controllers.
+  bool is_identity() const { return matrix_is_identity_; }
   const VectorXd& target() const { return target_; }  ///< b (rows)
   /// || J qdd + drift - acc || over the level's rows, unweighted, for the full qdd (nv).
   double residual(const ConstVectorRef& acceleration) const;
