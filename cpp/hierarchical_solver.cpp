@@ -59,7 +59,10 @@ HierarchicalSolver::HierarchicalSolver(int n, int max_rows, const SolverSettings
   tri_inverse_.resize(n, n);
   tri_damped_.resize(n, n);
   ws_.reserve(n);
+  seed_ws_.reserve(n);
   held_.reserve(n);
+  seed_held_.reserve(n);
+  seed_held_norm_.resize(n + 1);
   reserve(std::max(max_rows, 0), n, 1);
   solution_.x.setZero(n);
 }
@@ -79,6 +82,8 @@ void HierarchicalSolver::reserve(int rows, int level_rows, int levels) {
     skip_.assign(rows, 0);
     pinned_.assign(rows, 0);
     weak_tried_.assign(rows, 0);
+    seed_side_.assign(rows, 0);
+    seed_held_.clear();
     in_objective_.assign(rows, 0);
     crossed_.assign(rows, 0);
     crossed_rows_.reserve(rows);
@@ -674,7 +679,9 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
     std::sort(start_rows_.begin(), start_rows_.end(), by_row);
   }
   for (int round = 0; round < kStartRounds && iterations_left_ > 0; ++round) {
-    build_working_set(bounds, start_rows_, false);
+    // a later round's rows repeat the round before's up to its first change: they stay factorised
+    // (the canonical point below is factorised afresh, so this leaves no trace in x)
+    fill_working_set(bounds, start_rows_, false, round > 0);
     --iterations_left_;
     ++report.iterations;
     lv_eqp(bounds, y_star);
@@ -863,6 +870,7 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
     sorted_.clear();
     for (const Held& h : held_) sorted_.push_back({canonical_row(bounds, h.row), h.side});
     std::sort(sorted_.begin(), sorted_.end(), by_row);
+    canonical_prefix_ = 0;
     bool same = warm_point && sorted_.size() == held_.size();
     for (std::size_t i = 0; same && i < sorted_.size(); ++i) same = sorted_[i].row == held_[i].row;
     if (same) {  // the warm start factorised these sets afresh, in this order: its point is the canonical one
@@ -1148,13 +1156,14 @@ void HierarchicalSolver::keep_held(std::size_t count) {
 }
 
 bool HierarchicalSolver::hold_too(const Bounds& bounds, const Held& out) {
-  // sorted_ (the canonical working set, held in ascending order) with `out` inserted: the rows
+  // sorted_ (the canonical working set, held in that order) with `out` inserted: the rows
   // after it are appended against one more row, so in a full null space `out` can push a held row
   // out as dependent, which holds another vertex. Only a set that gains `out` and keeps every row
   // is the canonical point's own; otherwise `out` is dependent on it (its violation is rounding).
   auto by_row = [](const Held& a, const Held& b) { return a.row < b.row; };
   const std::size_t before = held_.size();
-  const auto at = sorted_.insert(std::upper_bound(sorted_.begin(), sorted_.end(), out, by_row), out);
+  const auto after_prefix = sorted_.begin() + static_cast<std::ptrdiff_t>(canonical_prefix_);
+  const auto at = sorted_.insert(std::upper_bound(after_prefix, sorted_.end(), out, by_row), out);
   fill_working_set(bounds, sorted_, false, true);  // the rows before `out` stay factorised
   if (held_.size() == before + 1 && position_[out.row] >= 0) return true;
   // the set it had: the rows after `out` were appended anew, and a row on the edge of dependence
@@ -1162,6 +1171,26 @@ bool HierarchicalSolver::hold_too(const Bounds& bounds, const Held& out) {
   sorted_.erase(at);
   fill_working_set(bounds, sorted_, false, true);
   return false;
+}
+
+void HierarchicalSolver::save_seed_fill() {
+  for (const Held& h : seed_held_) seed_side_[h.row] = 0;
+  seed_held_ = held_;
+  const int k = static_cast<int>(held_.size());
+  for (const Held& h : seed_held_) seed_side_[h.row] = static_cast<std::int8_t>(h.side);
+  seed_held_norm_.head(k) = held_norm_.head(k);
+  seed_ws_.copy_from(ws_);
+}
+
+void HierarchicalSolver::restore_seed_fill() {
+  for (const Held& h : held_) position_[h.row] = -1;
+  held_ = seed_held_;
+  const int k = static_cast<int>(held_.size());
+  for (int i = 0; i < k; ++i) position_[held_[i].row] = i;
+  held_norm_.head(k) = seed_held_norm_.head(k);
+  ws_.copy_from(seed_ws_);
+  held_coordinates_ = coordinates_;
+  held_sorted_fresh_ = true;
 }
 
 bool HierarchicalSolver::hold(const Held& h, const Eigen::Ref<const Eigen::VectorXd>& v) {
@@ -1315,16 +1344,6 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
       return true;
     }
   }
-  // --- seed: last call's working set at this level and the rows the level above left held
-  seed_.clear();
-  if (settings_.warm_start)
-    for (const Held& h : memory) seed_.push_back(h);
-  for (const Held& h : previous_level_) seed_.push_back(h);
-  std::sort(seed_.begin(), seed_.end(),
-            [](const Held& a, const Held& b) { return a.row < b.row || (a.row == b.row && a.side < b.side); });
-  seed_.erase(std::unique(seed_.begin(), seed_.end(), [](const Held& a, const Held& b) { return a.row == b.row; }),
-              seed_.end());
-  // (build_working_set starts the working set afresh, on every path below)
   // nothing of the level above may steer this one: per-level marks start clean
   std::fill(weak_tried_.begin(), weak_tried_.begin() + m, 0);
   std::fill(skip_.begin(), skip_.begin() + m, 0);
@@ -1333,12 +1352,24 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
   last_ = Change{};
   degenerate_steps_ = 0;
   bool at_optimum_of_working_set = false;
-  // w is level_eqp's point of the working set as built (ascending, afresh), and nothing moved since:
-  // then it is the canonical point below, bit for bit
+  // w is level_eqp's point of the working set as built (in canonical order, afresh), and nothing
+  // moved since: then it is the canonical point below, bit for bit
   bool eqp_point = false;
-  // try a seed: its equality-constrained optimum, if feasible, is the start point
-  auto try_seed = [&](const std::vector<Held>& seed) {
-    if (seed.empty() || !build_working_set(bounds, seed, false) || iterations_left_ <= 0) return false;
+  // --- the seeds. The cold seed: the rows the level above held, factorised afresh (and kept). The
+  // warm seed: those rows, then the rows of last call's working set at this level that they lack,
+  // ascending. A seed's equality-constrained optimum, if feasible, is the start point.
+  build_working_set(bounds, previous_level_, false);
+  save_seed_fill();
+  seed_.clear();
+  if (settings_.warm_start) {
+    seed_ = seed_held_;
+    for (const Held& h : memory)
+      if (h.row < m && position_[h.row] < 0) seed_.push_back(h);
+    std::sort(seed_.begin() + static_cast<std::ptrdiff_t>(seed_held_.size()), seed_.end(),
+              [](const Held& a, const Held& b) { return a.row < b.row; });
+  }
+  auto try_seed = [&]() {
+    if (held_.empty() || iterations_left_ <= 0) return false;
     --iterations_left_;
     ++report.iterations;
     level_eqp(bounds, w_star);
@@ -1351,12 +1382,16 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
     eqp_point = true;
     return true;
   };
-  // the warm seed first; when it fails, exactly the cold start (so that a failed guess leaves no
-  // trace in the path): the rows the level above held, then those of them still active
-  const bool warm_seed = seed_.size() > previous_level_.size();
-  at_optimum_of_working_set = warm_seed && try_seed(seed_);
+  // the warm seed first (its own rows appended to the cold seed's fill); when it fails, exactly the
+  // cold start (so that a failed guess leaves no trace in the path): the cold seed's fill again,
+  // then those of its rows still active
+  if (seed_.size() > seed_held_.size()) {
+    fill_working_set(bounds, seed_, false, true);
+    at_optimum_of_working_set = try_seed();
+    if (!at_optimum_of_working_set) restore_seed_fill();
+  }
   if (!at_optimum_of_working_set) {
-    at_optimum_of_working_set = try_seed(previous_level_);
+    at_optimum_of_working_set = try_seed();
     // the active ones of the rows just factorised (all of them, usually): they stay factorised
     if (!at_optimum_of_working_set) fill_working_set(bounds, previous_level_, true, true);
   }
@@ -1505,18 +1540,40 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
     }
     return false;
   }
-  // canonical point: the final working set in ascending order, factorised afresh (the path that
-  // found it leaves no trace in x)
+  // canonical point: the final working set in canonical order (the cold seed's rows it holds, in
+  // the seed's order, then the others ascending), factorised from the cold seed's fill (a function
+  // of this call's inputs) kept up to the first seed row the set lacks: the path that found the set
+  // leaves no trace in x
+  auto by_row = [](const Held& a, const Held& b) { return a.row < b.row; };
+  seed_.clear();  // the final set, ascending
+  for (const Held& h : held_) seed_.push_back({canonical_row(bounds, h.row), h.side});
+  std::sort(seed_.begin(), seed_.end(), by_row);
   sorted_.clear();
-  for (const Held& h : held_) sorted_.push_back({canonical_row(bounds, h.row), h.side});
-  std::sort(sorted_.begin(), sorted_.end(), [](const Held& a, const Held& b) { return a.row < b.row; });
+  std::size_t from_seed = 0;  // the seed fill's first rows that the set holds
+  bool leading = true;
+  for (const Held& h : seed_held_) {
+    const auto at = std::lower_bound(seed_.begin(), seed_.end(), h, by_row);
+    const bool kept = at != seed_.end() && at->row == h.row && at->side == h.side;
+    leading = leading && kept;
+    if (leading) ++from_seed;
+    if (kept) sorted_.push_back(h);
+  }
+  canonical_prefix_ = sorted_.size();
+  for (const Held& h : seed_)
+    if (seed_side_[h.row] != h.side) sorted_.push_back(h);
   bool same = eqp_point && held_sorted_fresh_ && sorted_.size() == held_.size();
   for (std::size_t i = 0; same && i < sorted_.size(); ++i) same = sorted_[i].row == held_[i].row;
-  if (same) {  // the path factorised the sorted rows afresh and took their level_eqp point: the canonical one
+  if (same) {  // the path factorised these rows afresh, in this order, and took their level_eqp point
     w_star = w;
     x_trial = x;
   } else {
-    build_working_set(bounds, sorted_, false);
+    if (from_seed > 0) {
+      restore_seed_fill();
+      keep_held(from_seed);
+      fill_working_set(bounds, sorted_, false, true);  // the first rows repeat it: the others are appended
+    } else {
+      build_working_set(bounds, sorted_, false);
+    }
     level_eqp(bounds, w_star);
     level_point(w_star, x_trial);
   }

@@ -42,13 +42,17 @@
 // Warm start: a level first tries the previous call's working set at that level together with the
 // rows the level above held (for the first level: the rows level 0 held, and the relaxable rows it
 // left on a bound); if that point is not feasible it starts exactly as a cold call would. (Level 0
-// corrects its start instead: see below.)
-// Determinism: the level's final point is recomputed from its final working set in ascending row
-// order with a fresh factorisation (one step of iterative refinement; a row that this fresh point
-// pushes past a bound it touches is held too), minimum-norm in the directions the level leaves
-// free, so equal inputs give bit-identical x whatever the solver solved before, as long as each
-// level's optimal working set is unique (with many weakly active rows, two paths can stop at two
-// equally optimal working sets, and x then agrees to rounding only).
+// corrects its start instead: see below.) The rows the level above held are factorised first and
+// that fill is kept, so the cold start after a failed warm seed costs a copy, not a refactorisation.
+// Determinism: the level's final point is recomputed from its final working set in canonical order
+// (the rows of the level above it still holds, in their order, then the others ascending) with a
+// factorisation that depends on that set and the call's inputs only: the kept fill of the level
+// above's rows, up to the first of them the set no longer holds, then the rest appended (one step
+// of iterative refinement; a row that this point pushes past a bound it touches is held too),
+// minimum-norm in the directions the level leaves free. So equal inputs give bit-identical x
+// whatever the solver solved before, as long as each level's optimal working set is unique (with
+// many weakly active rows, two paths can stop at two equally optimal working sets, and x then
+// agrees to rounding only).
 //
 // Level 0 is a primal method on the piecewise-quadratic ||s(x)||^2: its objective rows are the
 // relaxable rows outside their bounds (rows enter and leave at the breakpoints of the ratio test),
@@ -291,9 +295,13 @@ class HierarchicalSolver {
   bool lv_cross(int crossed);
   void remove_held(int position);
   /// The canonical working set sorted_ with row `out` (which the canonical point pushes past a
-  /// bound) held too, if that keeps every held row; otherwise sorted_ stays and the working set
-  /// holds its rows again (the rows after `out` refactorised).
+  /// bound) held too, after the canonical prefix, if that keeps every held row; otherwise sorted_
+  /// stays and the working set holds its rows again (the rows after `out` refactorised).
   bool hold_too(const Bounds& bounds, const Held& out);
+  /// The working set is the level's seed fill (held_ and ws_ just filled afresh): keep it.
+  void save_seed_fill();
+  /// The working set becomes the saved seed fill again, bit for bit.
+  void restore_seed_fill();
   /// Appends row h (v: its row in the working set's coordinates) unless it is dependent on the held
   /// rows (dependence_eps); false then.
   bool hold(const Held& h, const Eigen::Ref<const Eigen::VectorXd>& v);
@@ -371,9 +379,16 @@ class HierarchicalSolver {
   Eigen::VectorXd held_norm_;          // ||E_j|| per working position
   WorkingSetQr ws_;
   std::vector<Held> held_;             // working rows, in order of entry
-  bool held_sorted_fresh_ = false;     // held_ was built by appends in ascending order from an empty set
+  bool held_sorted_fresh_ = false;     // held_ was built by appends in canonical order from an empty set
   std::uint64_t held_coordinates_ = 0; // the coordinates (coordinates_) the working set's rows are in
   std::vector<Held> seed_, sorted_, previous_level_;
+  std::size_t canonical_prefix_ = 0;   // sorted_ (the canonical working set): its first rows, in the seed's order
+  // the level's seed (the rows the level above held) as its fresh fill held them, with that fill's
+  // factorisation: the warm seed's failure and the canonical point start from it again
+  WorkingSetQr seed_ws_;
+  std::vector<Held> seed_held_;
+  Eigen::VectorXd seed_held_norm_;
+  std::vector<std::int8_t> seed_side_;  // per row: its side in seed_held_, 0 if none
   std::vector<Held> start_rows_;       // the least violation's start: the rows it tries to hold, ascending
 
   // least violation: objective rows V and their targets

@@ -22,6 +22,15 @@ void WorkingSetQr::reset(int d) {
   Q_.topLeftCorner(d, d).setIdentity();
 }
 
+void WorkingSetQr::copy_from(const WorkingSetQr& other) {
+  const int d = other.dim_, k = other.count_;
+  reserve(d);
+  dim_ = d;
+  count_ = k;
+  Q_.topLeftCorner(d, d) = other.Q_.topLeftCorner(d, d);
+  R_.topLeftCorner(k, k) = other.R_.topLeftCorner(k, k);
+}
+
 bool WorkingSetQr::append(const Eigen::Ref<const Eigen::VectorXd>& v, double floor) {
   const int d = dim_, k = count_;
   if (k >= d) return false;

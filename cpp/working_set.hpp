@@ -19,6 +19,8 @@ class WorkingSetQr {
   void reserve(int d);
   /// Empty working set in dimension d (Q = I).
   void reset(int d);
+  /// This factorisation becomes `other`'s, bit for bit (no allocation once both are reserved alike).
+  void copy_from(const WorkingSetQr& other);
   /// Appends row v (length dim()) unless its part orthogonal to the current rows is at most
   /// `floor` (then nothing changes and false is returned).
   bool append(const Eigen::Ref<const Eigen::VectorXd>& v, double floor);
