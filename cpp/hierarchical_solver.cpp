@@ -1387,8 +1387,11 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
   // then those of its rows still active
   if (seed_.size() > seed_held_.size()) {
     fill_working_set(bounds, seed_, false, true);
-    at_optimum_of_working_set = try_seed();
-    if (!at_optimum_of_working_set) restore_seed_fill();
+    // a warm seed that holds no row more (its rows dependent, or the set full) is the cold seed
+    if (held_.size() > seed_held_.size()) {
+      at_optimum_of_working_set = try_seed();
+      if (!at_optimum_of_working_set) restore_seed_fill();
+    }
   }
   if (!at_optimum_of_working_set) {
     at_optimum_of_working_set = try_seed();
@@ -1432,9 +1435,8 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
         degenerate_steps_ = alpha > 0.0 ? 0 : degenerate_steps_ + 1;
         if (alpha > 0.0) unpin();
         const auto v = coordinates_row(bounds, j);
-        const bool ascending = held_.empty() || held_.back().row < j;
         if (hold({j, side}, v)) {
-          if (!ascending) held_sorted_fresh_ = false;
+          held_sorted_fresh_ = false;
           for (int i = 0; i < m; ++i) skip_[i] = 0;
         } else {
           skip_[j] = 1;  // dependent on the working rows: a step that keeps them moves it by rounding only

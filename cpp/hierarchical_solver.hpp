@@ -35,9 +35,11 @@
 // directions): it is held again and pinned, it may not leave by its multiplier until the point moves.
 //
 // Each row of G is projected into the current coordinates once per level (coordinates_row), and a
-// fill that repeats the working set's first rows in order keeps them factorised (the refill with
-// the active rows after a failed cold seed, and the repair passes of the canonical point); only
-// fills whose working set is a function of the level's inputs do so.
+// fill that repeats the working set's first rows in order keeps them factorised: the warm seed on
+// the cold seed's fill, the refill with the active rows after a failed cold seed, the canonical
+// point on the kept cold-seed fill and its repair passes, and level 0's later start rounds. Only
+// fills whose working set is a function of the level's inputs, or whose point the canonical point
+// recomputes, do so.
 //
 // Warm start: a level first tries the previous call's working set at that level together with the
 // rows the level above held (for the first level: the rows level 0 held, and the relaxable rows it
@@ -255,7 +257,8 @@ class HierarchicalSolver {
   /// held row independent of those before it; false if none is held. With `keep_prefix`, the rows
   /// the current working set holds first, in the same order, stay factorised (their factorisation
   /// depends on the rows before them only); only for a working set that is a function of the
-  /// level's inputs, since the directions kept in Q2 differ from a fresh fill's by rounding.
+  /// level's inputs, or whose point the canonical point recomputes, since the directions kept in Q2
+  /// differ from a fresh fill's by rounding.
   bool fill_working_set(const Bounds& bounds, const std::vector<Held>& rows, bool only_active, bool keep_prefix);
   /// Keeps the first `count` working rows.
   void keep_held(std::size_t count);
@@ -379,7 +382,7 @@ class HierarchicalSolver {
   Eigen::VectorXd held_norm_;          // ||E_j|| per working position
   WorkingSetQr ws_;
   std::vector<Held> held_;             // working rows, in order of entry
-  bool held_sorted_fresh_ = false;     // held_ was built by appends in canonical order from an empty set
+  bool held_sorted_fresh_ = false;     // held_ is one fill afresh (in the order given), unchanged since
   std::uint64_t held_coordinates_ = 0; // the coordinates (coordinates_) the working set's rows are in
   std::vector<Held> seed_, sorted_, previous_level_;
   std::size_t canonical_prefix_ = 0;   // sorted_ (the canonical working set): its first rows, in the seed's order

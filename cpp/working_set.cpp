@@ -28,7 +28,7 @@ void WorkingSetQr::copy_from(const WorkingSetQr& other) {
   dim_ = d;
   count_ = k;
   Q_.topLeftCorner(d, d) = other.Q_.topLeftCorner(d, d);
-  R_.topLeftCorner(k, k) = other.R_.topLeftCorner(k, k);
+  R_.topLeftCorner(k, k).triangularView<Eigen::Upper>() = other.R_.topLeftCorner(k, k);  // R's only part read
 }
 
 bool WorkingSetQr::append(const Eigen::Ref<const Eigen::VectorXd>& v, double floor) {
