@@ -91,6 +91,7 @@ void HierarchicalSolver::reserve(int rows, int level_rows, int levels) {
     equality_rows_.reserve(rows);
     seed_.reserve(rows + n_);
     sorted_.reserve(rows + n_);
+    final_rows_.reserve(rows + n_);
     previous_level_.reserve(rows + n_);
     start_rows_.reserve(rows + n_);
     lv_objective_.reserve(rows);
@@ -976,7 +977,7 @@ void HierarchicalSolver::remove_held(int position) {
     position_[held_[i].row] = i;
     held_norm_[i] = held_norm_[i + 1];
   }
-  held_sorted_fresh_ = false;
+  held_fresh_fill_ = false;
   for (int i = 0; i < m_; ++i) skip_[i] = 0;
 }
 
@@ -1114,7 +1115,7 @@ bool HierarchicalSolver::fill_working_set(const Bounds& bounds, const std::vecto
     held_.clear();
     ws_.reset(coordinates_dim_);
     held_coordinates_ = coordinates_;
-    held_sorted_fresh_ = true;
+    held_fresh_fill_ = true;
   };
   // a fill that repeats no row starts from Q = I, as a fresh one (no direction of before in Q2)
   auto stop_repeating = [&] {
@@ -1152,7 +1153,7 @@ void HierarchicalSolver::keep_held(std::size_t count) {
   for (std::size_t i = count; i < held_.size(); ++i) position_[held_[i].row] = -1;
   held_.resize(count);
   ws_.truncate(static_cast<int>(count));
-  held_sorted_fresh_ = false;  // Q2 holds the dropped rows' directions: not a fresh fill's, bit for bit
+  held_fresh_fill_ = false;  // Q2 holds the dropped rows' directions: not a fresh fill's, bit for bit
 }
 
 bool HierarchicalSolver::hold_too(const Bounds& bounds, const Held& out) {
@@ -1173,6 +1174,27 @@ bool HierarchicalSolver::hold_too(const Bounds& bounds, const Held& out) {
   return false;
 }
 
+std::size_t HierarchicalSolver::canonical_order(const Bounds& bounds) {
+  auto by_row = [](const Held& a, const Held& b) { return a.row < b.row; };
+  final_rows_.clear();
+  for (const Held& h : held_) final_rows_.push_back({canonical_row(bounds, h.row), h.side});
+  std::sort(final_rows_.begin(), final_rows_.end(), by_row);
+  sorted_.clear();
+  std::size_t leading = 0;  // the seed fill's first rows that the set holds
+  bool unbroken = true;
+  for (const Held& h : seed_held_) {
+    const auto at = std::lower_bound(final_rows_.begin(), final_rows_.end(), h, by_row);
+    const bool kept = at != final_rows_.end() && at->row == h.row && at->side == h.side;
+    unbroken = unbroken && kept;
+    if (unbroken) ++leading;
+    if (kept) sorted_.push_back(h);
+  }
+  canonical_prefix_ = sorted_.size();
+  for (const Held& h : final_rows_)
+    if (seed_side_[h.row] != h.side) sorted_.push_back(h);
+  return leading;
+}
+
 void HierarchicalSolver::save_seed_fill() {
   for (const Held& h : seed_held_) seed_side_[h.row] = 0;
   seed_held_ = held_;
@@ -1190,7 +1212,7 @@ void HierarchicalSolver::restore_seed_fill() {
   held_norm_.head(k) = seed_held_norm_.head(k);
   ws_.copy_from(seed_ws_);
   held_coordinates_ = coordinates_;
-  held_sorted_fresh_ = true;
+  held_fresh_fill_ = true;
 }
 
 bool HierarchicalSolver::hold(const Held& h, const Eigen::Ref<const Eigen::VectorXd>& v) {
@@ -1223,7 +1245,7 @@ bool HierarchicalSolver::pin_at_bound(const Change& change, const Eigen::Ref<con
   // on its bound. Either way the row is held at its bound and may not leave by its multiplier until
   // the point moves.
   if (!hold({change.row, change.side}, v)) return false;
-  held_sorted_fresh_ = false;
+  held_fresh_fill_ = false;
   pinned_[change.row] = 1;
   ++pins_;
   return true;
@@ -1436,7 +1458,7 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
         if (alpha > 0.0) unpin();
         const auto v = coordinates_row(bounds, j);
         if (hold({j, side}, v)) {
-          held_sorted_fresh_ = false;
+          held_fresh_fill_ = false;
           for (int i = 0; i < m; ++i) skip_[i] = 0;
         } else {
           skip_[j] = 1;  // dependent on the working rows: a step that keeps them moves it by rounding only
@@ -1546,24 +1568,8 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
   // the seed's order, then the others ascending), factorised from the cold seed's fill (a function
   // of this call's inputs) kept up to the first seed row the set lacks: the path that found the set
   // leaves no trace in x
-  auto by_row = [](const Held& a, const Held& b) { return a.row < b.row; };
-  seed_.clear();  // the final set, ascending
-  for (const Held& h : held_) seed_.push_back({canonical_row(bounds, h.row), h.side});
-  std::sort(seed_.begin(), seed_.end(), by_row);
-  sorted_.clear();
-  std::size_t from_seed = 0;  // the seed fill's first rows that the set holds
-  bool leading = true;
-  for (const Held& h : seed_held_) {
-    const auto at = std::lower_bound(seed_.begin(), seed_.end(), h, by_row);
-    const bool kept = at != seed_.end() && at->row == h.row && at->side == h.side;
-    leading = leading && kept;
-    if (leading) ++from_seed;
-    if (kept) sorted_.push_back(h);
-  }
-  canonical_prefix_ = sorted_.size();
-  for (const Held& h : seed_)
-    if (seed_side_[h.row] != h.side) sorted_.push_back(h);
-  bool same = eqp_point && held_sorted_fresh_ && sorted_.size() == held_.size();
+  const std::size_t from_seed = canonical_order(bounds);
+  bool same = eqp_point && held_fresh_fill_ && sorted_.size() == held_.size();
   for (std::size_t i = 0; same && i < sorted_.size(); ++i) same = sorted_[i].row == held_[i].row;
   if (same) {  // the path factorised these rows afresh, in this order, and took their level_eqp point
     w_star = w;

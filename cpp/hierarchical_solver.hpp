@@ -301,6 +301,10 @@ class HierarchicalSolver {
   /// bound) held too, after the canonical prefix, if that keeps every held row; otherwise sorted_
   /// stays and the working set holds its rows again (the rows after `out` refactorised).
   bool hold_too(const Bounds& bounds, const Held& out);
+  /// sorted_ <- the level's final working set in canonical order (the seed fill's rows it holds, in
+  /// that order, then the others ascending; canonical_prefix_: how many come from the seed); returns
+  /// how many of the seed fill's first rows it holds, in a row.
+  std::size_t canonical_order(const Bounds& bounds);
   /// The working set is the level's seed fill (held_ and ws_ just filled afresh): keep it.
   void save_seed_fill();
   /// The working set becomes the saved seed fill again, bit for bit.
@@ -382,9 +386,10 @@ class HierarchicalSolver {
   Eigen::VectorXd held_norm_;          // ||E_j|| per working position
   WorkingSetQr ws_;
   std::vector<Held> held_;             // working rows, in order of entry
-  bool held_sorted_fresh_ = false;     // held_ is one fill afresh (in the order given), unchanged since
+  bool held_fresh_fill_ = false;       // held_ is one fill afresh (in the order given), unchanged since
   std::uint64_t held_coordinates_ = 0; // the coordinates (coordinates_) the working set's rows are in
   std::vector<Held> seed_, sorted_, previous_level_;
+  std::vector<Held> final_rows_;       // canonical_order: the final working set, ascending
   std::size_t canonical_prefix_ = 0;   // sorted_ (the canonical working set): its first rows, in the seed's order
   // the level's seed (the rows the level above held) as its fresh fill held them, with that fill's
   // factorisation: the warm seed's failure and the canonical point start from it again
