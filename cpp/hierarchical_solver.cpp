@@ -35,6 +35,9 @@ constexpr int kReleaseRounds = 2;
 /// a step below this, relative to the size of the point and of the level, is rounding: the working
 /// set's optimum is reached (its direction would be noise for the ratio test)
 constexpr double kNullStep = 1e-13;
+/// level_meets_held_rows_freely takes the held rows' free parts E_2 only if every pivot of their QR is
+/// above this, relative to the largest pivot and to the largest held row (no ill-conditioned E_2^+)
+constexpr double kFreeRowsConditioning = 1e-6;
 
 double scale_of(double bound) { return std::max(1.0, std::abs(bound)); }
 
@@ -1074,6 +1077,7 @@ void HierarchicalSolver::level_minimise(Eigen::Ref<Eigen::VectorXd> w) {
   const int d = lvl_dim_, r = lvl_rank_, k = static_cast<int>(held_.size());
   const int free = d - k;
   if (r == d || free == 0) return;  // full-rank level: the particular solution is the minimiser
+  if (k < r && level_meets_held_rows_freely(w)) return;
   // w = w_p + Q2 u: min || w_p[:r] + Q2[:r, :] u ||, minimum-norm u
   auto B = cod_small_.input(r, free);
   B = ws_.null_space().topRows(r);
@@ -1083,6 +1087,27 @@ void HierarchicalSolver::level_minimise(Eigen::Ref<Eigen::VectorXd> w) {
   auto u = u_.head(free);
   cod_small_.solve_min_norm(t, u);
   w.noalias() += ws_.null_space() * u;
+}
+
+bool HierarchicalSolver::level_meets_held_rows_freely(Eigen::Ref<Eigen::VectorXd> w) {
+  // E_W = [E_1 E_2]: the held rows on the level's r directions and on the d - r it leaves free. If
+  // E_2 has full row rank k, the rows are met at e = w_{1..r} = 0, and the minimum-norm such w is
+  // [0; E_2^+ c] with c = E_W w: a k x (d - r) decomposition instead of one of Q2's r x (d - k)
+  // top rows. Only a well-conditioned E_2 takes this path; the general one decides the rest.
+  const int d = lvl_dim_, r = lvl_rank_, k = static_cast<int>(held_.size());
+  auto E2 = cod_small_.input(k, d - r);
+  auto c = rhs_.head(k);  // level_minimise's scratch (level_eqp's c_ stays as it was)
+  double scale = 0.0;
+  for (int i = 0; i < k; ++i) {
+    const auto row = row_cache_.col(held_[i].row).head(d);  // E_j: every held row entered in these coordinates
+    E2.row(i) = row.tail(d - r).transpose();
+    c[i] = row.dot(w);
+    scale = std::max(scale, held_norm_[i]);
+  }
+  if (cod_small_.compute(kFreeRowsConditioning, kFreeRowsConditioning * scale) < k) return false;
+  w.head(r).setZero();
+  cod_small_.solve_min_norm(c, w.tail(d - r));
+  return true;
 }
 
 void HierarchicalSolver::refine(const Bounds& bounds, Eigen::Ref<Eigen::VectorXd> w, Eigen::Ref<Eigen::VectorXd> x) {

@@ -249,7 +249,12 @@ class HierarchicalSolver {
   /// w <- the working set's optimum through the point w: the held rows keep their values E_W w, so
   /// the step w* - w lies in the null space of the held rows (the active-set iterations)
   void level_eqp_through(Eigen::Ref<Eigen::VectorXd> w);
+  /// w (the particular point of the held rows) <- the minimum-norm minimiser of ||e|| = ||w_{1..r}||
+  /// on the held rows' values E_W w
   void level_minimise(Eigen::Ref<Eigen::VectorXd> w);
+  /// level_minimise's case e = 0: the held rows met in the directions the level leaves free (with
+  /// fewer held rows than the level's rank); false, w unchanged, if those directions do not meet them well
+  bool level_meets_held_rows_freely(Eigen::Ref<Eigen::VectorXd> w);
   void refine(const Bounds& bounds, Eigen::Ref<Eigen::VectorXd> w, Eigen::Ref<Eigen::VectorXd> x);
   /// fill_working_set afresh (Q = I): the factorisation depends on `rows` only
   bool build_working_set(const Bounds& bounds, const std::vector<Held>& rows, bool only_active);

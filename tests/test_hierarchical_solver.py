@@ -93,6 +93,25 @@ def test_box_constrained_1d_is_a_clamp(target, lo, hi, expected, active):
     assert level.residual == pytest.approx(abs(target - expected), abs=1e-15)
 
 
+@pytest.mark.parametrize("rows, bound, expected, limited", [
+    ([[1, 0, 0, 1, 0]], [0.5], [1, 1, 1, -0.5, 0], False),                      # met in a free direction
+    ([[1, 0, 0, 1, 0], [0, 1, 0, 0, 1]], [0.5, 0.2], [1, 1, 1, -0.5, -0.8], False),
+    ([[1, 0, 0, 0, 0]], [0.5], [0.5, 1, 1, 0, 0], True),                       # only on the level's own
+    ([[1, 0, 0, 1, 0], [0, 1, 0, 0, 0]], [0.5, 0.2], [1, 0.2, 1, -0.5, 0], True),
+])
+def test_held_rows_are_met_in_the_directions_a_level_leaves_free(rows, bound, expected, limited):
+    """Level x_0 = x_1 = x_2 = 1 (rank 3 of 5) with rows G x <= bound that its least squares breaks:
+    where the rows reach x_3, x_4 the level is met exactly and the minimum-norm point moves those
+    only; a row on x_0..x_2 alone gives way in the level (closed forms)."""
+    A, b = np.eye(5)[:3], np.ones(3)
+    G = np.array(rows, float)
+    box = Bounds(G, np.full(len(rows), -np.inf), np.array(bound), np.zeros(len(rows), bool))
+    sol = HierarchicalSolver(5).solve([(A, b)], box, np.zeros(5))
+    assert np.abs(sol.x - np.array(expected)).max() <= 1e-14
+    assert sol.levels[1].active == list(range(len(rows)))
+    assert sol.levels[1].limited == limited
+
+
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.integers(2, 12), st.integers(0, 2**32 - 1))
 def test_identity_level_projects_onto_the_box(n, seed):
