@@ -50,8 +50,17 @@ def torque_excess(constraints, tau) -> float:
     return max(excess, default=-np.inf)
 
 
+def step_stats(times_us) -> dict:
+    """``cold_us``, the first step of a fresh controller, and ``median_us`` / ``p95_us`` / ``p99_us`` /
+    ``max_us`` over the steps after it (over the cold one alone when there is no other)."""
+    warm = times_us[1:] or times_us
+    return {"cold_us": times_us[0], **{f"{key}_us": value for key, value in timing_stats(warm).items()},
+            "p99_us": float(np.percentile(warm, 99))}
+
+
 def time_controller(make_controller, robot, states, constraints) -> dict:
-    """Cold first step of a fresh controller, then every step [us]; torque-bound excess; finiteness."""
+    """Cold first step of a fresh controller, then every step [us] (:func:`step_stats`); torque-bound
+    excess; finiteness."""
     times, excess, finite = [], -np.inf, True
     with quiet_garbage_collector():   # collected before the controller is built: its first step stays its own
         controller = make_controller()
@@ -61,8 +70,7 @@ def time_controller(make_controller, robot, states, constraints) -> dict:
             times.append((time.perf_counter_ns() - start) / 1e3)
             excess = max(excess, torque_excess(constraints, cmd.tau))
             finite &= bool(np.isfinite(cmd.tau).all())
-    return {"cold_us": times[0], **{f"{key}_us": value for key, value in timing_stats(times[1:] or times).items()},
-            "p99_us": float(np.percentile(times, 99)), "torque_excess": excess, "finite": finite}
+    return {**step_stats(times), "torque_excess": excess, "finite": finite}
 
 
 def profile_hard(scenarios, count: int, solver: str, seed: int = 0, progress: bool = True) -> dict:
@@ -84,7 +92,8 @@ def profile_hard(scenarios, count: int, solver: str, seed: int = 0, progress: bo
 
 
 def format_hard(result: dict) -> str:
-    """The table of :func:`profile_hard`: cold, median, p99 and max step [us] per scenario and controller."""
+    """The table of :func:`profile_hard`: cold step, and median, p99 and max of the later steps [us], per
+    scenario and controller."""
     lines = [f"{result['states']} hard states per scenario (3 joints {result['past_rad']} rad past a limit, "
              f"moving out at {result['speed_rad_s']} rad/s; model limits), QP solver {result['solver']}",
              f"  {'scenario':<24}{'controller':<10}{'cold':>9}{'median':>9}{'p99':>9}{'max':>9}  torque excess"]

@@ -15,7 +15,7 @@ import pinocchio as pin
 import pytest
 
 from qpwbc import QPController
-from qpwbc.hard_states import LIMITED_JOINTS, PAST, hard_states
+from qpwbc.hard_states import LIMITED_JOINTS, PAST, hard_states, step_stats
 from qpwbc.spec import load_constraints, load_scenario
 
 
@@ -84,3 +84,16 @@ def test_profile_hard_reports_both_controllers(tmp_path):
     for label in ("qp", "analytic"):
         assert entry[label]["finite"] and entry[label]["max_us"] >= entry[label]["median_us"] > 0
     assert entry["qp"]["torque_excess"] <= 1e-12
+
+
+def test_the_cold_step_stays_out_of_the_later_steps_statistics():
+    """``profile --hard``'s columns: the cold step apart, the median, p99 and max of the same later
+    steps (a p99 that took the cold step in read above their max)."""
+    times = [900.0, *np.linspace(100.0, 300.0, 50)]
+    stats = step_stats(times)
+    assert stats["cold_us"] == 900.0
+    assert stats["max_us"] == 300.0
+    assert stats["median_us"] == pytest.approx(200.0, rel=1e-15)
+    assert stats["p99_us"] == pytest.approx(np.percentile(np.linspace(100.0, 300.0, 50), 99), rel=1e-15)
+    assert stats["p99_us"] <= stats["max_us"]
+    assert step_stats([5.0]) == {"cold_us": 5.0, "median_us": 5.0, "p95_us": 5.0, "max_us": 5.0, "p99_us": 5.0}
