@@ -86,6 +86,7 @@ void HierarchicalSolver::reserve(int rows, int level_rows, int levels) {
     pinned_.assign(rows, 0);
     weak_tried_.assign(rows, 0);
     seed_side_.assign(rows, 0);
+    wanted_side_.assign(rows, 0);
     seed_held_.clear();
     in_objective_.assign(rows, 0);
     crossed_.assign(rows, 0);
@@ -503,7 +504,6 @@ bool HierarchicalSolver::lv_breaks_hard_row(const Bounds& bounds, const Eigen::R
 
 bool HierarchicalSolver::lv_correct_start(const Bounds& bounds, const Eigen::Ref<const Eigen::VectorXd>& gx,
                                           bool release) {
-  auto by_row = [](const Held& a, const Held& b) { return a.row < b.row; };
   bool changed = false;
   // with `release`, a held hard row whose multiplier points inwards (the objective pulls the point
   // off its bound) is let go
@@ -511,8 +511,9 @@ bool HierarchicalSolver::lv_correct_start(const Bounds& bounds, const Eigen::Ref
     const auto mu = lambda_.head(static_cast<Eigen::Index>(held_.size()));
     for (std::size_t i = 0; i < held_.size(); ++i) {
       if (bounds.relaxable[held_[i].row] || mu[Eigen::Index(i)] >= -settings_.dual_tol) continue;
-      const auto at = std::lower_bound(start_rows_.begin(), start_rows_.end(), held_[i], by_row);
-      assert(at != start_rows_.end() && at->row == held_[i].row);  // every held row is one of start_rows_
+      const int row = held_[i].row;
+      const auto at = std::find_if(start_rows_.begin(), start_rows_.end(), [row](const Held& h) { return h.row == row; });
+      assert(at != start_rows_.end());  // every held row is one of start_rows_
       start_rows_.erase(at);
       changed = true;
     }
@@ -523,10 +524,8 @@ bool HierarchicalSolver::lv_correct_start(const Bounds& bounds, const Eigen::Ref
     const bool below = gx[j] < lo_[j] - kBoundSlack * scale_of(lo_[j]);
     if (!bounds.relaxable[j]) {  // a hard row it breaks: held on that bound (unless it is already, and dependent)
       if (!above && !below) continue;
-      const Held h{j, above ? 1 : -1};
-      const auto at = std::lower_bound(start_rows_.begin(), start_rows_.end(), h, by_row);
-      if (at != start_rows_.end() && at->row == j) continue;
-      start_rows_.insert(at, h);
+      if (std::any_of(start_rows_.begin(), start_rows_.end(), [j](const Held& h) { return h.row == j; })) continue;
+      start_rows_.push_back({j, above ? 1 : -1});  // last: the next round's fill keeps the rows before it
       changed = true;
     } else if (in_objective_[j] == 0 && (above || below)) {  // a relaxable row it moves out: relaxed
       lv_enter_objective({j, above ? 1 : -1});
@@ -683,8 +682,8 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
     std::sort(start_rows_.begin(), start_rows_.end(), by_row);
   }
   for (int round = 0; round < kStartRounds && iterations_left_ > 0; ++round) {
-    // a later round's rows repeat the round before's up to its first change: they stay factorised
-    // (the canonical point below is factorised afresh, so this leaves no trace in x)
+    // a later round keeps the rows of the round before that it still holds, factorised, and appends
+    // the rows it adds (the canonical point below is factorised afresh, so this leaves no trace in x)
     fill_working_set(bounds, start_rows_, false, round > 0);
     --iterations_left_;
     ++report.iterations;
@@ -874,7 +873,6 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
     sorted_.clear();
     for (const Held& h : held_) sorted_.push_back({canonical_row(bounds, h.row), h.side});
     std::sort(sorted_.begin(), sorted_.end(), by_row);
-    canonical_prefix_ = 0;
     bool same = warm_point && sorted_.size() == held_.size();
     for (std::size_t i = 0; same && i < sorted_.size(); ++i) same = sorted_[i].row == held_[i].row;
     if (same) {  // the warm start factorised these sets afresh, in this order: its point is the canonical one
@@ -912,7 +910,7 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
           out = {j, -1};
         }
       }
-      if (out.row < 0 || !hold_too(bounds, out)) break;
+      if (out.row < 0 || !hold(out, coordinates_row(bounds, out.row))) break;  // unless dependent: its violation is rounding
       lv_eqp(bounds, y_star);
       lv_refine();
       gtrial.noalias() = bounds.G * x_trial;
@@ -1130,73 +1128,37 @@ bool HierarchicalSolver::build_working_set(const Bounds& bounds, const std::vect
 }
 
 bool HierarchicalSolver::fill_working_set(const Bounds& bounds, const std::vector<Held>& rows, bool only_active,
-                                          bool keep_prefix) {
+                                          bool keep_held_rows) {
   // level 0 holds only the rows it may not relax, in the coordinates of its null space; level k
   // holds any inequality row, in the level's w coordinates
-  std::size_t kept = 0;  // with keep_prefix: the working rows this fill has repeated so far, in order
-  bool repeating = keep_prefix && held_coordinates_ == coordinates_ && !held_.empty();
-  auto start_afresh = [this] {
+  auto wanted = [&](const Held& h) {
+    const int j = h.row;
+    if (j >= m_ || kind_[j] != kInequality) return false;
+    if (least_violation_ && in_objective_[j]) return false;  // a relaxed row is an objective row, not a working row
+    const double bound = bound_of(j, h.side);
+    if (!std::isfinite(bound)) return false;
+    return !only_active || std::abs(gx_[j] - bound) <= kActiveTol * scale_of(bound);
+  };
+  if (keep_held_rows && held_coordinates_ == coordinates_ && !held_.empty()) {
+    // the held rows that `rows` wants on the same side stay, in their order; the others leave by
+    // Givens rotations (last first), which cost less than appending the rows after them again
+    for (const Held& h : rows)
+      if (wanted(h)) wanted_side_[h.row] = static_cast<std::int8_t>(h.side);
+    for (int i = static_cast<int>(held_.size()) - 1; i >= 0; --i)
+      if (wanted_side_[held_[i].row] != held_[i].side) remove_held(i);
+    for (const Held& h : rows) wanted_side_[h.row] = 0;
+  } else {
     for (const Held& h : held_) position_[h.row] = -1;
     held_.clear();
+  }
+  if (held_.empty()) {  // afresh (a fill that keeps no row is one too: no direction of before in Q2)
     ws_.reset(coordinates_dim_);
     held_coordinates_ = coordinates_;
     held_fresh_fill_ = true;
-  };
-  // a fill that repeats no row starts from Q = I, as a fresh one (no direction of before in Q2)
-  auto stop_repeating = [&] {
-    repeating = false;
-    if (kept == 0)
-      start_afresh();
-    else
-      keep_held(kept);
-  };
-  if (!repeating) start_afresh();
-  for (const Held& h : rows) {
-    const int j = h.row;
-    if (j >= m_ || kind_[j] != kInequality) continue;
-    if (least_violation_ && in_objective_[j]) continue;  // a relaxed row is an objective row, not a working row
-    const double bound = bound_of(j, h.side);
-    if (!std::isfinite(bound)) continue;
-    if (only_active && std::abs(gx_[j] - bound) > kActiveTol * scale_of(bound)) continue;
-    if (repeating) {
-      if (kept < held_.size() && held_[kept].row == j && held_[kept].side == h.side) {
-        ++kept;
-        continue;
-      }
-      if (position_[j] >= 0 && static_cast<std::size_t>(position_[j]) < kept) continue;  // held already
-      stop_repeating();
-    }
-    if (position_[j] >= 0) continue;
-    hold(h, coordinates_row(bounds, j));
   }
-  if (repeating) stop_repeating();
+  for (const Held& h : rows)
+    if (position_[h.row] < 0 && wanted(h)) hold(h, coordinates_row(bounds, h.row));
   return !held_.empty();
-}
-
-void HierarchicalSolver::keep_held(std::size_t count) {
-  if (count == held_.size()) return;
-  for (std::size_t i = count; i < held_.size(); ++i) position_[held_[i].row] = -1;
-  held_.resize(count);
-  ws_.truncate(static_cast<int>(count));
-  held_fresh_fill_ = false;  // Q2 holds the dropped rows' directions: not a fresh fill's, bit for bit
-}
-
-bool HierarchicalSolver::hold_too(const Bounds& bounds, const Held& out) {
-  // sorted_ (the canonical working set, held in that order) with `out` inserted: the rows
-  // after it are appended against one more row, so in a full null space `out` can push a held row
-  // out as dependent, which holds another vertex. Only a set that gains `out` and keeps every row
-  // is the canonical point's own; otherwise `out` is dependent on it (its violation is rounding).
-  auto by_row = [](const Held& a, const Held& b) { return a.row < b.row; };
-  const std::size_t before = held_.size();
-  const auto after_prefix = sorted_.begin() + static_cast<std::ptrdiff_t>(canonical_prefix_);
-  const auto at = sorted_.insert(std::upper_bound(after_prefix, sorted_.end(), out, by_row), out);
-  fill_working_set(bounds, sorted_, false, true);  // the rows before `out` stay factorised
-  if (held_.size() == before + 1 && position_[out.row] >= 0) return true;
-  // the set it had: the rows after `out` were appended anew, and a row on the edge of dependence
-  // can come out either way by rounding, so `out` missing is not enough
-  sorted_.erase(at);
-  fill_working_set(bounds, sorted_, false, true);
-  return false;
 }
 
 std::size_t HierarchicalSolver::canonical_order(const Bounds& bounds) {
@@ -1205,19 +1167,14 @@ std::size_t HierarchicalSolver::canonical_order(const Bounds& bounds) {
   for (const Held& h : held_) final_rows_.push_back({canonical_row(bounds, h.row), h.side});
   std::sort(final_rows_.begin(), final_rows_.end(), by_row);
   sorted_.clear();
-  std::size_t leading = 0;  // the seed fill's first rows that the set holds
-  bool unbroken = true;
   for (const Held& h : seed_held_) {
     const auto at = std::lower_bound(final_rows_.begin(), final_rows_.end(), h, by_row);
-    const bool kept = at != final_rows_.end() && at->row == h.row && at->side == h.side;
-    unbroken = unbroken && kept;
-    if (unbroken) ++leading;
-    if (kept) sorted_.push_back(h);
+    if (at != final_rows_.end() && at->row == h.row && at->side == h.side) sorted_.push_back(h);
   }
-  canonical_prefix_ = sorted_.size();
+  const std::size_t from_seed = sorted_.size();
   for (const Held& h : final_rows_)
     if (seed_side_[h.row] != h.side) sorted_.push_back(h);
-  return leading;
+  return from_seed;
 }
 
 void HierarchicalSolver::save_seed_fill() {
@@ -1591,8 +1548,8 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
   }
   // canonical point: the final working set in canonical order (the cold seed's rows it holds, in
   // the seed's order, then the others ascending), factorised from the cold seed's fill (a function
-  // of this call's inputs) kept up to the first seed row the set lacks: the path that found the set
-  // leaves no trace in x
+  // of this call's inputs) less the seed rows the set lacks: the path that found the set leaves no
+  // trace in x
   const std::size_t from_seed = canonical_order(bounds);
   bool same = eqp_point && held_fresh_fill_ && sorted_.size() == held_.size();
   for (std::size_t i = 0; same && i < sorted_.size(); ++i) same = sorted_[i].row == held_[i].row;
@@ -1602,8 +1559,7 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
   } else {
     if (from_seed > 0) {
       restore_seed_fill();
-      keep_held(from_seed);
-      fill_working_set(bounds, sorted_, false, true);  // the first rows repeat it: the others are appended
+      fill_working_set(bounds, sorted_, false, true);  // the seed rows it holds stay: the others are appended
     } else {
       build_working_set(bounds, sorted_, false);
     }
@@ -1617,7 +1573,7 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
   // canonical point only, not on the path)
   for (int pass = 0; pass < kRepairPasses; ++pass) {
     const Held out = most_violated(gtrial);
-    if (out.row < 0 || !hold_too(bounds, out)) break;
+    if (out.row < 0 || !hold(out, coordinates_row(bounds, out.row))) break;  // unless dependent: its violation is rounding
     level_eqp(bounds, w_star);
     level_point(w_star, x_trial);
     refine(bounds, w_star, x_trial);

@@ -35,9 +35,10 @@
 // directions): it is held again and pinned, it may not leave by its multiplier until the point moves.
 //
 // Each row of G is projected into the current coordinates once per level (coordinates_row), and a
-// fill that repeats the working set's first rows in order keeps them factorised: the warm seed on
-// the cold seed's fill, the refill with the active rows after a failed cold seed, the canonical
-// point on the kept cold-seed fill and its repair passes, and level 0's later start rounds. Only
+// fill keeps the working rows it holds again factorised (those it no longer holds leave by Givens
+// rotations; new rows are appended): the warm seed on the cold seed's fill, the refill with the
+// active rows after a failed cold seed, the canonical point on the kept cold-seed fill, and level
+// 0's later start rounds; a repair pass of the canonical point appends its row. Only
 // fills whose working set is a function of the level's inputs, or whose point the canonical point
 // recomputes, do so.
 //
@@ -259,14 +260,12 @@ class HierarchicalSolver {
   /// fill_working_set afresh (Q = I): the factorisation depends on `rows` only
   bool build_working_set(const Bounds& bounds, const std::vector<Held>& rows, bool only_active);
   /// The working set of level 0 or of the current level (the current coordinates) from `rows`, each
-  /// held row independent of those before it; false if none is held. With `keep_prefix`, the rows
-  /// the current working set holds first, in the same order, stay factorised (their factorisation
-  /// depends on the rows before them only); only for a working set that is a function of the
-  /// level's inputs, or whose point the canonical point recomputes, since the directions kept in Q2
-  /// differ from a fresh fill's by rounding.
-  bool fill_working_set(const Bounds& bounds, const std::vector<Held>& rows, bool only_active, bool keep_prefix);
-  /// Keeps the first `count` working rows.
-  void keep_held(std::size_t count);
+  /// held row independent of those before it; false if none is held. With `keep_held_rows`, the
+  /// working rows that `rows` holds too stay factorised, in their order, the others are removed, and
+  /// the rows not held yet are appended in the order of `rows`; only for a working set that is a
+  /// function of the level's inputs, or whose point the canonical point recomputes, since the
+  /// factorisation differs from a fresh fill's by rounding.
+  bool fill_working_set(const Bounds& bounds, const std::vector<Held>& rows, bool only_active, bool keep_held_rows);
 
   /// Row j of G in the current coordinates: level_row, or lv_row in level 0; computed once per level.
   Eigen::Ref<const Eigen::VectorXd> coordinates_row(const Bounds& bounds, int j);
@@ -302,13 +301,8 @@ class HierarchicalSolver {
   /// over the bound it crossed at the previous bulk step (the path zigzags about a kink).
   bool lv_cross(int crossed);
   void remove_held(int position);
-  /// The canonical working set sorted_ with row `out` (which the canonical point pushes past a
-  /// bound) held too, after the canonical prefix, if that keeps every held row; otherwise sorted_
-  /// stays and the working set holds its rows again (the rows after `out` refactorised).
-  bool hold_too(const Bounds& bounds, const Held& out);
   /// sorted_ <- the level's final working set in canonical order (the seed fill's rows it holds, in
-  /// that order, then the others ascending; canonical_prefix_: how many come from the seed); returns
-  /// how many of the seed fill's first rows it holds, in a row.
+  /// that order, then the others ascending); returns how many come from the seed.
   std::size_t canonical_order(const Bounds& bounds);
   /// The working set is the level's seed fill (held_ and ws_ just filled afresh): keep it.
   void save_seed_fill();
@@ -395,14 +389,15 @@ class HierarchicalSolver {
   std::uint64_t held_coordinates_ = 0; // the coordinates (coordinates_) the working set's rows are in
   std::vector<Held> seed_, sorted_, previous_level_;
   std::vector<Held> final_rows_;       // canonical_order: the final working set, ascending
-  std::size_t canonical_prefix_ = 0;   // sorted_ (the canonical working set): its first rows, in the seed's order
   // the level's seed (the rows the level above held) as its fresh fill held them, with that fill's
   // factorisation: the warm seed's failure and the canonical point start from it again
   WorkingSetQr seed_ws_;
   std::vector<Held> seed_held_;
   Eigen::VectorXd seed_held_norm_;
   std::vector<std::int8_t> seed_side_;  // per row: its side in seed_held_, 0 if none
-  std::vector<Held> start_rows_;       // the least violation's start: the rows it tries to hold, ascending
+  std::vector<Held> start_rows_;       // the least violation's start: the rows it tries to hold (last call's
+                                       // ascending, then the rows each correction round adds)
+  std::vector<std::int8_t> wanted_side_;  // per row, during a fill that keeps held rows: its side in the rows wanted, 0 if none
 
   // least violation: objective rows V and their targets
   std::vector<Held> lv_objective_;     // ascending rows; side 0 for an equality (target lo = hi)

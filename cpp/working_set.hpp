@@ -5,7 +5,7 @@
 //   Q = [Q1 Q2] (d x d) orthogonal, R (k x k) upper triangular.
 //
 // append: one Householder reflection on Q^T v below row k (O(d^2)); remove: Givens rotations that
-// restore R's triangle (O(k^2 + d k)); truncate (the last rows): nothing to compute. Q2 spans the
+// restore R's triangle (O(k^2 + d k); the last row: nothing to compute). Q2 spans the
 // directions that keep every working row, and D y = c has the minimum-norm solution y = Q1 R^-T c.
 #pragma once
 
@@ -26,9 +26,6 @@ class WorkingSetQr {
   bool append(const Eigen::Ref<const Eigen::VectorXd>& v, double floor);
   /// Removes the row at `position` (0-based, in order of entry).
   void remove(int position);
-  /// Keeps the first `count` rows (count <= size()). O(1): dropping the last columns of D^T leaves
-  /// D^T = Q [R; 0] with R's top-left count x count block, and the dropped rows' directions in Q2.
-  void truncate(int count) { count_ = count; }
 
   int size() const { return count_; }
   int dim() const { return dim_; }
