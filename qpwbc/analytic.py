@@ -62,7 +62,7 @@ class AnalyticController:
         self._switch = Switcher(self.stack, self.constraints,
                                 lambda fixed: CoreEngine(_core.AnalyticController(robot.n, fixed.bind(robot), settings,
                                                                                   core_base, core_contacts), actuated,
-                                                         reports, "AnalyticController.solve"),
+                                                         reports, "AnalyticController.solve", robot),
                                 self.base, self.contacts)
 
     def reset(self) -> None:

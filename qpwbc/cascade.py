@@ -122,7 +122,7 @@ class QPController:
         self._switch = Switcher(self.stack, self.constraints,
                                 lambda fixed: CoreEngine(_core.CascadeController(robot.n, fixed.bind(robot), limits, settings,
                                                                                  core_base, core_contacts), actuated,
-                                                         reports, "QPController.solve"),
+                                                         reports, "QPController.solve", robot),
                                 self.base, self.contacts)
 
     def reset(self) -> None:

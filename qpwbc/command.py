@@ -174,7 +174,7 @@ class CoreEngine:
     :class:`~qpwbc.errors.QpwbcError` located at ``where``.
     """
 
-    def __init__(self, core, actuated: bool, reports: Reports, where: str):
+    def __init__(self, core, actuated: bool, reports: Reports, where: str, robot):
         self.core, self._reports, self._where = core, reports, where
         self._keeps_state = reports.keeps_state
         command = core.command
@@ -182,6 +182,25 @@ class CoreEngine:
         sizes = (command.torque.size, command.acceleration.size, command.contact_force.size, 6, command.base.thrust.size)
         self._ends = tuple(int(end) for end in np.cumsum(sizes))
         self._contacts, self._actuated = sizes[2] > 0, actuated
+        self._size_workspaces(robot)
+
+    def _size_workspaces(self, robot) -> None:
+        """One solve at ``robot``'s neutral configuration at rest, then the core's ``reset``: the
+        core's workspaces are written for the first time (the system maps their pages then) and its
+        one-time work is done now, when the controller is built, instead of in its first control
+        step; the reset leaves no trace (that step is a cold one, bit for bit). A stack that cannot
+        be solved there (rows not finite before its targets are prepared, a degenerate contact)
+        does that work in its first step instead: a state the user did not ask for must not refuse
+        the controller."""
+        workspace = robot.acquire_workspace()
+        try:
+            workspace.sample.update(robot.neutral(), robot.zero_velocity)
+            self.core.solve(workspace.sample)
+        except (ValueError, RuntimeError):
+            pass
+        finally:
+            self.core.reset()
+            robot._workspaces.append(workspace)   # back in the pool, as a State returns it
 
     def solve(self, state) -> "Command":
         """The command at ``state`` (its tasks prepared), copied out of the core."""

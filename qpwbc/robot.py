@@ -135,7 +135,8 @@ class Robot:
         self.rigid_body = self._core_model(model, name)
         self.data = model.createData()   # scratch for callers (the simulator); states use the pool
         self.forward_dynamics = _core.ForwardDynamics(self.rigid_body)   # the plant's ABA, on a Data of its own
-        self._workspaces: list = []
+        # the pool of core samples (acquire_workspace), filled now: the first state does not build one
+        self._workspaces: list = [Workspace(_core.RobotSample(self.rigid_body)) for _ in range(WORKSPACE_BATCH)]
         self._same_models = weakref.WeakSet()   # other Robot objects found to hold this same model
         self.nq, self.nv, self.n = model.nq, model.nv, model.nv - 6
         self._q_shape, self._v_shape = (self.nq,), (self.nv,)
@@ -218,10 +219,10 @@ class Robot:
 
     def acquire_workspace(self):
         """A core sample (with its own C++ pinocchio ``Data``) no live :class:`State` uses: a
-        :class:`~qpwbc.dynamics.Workspace`. Creating one costs ~0.2 ms on Talos, so an empty pool
-        makes :data:`WORKSPACE_BATCH` at once: a control loop holds the last step's state while it
-        computes the next, and its second step then finds one ready. A state puts its workspace back
-        in the pool (``_workspaces``) when it is freed."""
+        :class:`~qpwbc.dynamics.Workspace`. Creating one costs ~0.2 ms on Talos, so the robot makes
+        :data:`WORKSPACE_BATCH` when it is built and an empty pool makes as many at once: a control
+        loop holds the last step's state while it computes the next, and finds one ready at every
+        step. A state puts its workspace back in the pool (``_workspaces``) when it is freed."""
         if not self._workspaces:
             self._workspaces.extend(Workspace(_core.RobotSample(self.rigid_body)) for _ in range(WORKSPACE_BATCH))
         return self._workspaces.pop()

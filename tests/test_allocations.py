@@ -39,7 +39,7 @@ for name in sys.argv[1:]:
     s = load_scenario(name)
     controllers = {key: s.controller(key) for key in ("qp", "analytic")}
     plant = s.plant()
-    counts = dict.fromkeys(controllers, 0)
+    counts, first = dict.fromkeys(controllers, 0), dict.fromkeys(controllers, 0)
     q, v = s.q0.copy(), s.v0.copy()
     for k in range(300):
         state = s.robot.state(q, v, k * s.dt)
@@ -51,9 +51,10 @@ for name in sys.argv[1:]:
             core.solve(state.sample)
             allocations = counter.qpwbc_count_stop()
             counts[key] += allocations if k >= 50 else 0
+            first[key] += allocations if k == 0 else 0
         cmd = controllers["qp"].solve(state)
         q, v = plant.step(q, v, cmd.tau, s.dt, cmd.base_wrench)
-    print(name, counts["qp"], counts["analytic"])
+    print(name, counts["qp"], counts["analytic"], first["qp"], first["analytic"])
 """
 
 
@@ -76,7 +77,7 @@ def counter(tmp_path_factory):
 @pytest.fixture(scope="module")
 def counts(counter):
     out = counter(CHILD, *SCENARIOS, *ANALYTIC_ONLY)
-    return {name: (int(qp), int(analytic)) for name, qp, analytic in (line.split() for line in out.splitlines())}
+    return {name: tuple(int(count) for count in rest) for name, *rest in (line.split() for line in out.splitlines())}
 
 
 def test_the_counter_counts(counter):
@@ -88,13 +89,28 @@ def test_the_counter_counts(counter):
 
 @pytest.mark.parametrize("name", SCENARIOS)
 def test_a_control_step_allocates_nothing(counts, name):
-    qp, analytic = counts[name]
+    qp, analytic, _, _ = counts[name]
     print(f"\n{name}: allocations in 250 steps: qp {qp}, analytic {analytic}")
     assert (qp, analytic) == (0, 0)
 
 
 @pytest.mark.parametrize("name", ANALYTIC_ONLY)
 def test_an_analytic_step_allocates_nothing(counts, name):
-    qp, analytic = counts[name]
+    qp, analytic, _, _ = counts[name]
     print(f"\n{name}: allocations in 250 steps: qp {qp}, analytic {analytic}")
     assert analytic == 0
+
+
+#: scenarios whose first step allocates: workspaces that the start state sizes beyond what the
+#: controller reserved when it was built (measured: singular_chest 0 QP, 3 analytic allocations;
+#: stand_reach 1 QP, 18 analytic)
+FIRST_STEP_SIZED = ["singular_chest", "stand_reach"]
+
+
+@pytest.mark.parametrize("name", [name for name in SCENARIOS + ANALYTIC_ONLY if name not in FIRST_STEP_SIZED])
+def test_the_first_step_allocates_nothing(counts, name):
+    """The core's controllers reserve their workspaces when they are built, so the first solve of
+    a fresh controller, at the scenario's start, allocates nothing either."""
+    _, _, qp, analytic = counts[name]
+    print(f"\n{name}: allocations in the first step: qp {qp}, analytic {analytic}")
+    assert (qp, analytic) == (0, 0)
