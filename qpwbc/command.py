@@ -186,12 +186,12 @@ class CoreEngine:
 
     def _size_workspaces(self, robot) -> None:
         """One solve at ``robot``'s neutral configuration at rest, then the core's ``reset``: the
-        core's workspaces are written for the first time (the system maps their pages then) and its
-        one-time work is done now, when the controller is built, instead of in its first control
-        step; the reset leaves no trace (that step is a cold one, bit for bit). A stack that cannot
-        be solved there (rows not finite before its targets are prepared, a degenerate contact)
-        does that work in its first step instead: a state the user did not ask for must not refuse
-        the controller."""
+        core's workspaces take their sizes (30-77 allocations on the shipped scenarios) and are
+        written for the first time now, when the controller is built, instead of in its first
+        control step; the reset leaves no trace (that step is a cold one, bit for bit). A stack that
+        cannot be solved there (rows not finite before its targets are prepared, a degenerate
+        contact) does that in its first step instead: a state the user did not ask for must not
+        refuse the controller."""
         workspace = robot.acquire_workspace()
         try:
             workspace.sample.update(robot.neutral(), robot.zero_velocity)

@@ -101,16 +101,17 @@ def test_an_analytic_step_allocates_nothing(counts, name):
     assert analytic == 0
 
 
-#: scenarios whose first step allocates: workspaces that the start state sizes beyond what the
-#: controller reserved when it was built (measured: singular_chest 0 QP, 3 analytic allocations;
+#: scenarios whose first step allocates: workspaces that the start state sizes beyond the sizing
+#: solve at the neutral configuration (measured: singular_chest 0 QP, 3 analytic allocations;
 #: stand_reach 1 QP, 18 analytic)
 FIRST_STEP_SIZED = ["singular_chest", "stand_reach"]
 
 
 @pytest.mark.parametrize("name", [name for name in SCENARIOS + ANALYTIC_ONLY if name not in FIRST_STEP_SIZED])
 def test_the_first_step_allocates_nothing(counts, name):
-    """The core's controllers reserve their workspaces when they are built, so the first solve of
-    a fresh controller, at the scenario's start, allocates nothing either."""
+    """A controller's engine sizes its core's workspaces when it is built (``CoreEngine``: one
+    solve at the neutral configuration, then reset), so the first solve of a fresh controller, at
+    the scenario's start, allocates nothing either (it allocated 30-77 times before)."""
     _, _, qp, analytic = counts[name]
     print(f"\n{name}: allocations in the first step: qp {qp}, analytic {analytic}")
     assert (qp, analytic) == (0, 0)
