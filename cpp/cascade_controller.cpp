@@ -51,6 +51,8 @@ CascadeController::CascadeController(int n, std::vector<std::shared_ptr<TaskLeve
   command_ = command_for(n, levels_, base_.actuation());
   base_.size_contacts(command_);
   command_.report.limits.resize(limits_.size());
+  for (std::size_t i = 0; i < limits_.size(); ++i)  // a report lists at most every joint of its limit
+    command_.report.limits[i].joints.reserve(static_cast<std::size_t>(limits_[i]->rows()));
   command_.pack();  // sizes outputs, once
   views_.reserve(levels_.size() + 2);
 }

@@ -116,8 +116,27 @@ void HierarchicalSolver::reserve(int rows, int level_rows, int levels) {
     const int capacity = static_cast<int>(kind_.size()) + n_;
     memory_.resize(levels + 1);
     solution_.levels.resize(levels + 1);
+    spare_levels_.reserve(levels + 1);
     for (auto& memory : memory_) memory.reserve(capacity);
     for (auto& level : solution_.levels) level.active.reserve(capacity);
+  }
+}
+
+void HierarchicalSolver::shape_levels(int count) {
+  // a report let go keeps its reserved `active` aside and comes back first: a call with fewer levels
+  // (the cascade's least-violation fallback) and the next with all of them allocate nothing
+  while (static_cast<int>(solution_.levels.size()) > count) {
+    spare_levels_.push_back(std::move(solution_.levels.back()));
+    solution_.levels.pop_back();
+  }
+  while (static_cast<int>(solution_.levels.size()) < count) {
+    if (spare_levels_.empty()) {
+      solution_.levels.emplace_back();
+      solution_.levels.back().active.reserve(kind_.size() + static_cast<std::size_t>(n_));
+    } else {
+      solution_.levels.push_back(std::move(spare_levels_.back()));
+      spare_levels_.pop_back();
+    }
   }
 }
 
@@ -161,7 +180,7 @@ const Solution& HierarchicalSolver::solve(const std::vector<Level>& levels, cons
   reserve(m, level_rows, static_cast<int>(levels.size()));
   m_ = m;
   const int p = static_cast<int>(levels.size());
-  if (static_cast<int>(solution_.levels.size()) != p + 1) solution_.levels.resize(p + 1);  // a new shape
+  shape_levels(p + 1);
   if (solution_.relaxation.size() != m) solution_.relaxation.resize(m);
   for (int k = 0; k <= p; ++k) {
     LevelSolution& report = solution_.levels[k];

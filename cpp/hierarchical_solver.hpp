@@ -232,6 +232,8 @@ class HierarchicalSolver {
   };
 
   void reserve(int rows, int level_rows, int levels);
+  /// solution_.levels gets `count` reports, taken first from those a smaller call let go (spare_levels_)
+  void shape_levels(int count);
   void prepare(const Bounds& bounds, const ConstVectorXdRef& x_start);
   void equality_null_space(const Bounds& bounds, bool relaxable_too);
   bool least_violation(const Bounds& bounds);
@@ -412,6 +414,7 @@ class HierarchicalSolver {
 
   // warm start: per level, last call's final working set (index 0: least violation)
   std::vector<std::vector<Held>> memory_;
+  std::vector<LevelSolution> spare_levels_;  // reports a call with fewer levels let go (see shape_levels)
   std::vector<Held> memory_objective_;
 };
 

@@ -8,8 +8,14 @@ void LevelDecomposition::reserve(int rows, int cols) {
   direct_.input(std::max(rows, cols), cols);
   transposed_.input(cols, rows);
   small_.input(rows, std::min(rows, cols));
+  grow_wide_input(rows, cols);  // a wide input of up to rows x cols, whichever way reserve's own shape is
   input(rows, cols);
   if (work_.size() < rows) work_.resize(rows);
+}
+
+void LevelDecomposition::grow_wide_input(int rows, int cols) {
+  if (input_.rows() < rows || input_.cols() < cols)
+    input_.resize(std::max<int>(rows, static_cast<int>(input_.rows())), std::max<int>(cols, static_cast<int>(input_.cols())));
 }
 
 Eigen::Block<Eigen::MatrixXd> LevelDecomposition::input(int rows, int cols) {
@@ -18,8 +24,7 @@ Eigen::Block<Eigen::MatrixXd> LevelDecomposition::input(int rows, int cols) {
   rank_ = 0;
   wide_ = rows < cols;
   if (!wide_) return direct_.input(rows, cols);
-  if (input_.rows() < rows || input_.cols() < cols)
-    input_.resize(std::max<int>(rows, static_cast<int>(input_.rows())), std::max<int>(cols, static_cast<int>(input_.cols())));
+  grow_wide_input(rows, cols);
   return input_.block(0, 0, rows, cols);
 }
 

@@ -41,6 +41,9 @@ class LevelDecomposition {
   void solve_min_norm(const Eigen::Ref<const Eigen::VectorXd>& rhs, Eigen::Ref<Eigen::VectorXd> out);
 
  private:
+  /// input_ holds at least rows x cols (grow only)
+  void grow_wide_input(int rows, int cols);
+
   CompleteOrthogonal direct_;      // tall: C P = Q [T 0; 0 0] Zr
   CompleteOrthogonal transposed_;  // wide: C^T P = V R
   CompleteOrthogonal small_;       // wide: P R_{1..r}^T = U T

@@ -185,22 +185,24 @@ class CoreEngine:
         self._size_workspaces(robot)
 
     def _size_workspaces(self, robot) -> None:
-        """One solve at ``robot``'s neutral configuration at rest, then the core's ``reset``: the
-        core's workspaces take their sizes (30-77 allocations on the shipped scenarios) and are
-        written for the first time now, when the controller is built, instead of in its first
-        control step; the reset leaves no trace (that step is a cold one, bit for bit). A stack that
+        """A solve at ``robot``'s neutral configuration at rest on each core sample of the robot's
+        pool, then the core's ``reset``: the core's workspaces take their sizes (30-77 allocations on
+        the shipped scenarios), the samples sample the frames the core reads, and both are written
+        for the first time now, when the controller is built, instead of in its first control
+        steps; the reset leaves no trace (the first step is a cold one, bit for bit). A stack that
         cannot be solved there (rows not finite before its targets are prepared, a degenerate
         contact) does that in its first step instead: a state the user did not ask for must not
         refuse the controller."""
-        workspace = robot.acquire_workspace()
+        if not robot._workspaces:   # every sample in use by a live state: a new batch, warmed too
+            robot._workspaces.append(robot.acquire_workspace())
         try:
-            workspace.sample.update(robot.neutral(), robot.zero_velocity)
-            self.core.solve(workspace.sample)
+            for workspace in robot._workspaces:   # each sample of the pool samples the frames this core reads, once
+                workspace.sample.update(robot.neutral(), robot.zero_velocity)
+                self.core.solve(workspace.sample)
         except (ValueError, RuntimeError):
             pass
         finally:
             self.core.reset()
-            robot._workspaces.append(workspace)   # back in the pool, as a State returns it
 
     def solve(self, state) -> "Command":
         """The command at ``state`` (its tasks prepared), copied out of the core."""

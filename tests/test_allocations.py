@@ -3,16 +3,13 @@ reduction, the levels, the reports), on the shipped scenarios' closed loops.
 
 tests/cpp/malloc_count.c is preloaded (LD_PRELOAD) into a child Python, where it counts every call
 of the malloc family between two markers; every C++ allocation (operator new, Eigen's aligned
-malloc) ends there. After 50 steps (the first solve of a level sizes its workspaces) each
-controller's core solves 250 more states of the QP's closed loop, counted. Measured: zero on every
-scenario below. Not zero, and not asserted: a step where the stack switches configuration (the new
-configuration's first solve sizes its workspaces; switch_reach: 10 QP, 26 analytic allocations in
-250 steps) and the cascade's steps after a fallback, where the solver's level list shrinks and
-grows again (tight_torque_reach, joint_limit_reach, aerial_reach: 3-6). On wall_push (a point
-contact, whose reduction eliminates free base directions) the analytic controller allocates nothing
-and the cascade 4 times in 250 steps, inside the hierarchical solver (a std::vector of its working
-set growing, at the steps where it needs 8 iterations instead of 4): asserted for the analytic
-controller only.
+malloc) ends there. Each controller's core solves the 300 states of the QP's closed loop: the first
+step is counted on its own (a controller sizes its workspaces when it is built, with one solve at
+the neutral configuration per sample of the robot's pool), then steps 50 to 299. Measured: zero on
+every scenario below, including the cascade's steps after a fallback (the solver's level list
+shrinks and grows again: tight_torque_reach, joint_limit_reach, aerial_reach), the least-violation
+steps whose objective is wider than it is tall (wall_push) and a stack that switches configuration
+(switch_reach). The first step allocates in the analytic controller on two scenarios, named below.
 """
 from __future__ import annotations
 
@@ -26,9 +23,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ["free_space_reach", "bench_talos", "base_reorientation", "g1_reach", "sample_humanoid_reach",
-             "singular_chest", "through_singularity", "jetpack_reach", "space_grasp", "handrail_reach", "stand_reach"]
-#: scenarios whose analytic steps allocate nothing (the cascade's solver still does, rarely: see above)
-ANALYTIC_ONLY = ["wall_push"]
+             "singular_chest", "through_singularity", "jetpack_reach", "space_grasp", "handrail_reach", "stand_reach",
+             "wall_push", "tight_torque_reach", "joint_limit_reach", "aerial_reach", "switch_reach", "one_foot_reach"]
 
 CHILD = r"""
 import ctypes, sys
@@ -76,7 +72,7 @@ def counter(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def counts(counter):
-    out = counter(CHILD, *SCENARIOS, *ANALYTIC_ONLY)
+    out = counter(CHILD, *SCENARIOS)
     return {name: tuple(int(count) for count in rest) for name, *rest in (line.split() for line in out.splitlines())}
 
 
@@ -94,20 +90,13 @@ def test_a_control_step_allocates_nothing(counts, name):
     assert (qp, analytic) == (0, 0)
 
 
-@pytest.mark.parametrize("name", ANALYTIC_ONLY)
-def test_an_analytic_step_allocates_nothing(counts, name):
-    qp, analytic, _, _ = counts[name]
-    print(f"\n{name}: allocations in 250 steps: qp {qp}, analytic {analytic}")
-    assert analytic == 0
-
-
-#: scenarios whose first step allocates: workspaces that the start state sizes beyond the sizing
-#: solve at the neutral configuration (measured: singular_chest 0 QP, 3 analytic allocations;
-#: stand_reach 1 QP, 18 analytic)
+#: scenarios whose first step allocates in the analytic controller: its restricted levels size their
+#: workspaces by the dimension the levels above leave, which differs at the start from the neutral
+#: configuration's (measured: singular_chest 3 allocations, stand_reach 18; the cascade's: 0)
 FIRST_STEP_SIZED = ["singular_chest", "stand_reach"]
 
 
-@pytest.mark.parametrize("name", [name for name in SCENARIOS + ANALYTIC_ONLY if name not in FIRST_STEP_SIZED])
+@pytest.mark.parametrize("name", [name for name in SCENARIOS if name not in FIRST_STEP_SIZED])
 def test_the_first_step_allocates_nothing(counts, name):
     """A controller's engine sizes its core's workspaces when it is built (``CoreEngine``: one
     solve at the neutral configuration, then reset), so the first solve of a fresh controller, at
