@@ -106,6 +106,7 @@ void HierarchicalSolver::reserve(int rows, int level_rows, int levels) {
     row_stamp_.assign(rows, 0);  // coordinates_ counts from 1: nothing is cached
     for (auto& memory : memory_) memory.reserve(rows + n_);
     for (auto& level : solution_.levels) level.active.reserve(rows + n_);
+    for (auto& level : spare_levels_) level.active.reserve(rows + n_);
   }
   const int vec = std::max({rows, level_rows, n_}) + 1;
   if (rhs_.size() < vec) rhs_.resize(vec);
@@ -115,10 +116,9 @@ void HierarchicalSolver::reserve(int rows, int level_rows, int levels) {
   if (static_cast<int>(memory_.size()) < levels + 1) {
     const int capacity = static_cast<int>(kind_.size()) + n_;
     memory_.resize(levels + 1);
-    solution_.levels.resize(levels + 1);
-    spare_levels_.reserve(levels + 1);
     for (auto& memory : memory_) memory.reserve(capacity);
-    for (auto& level : solution_.levels) level.active.reserve(capacity);
+    solution_.levels.reserve(levels + 1);  // the reports themselves: shape_levels, reserved there
+    spare_levels_.reserve(levels + 1);
   }
 }
 
@@ -1094,7 +1094,7 @@ void HierarchicalSolver::level_minimise(Eigen::Ref<Eigen::VectorXd> w) {
   const int d = lvl_dim_, r = lvl_rank_, k = static_cast<int>(held_.size());
   const int free = d - k;
   if (r == d || free == 0) return;  // full-rank level: the particular solution is the minimiser
-  if (k < r && level_meets_held_rows_freely(w)) return;
+  if (k < r && k <= d - r && level_meets_held_rows_freely(w)) return;  // (E_2 has d - r columns)
   // w = w_p + Q2 u: min || w_p[:r] + Q2[:r, :] u ||, minimum-norm u
   auto B = cod_small_.input(r, free);
   B = ws_.null_space().topRows(r);
@@ -1116,7 +1116,8 @@ bool HierarchicalSolver::level_meets_held_rows_freely(Eigen::Ref<Eigen::VectorXd
   auto c = rhs_.head(k);  // level_minimise's scratch (level_eqp's c_ stays as it was)
   double scale = 0.0;
   for (int i = 0; i < k; ++i) {
-    const auto row = row_cache_.col(held_[i].row).head(d);  // E_j: every held row entered in these coordinates
+    assert(row_stamp_[held_[i].row] == coordinates_);  // every held row entered in these coordinates
+    const auto row = row_cache_.col(held_[i].row).head(d);  // E_j
     E2.row(i) = row.tail(d - r).transpose();
     c[i] = row.dot(w);
     scale = std::max(scale, held_norm_[i]);

@@ -193,16 +193,17 @@ class CoreEngine:
         cannot be solved there (rows not finite before its targets are prepared, a degenerate
         contact) does that in its first step instead: a state the user did not ask for must not
         refuse the controller."""
-        if not robot._workspaces:   # every sample in use by a live state: a new batch, warmed too
-            robot._workspaces.append(robot.acquire_workspace())
+        pool = robot._workspaces
+        taken = [pool.pop() for _ in range(len(pool))] or [robot.acquire_workspace()]   # out of the pool meanwhile
         try:
-            for workspace in robot._workspaces:   # each sample of the pool samples the frames this core reads, once
+            for workspace in taken:   # each sample samples the frames this core reads, once
                 workspace.sample.update(robot.neutral(), robot.zero_velocity)
                 self.core.solve(workspace.sample)
         except (ValueError, RuntimeError):
             pass
         finally:
             self.core.reset()
+            pool.extend(taken)
 
     def solve(self, state) -> "Command":
         """The command at ``state`` (its tasks prepared), copied out of the core."""
