@@ -171,7 +171,8 @@ class CoreEngine:
     copies and the command made after it, until ``cmd._built``, are part of the ``output`` stage) and
     the state itself where ``reports.keeps_state`` (a report computed from it), else ``None``. The
     core's ``ValueError`` and ``RuntimeError`` (non-finite rows, a degenerate contact) become a
-    :class:`~qpwbc.errors.QpwbcError` located at ``where``.
+    :class:`~qpwbc.errors.QpwbcError` located at ``where``. Built, it warms the core on the core
+    samples of ``robot`` (:meth:`_size_workspaces`), so that its first step does no setting-up.
     """
 
     def __init__(self, core, actuated: bool, reports: Reports, where: str, robot):
