@@ -1094,7 +1094,7 @@ void HierarchicalSolver::level_minimise(Eigen::Ref<Eigen::VectorXd> w) {
   const int d = lvl_dim_, r = lvl_rank_, k = static_cast<int>(held_.size());
   const int free = d - k;
   if (r == d || free == 0) return;  // full-rank level: the particular solution is the minimiser
-  if (k < r && k <= d - r && level_meets_held_rows_freely(w)) return;  // (E_2 has d - r columns)
+  if (level_meets_held_rows_freely(w)) return;
   // w = w_p + Q2 u: min || w_p[:r] + Q2[:r, :] u ||, minimum-norm u
   auto B = cod_small_.input(r, free);
   B = ws_.null_space().topRows(r);
@@ -1112,6 +1112,7 @@ bool HierarchicalSolver::level_meets_held_rows_freely(Eigen::Ref<Eigen::VectorXd
   // [0; E_2^+ c] with c = E_W w: a k x (d - r) decomposition instead of one of Q2's r x (d - k)
   // top rows. Only a well-conditioned E_2 takes this path; the general one decides the rest.
   const int d = lvl_dim_, r = lvl_rank_, k = static_cast<int>(held_.size());
+  if (k >= r || k > d - r) return false;  // the general path is no larger, or E_2 (d - r columns) cannot have rank k
   auto E2 = cod_small_.input(k, d - r);
   auto c = rhs_.head(k);  // level_minimise's scratch (level_eqp's c_ stays as it was)
   double scale = 0.0;

@@ -51,9 +51,8 @@
 // (the rows of the level above it still holds, in their order, then the others ascending) with a
 // factorisation that depends on that set and the call's inputs only: the kept fill of the level
 // above's rows, less those the set no longer holds (removed by Givens rotations), then the rest
-// appended (one step
-// of iterative refinement; a row that this point pushes past a bound it touches is held too),
-// minimum-norm in the directions the level leaves free. So equal inputs give bit-identical x
+// appended (one step of iterative refinement; a row that this point pushes past a bound it touches
+// is held too), minimum-norm in the directions the level leaves free. So equal inputs give bit-identical x
 // whatever the solver solved before, as long as each level's optimal working set is unique (with
 // many weakly active rows, two paths can stop at two equally optimal working sets, and x then
 // agrees to rounding only).

@@ -136,7 +136,7 @@ class Robot:
         self.data = model.createData()   # scratch for callers (the simulator); states use the pool
         self.forward_dynamics = _core.ForwardDynamics(self.rigid_body)   # the plant's ABA, on a Data of its own
         # the pool of core samples (acquire_workspace), filled now: the first state does not build one
-        self._workspaces: list = [Workspace(_core.RobotSample(self.rigid_body)) for _ in range(WORKSPACE_BATCH)]
+        self._workspaces: list = self._new_workspaces()
         self._same_models = weakref.WeakSet()   # other Robot objects found to hold this same model
         self.nq, self.nv, self.n = model.nq, model.nv, model.nv - 6
         self._q_shape, self._v_shape = (self.nq,), (self.nv,)
@@ -224,8 +224,12 @@ class Robot:
         loop holds the last step's state while it computes the next, and finds one ready at every
         step. A state puts its workspace back in the pool (``_workspaces``) when it is freed."""
         if not self._workspaces:
-            self._workspaces.extend(Workspace(_core.RobotSample(self.rigid_body)) for _ in range(WORKSPACE_BATCH))
+            self._workspaces.extend(self._new_workspaces())
         return self._workspaces.pop()
+
+    def _new_workspaces(self) -> list:
+        """:data:`WORKSPACE_BATCH` new workspaces, each with its own core sample."""
+        return [Workspace(_core.RobotSample(self.rigid_body)) for _ in range(WORKSPACE_BATCH)]
 
     # --- configurations --------------------------------------------------------------------
     def neutral(self) -> np.ndarray:
