@@ -92,6 +92,7 @@ void HierarchicalSolver::reserve(int rows, int level_rows, int levels) {
     crossed_.assign(rows, 0);
     crossed_rows_.reserve(rows);
     crossings_.reserve(2 * rows);
+    at_bound_.reserve(rows);
     equality_rows_.reserve(rows);
     seed_.reserve(rows + n_);
     sorted_.reserve(rows + n_);
@@ -227,6 +228,7 @@ void HierarchicalSolver::prepare(const Bounds& bounds, const ConstVectorXdRef& x
   // G x_start and the row norms are finite exactly when G is (x_start is finite): no extra pass over G
   gx_.head(m).noalias() = bounds.G * x_start;
   row_norm_.head(m) = bounds.G.rowwise().norm();
+  at_bound_known_ = false;
   const double tol = settings_.feasibility_tol;
   for (int j = 0; j < m; ++j) {
     QPWBC_REQUIRE(std::isfinite(row_norm_[j]) && std::isfinite(gx_[j]),
@@ -339,35 +341,47 @@ bool HierarchicalSolver::feasible(const Eigen::Ref<const Eigen::VectorXd>& gx, d
   return true;
 }
 
+int HierarchicalSolver::bound_at(int j, double g) const {
+  if (hi_[j] < kInf && std::abs(g - hi_[j]) <= kActiveTol * scale_of(hi_[j])) return 1;
+  if (lo_[j] > -kInf && std::abs(g - lo_[j]) <= kActiveTol * scale_of(lo_[j])) return -1;
+  return 0;
+}
+
+bool HierarchicalSolver::step_to_bound(int j, double gx_j, double gd_j, double dx_norm, double& alpha, int& side) const {
+  if (gd_j > kMoving * row_norm_[j] * dx_norm && hi_[j] < kInf) {
+    alpha = std::max((hi_[j] - gx_j) / gd_j, 0.0);
+    side = 1;
+  } else if (gd_j < -kMoving * row_norm_[j] * dx_norm && lo_[j] > -kInf) {
+    alpha = std::max((lo_[j] - gx_j) / gd_j, 0.0);
+    side = -1;
+  } else {
+    return false;
+  }
+  return true;
+}
+
+void HierarchicalSolver::Blocking::offer(int j, double a, int s) {
+  if (row < 0 ? a < 1.0 : a < alpha - kTie) {  // rows come in ascending order: a tie keeps the lower one
+    row = j;
+    alpha = a;
+    side = s;
+  } else if (row >= 0 && a < alpha) {
+    alpha = a;  // a near-tie: step to the smaller ratio, hold the lower row
+  }
+}
+
 int HierarchicalSolver::ratio_test(const Eigen::Ref<const Eigen::VectorXd>& gx, const Eigen::Ref<const Eigen::VectorXd>& gd,
                                    double dx_norm, double& alpha, int& side, const Bounds* hard_only) const {
-  int best = -1;
-  alpha = 1.0;
-  side = 0;
+  Blocking blocking;
   for (int j = 0; j < m_; ++j) {
     if (kind_[j] != kInequality || position_[j] >= 0 || skip_[j] || (hard_only && hard_only->relaxable[j])) continue;
-    const double g = gd[j], threshold = kMoving * row_norm_[j] * dx_norm;
     double a;
     int s;
-    if (g > threshold && hi_[j] < kInf) {
-      a = (hi_[j] - gx[j]) / g;
-      s = 1;
-    } else if (g < -threshold && lo_[j] > -kInf) {
-      a = (lo_[j] - gx[j]) / g;
-      s = -1;
-    } else {
-      continue;
-    }
-    a = std::max(a, 0.0);
-    if (best < 0 ? a < 1.0 : a < alpha - kTie) {  // rows come in ascending order: a tie keeps the lower one
-      best = j;
-      alpha = a;
-      side = s;
-    } else if (best >= 0 && a < alpha) {
-      alpha = a;  // a near-tie: step to the smaller ratio, hold the lower row
-    }
+    if (step_to_bound(j, gx[j], gd[j], dx_norm, a, s)) blocking.offer(j, a, s);
   }
-  return best;
+  alpha = blocking.alpha;
+  side = blocking.side;
+  return blocking.row;
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -976,11 +990,7 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
   previous_level_ = held_;
   for (int j = 0; j < m; ++j) {
     if (!bounds.relaxable[j] || kind_[j] != kInequality || position_[j] >= 0) continue;
-    if (std::isfinite(hi_[j]) && std::abs(gx[j] - hi_[j]) <= kActiveTol * scale_of(hi_[j])) {
-      previous_level_.push_back({j, 1});
-    } else if (std::isfinite(lo_[j]) && std::abs(gx[j] - lo_[j]) <= kActiveTol * scale_of(lo_[j])) {
-      previous_level_.push_back({j, -1});
-    }
+    if (const int side = bound_at(j, gx[j]); side != 0) previous_level_.push_back({j, side});
   }
   for (const Held& h : held_) position_[h.row] = -1;
   held_.clear();
@@ -1230,11 +1240,13 @@ bool HierarchicalSolver::hold(const Held& h, const Eigen::Ref<const Eigen::Vecto
   return true;
 }
 
+bool HierarchicalSolver::moves_back(const Change& change, double g, double dx_norm) const {
+  return change.dir * change.side * g < -kMoving * row_norm_[change.row] * dx_norm;
+}
+
 int HierarchicalSolver::moved_back(const Change& change, const Eigen::Ref<const Eigen::VectorXd>& gd,
                                    double dx_norm) const {
-  if (change.row < 0) return -1;
-  const double motion = change.dir * change.side * gd[change.row];
-  return motion < -kMoving * row_norm_[change.row] * dx_norm ? change.row : -1;
+  return change.row >= 0 && moves_back(change, gd[change.row], dx_norm) ? change.row : -1;
 }
 
 bool HierarchicalSolver::pin_at_bound(const Change& change, const Eigen::Ref<const Eigen::VectorXd>& v) {
@@ -1254,7 +1266,42 @@ bool HierarchicalSolver::pin_at_bound(const Change& change, const Eigen::Ref<con
   return true;
 }
 
+int HierarchicalSolver::zero_step_row(const Bounds& bounds, const Eigen::Ref<const Eigen::VectorXd>& dx,
+                                      double dx_norm, const Change& last, double& alpha, int& side) {
+  if (last.row >= 0 && moves_back(last, bounds.G.row(last.row).dot(dx), dx_norm)) return -1;  // the full path pins it
+  if (!at_bound_known_) {
+    at_bound_.clear();
+    off_bound_ = kInf;
+    for (int j = 0; j < m_; ++j) {
+      if (kind_[j] != kInequality) continue;
+      if (bound_at(j, gx_[j]) != 0)
+        at_bound_.push_back(j);
+      else if (row_norm_[j] > 0.0)
+        off_bound_ = std::min(off_bound_, std::min(hi_[j] - gx_[j], gx_[j] - lo_[j]) / row_norm_[j]);
+    }
+    at_bound_known_ = true;
+  }
+  // every other row meets a bound only after a step of at least off_bound_ / ||dx|| (|G_j dx| <=
+  // ||G_j|| ||dx||, with a margin for its rounding): it can neither win nor tie below 2 kTie
+  if (at_bound_.empty() || !(off_bound_ > 2.02 * kTie * dx_norm)) return -1;
+  Blocking blocking;  // ratio_test on these rows, in the same order
+  for (const int j : at_bound_) {
+    if (position_[j] >= 0 || skip_[j]) continue;
+    double a;
+    int s;
+    if (step_to_bound(j, gx_[j], bounds.G.row(j).dot(dx), dx_norm, a, s)) blocking.offer(j, a, s);
+  }
+  alpha = blocking.alpha;
+  side = blocking.side;
+  return blocking.alpha < kTie ? blocking.row : -1;
+}
+
 void HierarchicalSolver::unpin() {
+  at_bound_known_ = false;
+  release_pins();
+}
+
+void HierarchicalSolver::release_pins() {
   if (pins_ == 0) return;
   std::fill(pinned_.begin(), pinned_.begin() + m_, 0);
   pins_ = 0;
@@ -1333,6 +1380,7 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
   }
   lvl_dim_ = d;
   new_coordinates(false);
+  at_bound_known_ = false;  // level 0 relaxed and widened bounds, and a seed moves the point
   const int r = lvl_rank_;
   // ||E_j|| = ||[T^-T (Z V_1)^T G_j; Z_k^T G_j]|| <= (1 + ||T^-1||) ||G_j||  (identity level: T = I, not applied)
   row_scale_ = lvl_identity_ ? 1.0 : 1.0 + std::sqrt(report.spectrum.inverse_trace);
@@ -1405,6 +1453,7 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
     x = x_trial;
     gx = gtrial;
     eqp_point = true;
+    at_bound_known_ = false;
     return true;
   };
   // the warm seed first (its own rows appended to the cold seed's fill); when it fails, exactly the
@@ -1440,6 +1489,22 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
       last_ = Change{};
       if (dx_norm <= kNullStep * (1.0 + x.norm() + x_ls_.head(n).norm())) {
         at_optimum_of_working_set = true;  // already there (up to rounding)
+        continue;
+      }
+      // a step of length zero, at a degenerate point: the blocking row is held and the point stays;
+      // with every direction held (a vertex) the next step is null, so the set's optimum is here
+      double alpha_zero = 0.0;
+      if (int side = 0, j = zero_step_row(bounds, dx, dx_norm, last, alpha_zero, side); j >= 0) {
+        // a step below kTie (rounding: the point stays) counts as a move, as in the full path
+        degenerate_steps_ = alpha_zero > 0.0 ? 0 : degenerate_steps_ + 1;
+        if (alpha_zero > 0.0) release_pins();
+        if (hold({j, side}, coordinates_row(bounds, j))) {
+          held_fresh_fill_ = false;
+          for (int i = 0; i < m; ++i) skip_[i] = 0;
+          at_optimum_of_working_set = static_cast<int>(held_.size()) == d;
+        } else {
+          skip_[j] = 1;
+        }
         continue;
       }
       gd.noalias() = bounds.G * dx;

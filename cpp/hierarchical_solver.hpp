@@ -26,7 +26,9 @@
 // other factorisation. Each step lies in the null space of the held rows (dw = Q2 u: the held rows
 // keep the values they have, so an ill-conditioned working set does not turn the rounding of the
 // point into a jump; only seeds and the canonical point put them on their bounds through R^-T).
-// Blocking rows enter by the ratio test (ties to the lowest row), rows whose multiplier has the
+// Blocking rows enter by the ratio test (ties to the lowest row; a step that a row on its bound
+// blocks at once, common at the degenerate vertices of hard states, is found among the rows on a
+// bound alone, and at a vertex the null step after it is not taken), rows whose multiplier has the
 // wrong sign leave (Bland's rule after repeated zero steps), rows dependent on the working set never
 // enter (a step that keeps the held rows moves them by rounding only), and a held row with a zero
 // multiplier leaves when the point without it stays feasible (the level's optimum does not need it).
@@ -226,6 +228,14 @@ class HierarchicalSolver {
     int side;   // the bound (+1 hi, -1 lo)
     int enter;  // +1: the row leaves its bounds there (joins the objective), -1: it comes back inside
   };
+  struct Blocking {  // the ratio test's choice: the first row a step meets, and how far the step goes
+    int row = -1;
+    double alpha = 1.0;
+    int side = 0;  // the bound it meets (+1 hi, -1 lo)
+    /// Row j meets its bound `s` at step `a` (rows offered in ascending order): it blocks if it comes
+    /// first, a tie within kTie keeps the lower row, and a near-tie shortens the step.
+    void offer(int j, double a, int s);
+  };
   struct NullSpace {  // Z: identity, or columns [offset, offset + cols) of buffer z_[buffer]
     bool identity = true;
     int buffer = 0, offset = 0, cols = 0;
@@ -315,11 +325,24 @@ class HierarchicalSolver {
   bool hold(const Held& h, const Eigen::Ref<const Eigen::VectorXd>& v);
   /// The row of `change`, which the step dx moves straight back (see pin_at_bound), or -1.
   int moved_back(const Change& change, const Eigen::Ref<const Eigen::VectorXd>& gd, double dx_norm) const;
+  /// Whether the step moves the row of `change` straight back (g: its G_j dx); see moved_back.
+  bool moves_back(const Change& change, double g, double dx_norm) const;
   /// Holds the row of `change` at its bound and pins it: it may not leave by its multiplier until
   /// the point moves. False if it is dependent on the held rows.
   bool pin_at_bound(const Change& change, const Eigen::Ref<const Eigen::VectorXd>& v);
-  /// The point moved: every row may leave by its multiplier again.
+  /// The point moved: every row may leave by its multiplier again (and the rows on a bound there
+  /// are no longer known, see zero_step_row).
   void unpin();
+  /// Every row may leave by its multiplier again (the point moved by rounding, or for real: unpin).
+  void release_pins();
+  /// The row a level's step dx (from the point gx_) meets at once, within a step of kTie, as
+  /// ratio_test would choose it, found among the rows on a bound at the point only: G_j dx for
+  /// those rows instead of G dx for all (`alpha`: its step, 0 or below kTie). -1 if no row blocks
+  /// that soon, if a row off its bounds could (it moves fast enough), or if the row that just left
+  /// moves back (`last`, see moved_back): the full ratio test decides then. Degenerate vertices
+  /// make most steps of hard states such zero steps.
+  int zero_step_row(const Bounds& bounds, const Eigen::Ref<const Eigen::VectorXd>& dx, double dx_norm,
+                    const Change& last, double& alpha, int& side);
   int canonical_row(const Bounds& bounds, int j) const;
 
   // shared
@@ -333,6 +356,11 @@ class HierarchicalSolver {
   Held most_violated(const Eigen::Ref<const Eigen::VectorXd>& gx) const;  // {-1, 0} if none beyond the slack
   /// The first row the step meets (ties to the lowest) and its step length alpha <= 1; with
   /// `hard_only`, among the rows its bounds may not relax.
+  /// The step (alpha >= 0, in units of dx) at which row j, at G_j x = gx_j and moving by gd_j = G_j dx,
+  /// meets the finite bound it moves towards (side); false if it does not move (kMoving) or that bound is infinite.
+  bool step_to_bound(int j, double gx_j, double gd_j, double dx_norm, double& alpha, int& side) const;
+  /// The bound row j sits on at G_j x = g, within kActiveTol max(1, |bound|): +1 hi, -1 lo, 0 neither.
+  int bound_at(int j, double g) const;
   int ratio_test(const Eigen::Ref<const Eigen::VectorXd>& gx, const Eigen::Ref<const Eigen::VectorXd>& gd, double dx_norm,
                  double& alpha, int& side, const Bounds* hard_only = nullptr) const;
   Eigen::Ref<const Eigen::MatrixXd> z_block(const NullSpace& z) const;
@@ -355,6 +383,9 @@ class HierarchicalSolver {
   std::vector<std::uint8_t> skip_;     // rows excluded from one ratio test (numerically dependent)
   std::vector<std::uint8_t> pinned_;   // held rows that may not leave by their multiplier (pin_at_bound)
   int pins_ = 0;                       // rows pinned since the point last moved
+  std::vector<int> at_bound_;          // zero_step_row: the rows on a bound at the point, ascending
+  double off_bound_ = 0.0;             // ... and min over the other rows of (distance to a bound) / ||G_j||
+  bool at_bound_known_ = false;        // ... computed since the point last moved
   double row_scale_ = 1.0;             // a bound of ||v|| / ||G_j|| for the current coordinates (see hold)
   Change last_;                        // the row that changed state before this step, if any
   std::vector<std::uint8_t> weak_tried_;  // rows with a zero multiplier already tried out of this level
