@@ -1267,7 +1267,7 @@ bool HierarchicalSolver::pin_at_bound(const Change& change, const Eigen::Ref<con
 }
 
 int HierarchicalSolver::zero_step_row(const Bounds& bounds, const Eigen::Ref<const Eigen::VectorXd>& dx,
-                                      double dx_norm, const Change& last, double& alpha, int& side) {
+                                      double dx_norm, const Change& last, int& side) {
   if (last.row >= 0 && moves_back(last, bounds.G.row(last.row).dot(dx), dx_norm)) return -1;  // the full path pins it
   if (!at_bound_known_) {
     at_bound_.clear();
@@ -1281,27 +1281,27 @@ int HierarchicalSolver::zero_step_row(const Bounds& bounds, const Eigen::Ref<con
     }
     at_bound_known_ = true;
   }
-  // every other row meets a bound only after a step of at least off_bound_ / ||dx|| (|G_j dx| <=
-  // ||G_j|| ||dx||, with a margin for its rounding): it can neither win nor tie below 2 kTie
-  if (at_bound_.empty() || !(off_bound_ > 2.02 * kTie * dx_norm)) return -1;
+  // ratio_test's choice is the one among these rows if every step it compares lies below kTie or
+  // above 3 kTie: a row with a step above 3 kTie that comes first gives way to the first below
+  // kTie (below its step less kTie), and after it changes nothing (no tie, no near-tie). Every
+  // other row meets a bound only after a step of at least off_bound_ / ||dx|| (|G_j dx| <= ||G_j||
+  // ||dx||, with a margin for its rounding)
+  if (at_bound_.empty() || !(off_bound_ > 3.03 * kTie * dx_norm)) return -1;
   Blocking blocking;  // ratio_test on these rows, in the same order
   for (const int j : at_bound_) {
     if (position_[j] >= 0 || skip_[j]) continue;
     double a;
     int s;
-    if (step_to_bound(j, gx_[j], bounds.G.row(j).dot(dx), dx_norm, a, s)) blocking.offer(j, a, s);
+    if (!step_to_bound(j, gx_[j], bounds.G.row(j).dot(dx), dx_norm, a, s)) continue;
+    if (a >= kTie && a <= 3.0 * kTie) return -1;
+    blocking.offer(j, a, s);
   }
-  alpha = blocking.alpha;
   side = blocking.side;
   return blocking.alpha < kTie ? blocking.row : -1;
 }
 
 void HierarchicalSolver::unpin() {
   at_bound_known_ = false;
-  release_pins();
-}
-
-void HierarchicalSolver::release_pins() {
   if (pins_ == 0) return;
   std::fill(pinned_.begin(), pinned_.begin() + m_, 0);
   pins_ = 0;
@@ -1491,13 +1491,11 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
         at_optimum_of_working_set = true;  // already there (up to rounding)
         continue;
       }
-      // a step of length zero, at a degenerate point: the blocking row is held and the point stays;
+      // a step of length zero, at a degenerate point: the blocking row is held and the point stays
+      // (a step below kTie too: it is rounding, and a zero step for Bland's rule and the pins);
       // with every direction held (a vertex) the next step is null, so the set's optimum is here
-      double alpha_zero = 0.0;
-      if (int side = 0, j = zero_step_row(bounds, dx, dx_norm, last, alpha_zero, side); j >= 0) {
-        // a step below kTie (rounding: the point stays) counts as a move, as in the full path
-        degenerate_steps_ = alpha_zero > 0.0 ? 0 : degenerate_steps_ + 1;
-        if (alpha_zero > 0.0) release_pins();
+      if (int side = 0, j = zero_step_row(bounds, dx, dx_norm, last, side); j >= 0) {
+        ++degenerate_steps_;
         if (hold({j, side}, coordinates_row(bounds, j))) {
           held_fresh_fill_ = false;
           for (int i = 0; i < m; ++i) skip_[i] = 0;

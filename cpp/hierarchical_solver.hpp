@@ -333,16 +333,15 @@ class HierarchicalSolver {
   /// The point moved: every row may leave by its multiplier again (and the rows on a bound there
   /// are no longer known, see zero_step_row).
   void unpin();
-  /// Every row may leave by its multiplier again (the point moved by rounding, or for real: unpin).
-  void release_pins();
   /// The row a level's step dx (from the point gx_) meets at once, within a step of kTie, as
   /// ratio_test would choose it, found among the rows on a bound at the point only: G_j dx for
-  /// those rows instead of G dx for all (`alpha`: its step, 0 or below kTie). -1 if no row blocks
-  /// that soon, if a row off its bounds could (it moves fast enough), or if the row that just left
-  /// moves back (`last`, see moved_back): the full ratio test decides then. Degenerate vertices
-  /// make most steps of hard states such zero steps.
+  /// those rows instead of G dx for all. -1 if no row blocks that soon, if any row could make
+  /// ratio_test choose otherwise (a row off its bounds that moves fast enough, a row whose step
+  /// lies within kTie of the threshold of a tie), or if the row that just left moves back (`last`,
+  /// see moved_back): the full ratio test decides then. Degenerate vertices make most steps of
+  /// hard states such zero steps.
   int zero_step_row(const Bounds& bounds, const Eigen::Ref<const Eigen::VectorXd>& dx, double dx_norm,
-                    const Change& last, double& alpha, int& side);
+                    const Change& last, int& side);
   int canonical_row(const Bounds& bounds, int j) const;
 
   // shared
@@ -354,13 +353,13 @@ class HierarchicalSolver {
   /// lo_scale_, hi_scale_ from the working bounds.
   void bound_scales();
   Held most_violated(const Eigen::Ref<const Eigen::VectorXd>& gx) const;  // {-1, 0} if none beyond the slack
-  /// The first row the step meets (ties to the lowest) and its step length alpha <= 1; with
-  /// `hard_only`, among the rows its bounds may not relax.
   /// The step (alpha >= 0, in units of dx) at which row j, at G_j x = gx_j and moving by gd_j = G_j dx,
   /// meets the finite bound it moves towards (side); false if it does not move (kMoving) or that bound is infinite.
   bool step_to_bound(int j, double gx_j, double gd_j, double dx_norm, double& alpha, int& side) const;
   /// The bound row j sits on at G_j x = g, within kActiveTol max(1, |bound|): +1 hi, -1 lo, 0 neither.
   int bound_at(int j, double g) const;
+  /// The first row the step meets (ties to the lowest) and its step length alpha <= 1; with
+  /// `hard_only`, among the rows its bounds may not relax.
   int ratio_test(const Eigen::Ref<const Eigen::VectorXd>& gx, const Eigen::Ref<const Eigen::VectorXd>& gd, double dx_norm,
                  double& alpha, int& side, const Bounds* hard_only = nullptr) const;
   Eigen::Ref<const Eigen::MatrixXd> z_block(const NullSpace& z) const;
