@@ -228,7 +228,6 @@ void HierarchicalSolver::prepare(const Bounds& bounds, const ConstVectorXdRef& x
   // G x_start and the row norms are finite exactly when G is (x_start is finite): no extra pass over G
   gx_.head(m).noalias() = bounds.G * x_start;
   row_norm_.head(m) = bounds.G.rowwise().norm();
-  at_bound_known_ = false;
   const double tol = settings_.feasibility_tol;
   for (int j = 0; j < m; ++j) {
     QPWBC_REQUIRE(std::isfinite(row_norm_[j]) && std::isfinite(gx_[j]),

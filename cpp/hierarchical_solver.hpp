@@ -336,10 +336,10 @@ class HierarchicalSolver {
   /// The row a level's step dx (from the point gx_) meets at once, within a step of kTie, as
   /// ratio_test would choose it, found among the rows on a bound at the point only: G_j dx for
   /// those rows instead of G dx for all. -1 if no row blocks that soon, if any row could make
-  /// ratio_test choose otherwise (a row off its bounds that moves fast enough, a row whose step
-  /// lies within kTie of the threshold of a tie), or if the row that just left moves back (`last`,
-  /// see moved_back): the full ratio test decides then. Degenerate vertices make most steps of
-  /// hard states such zero steps.
+  /// ratio_test choose otherwise (a row off its bounds that moves fast enough, a compared step in
+  /// [kTie, 3 kTie], where ties and near-ties would decide), or if the row that just left moves
+  /// back (`last`, see moved_back): the full ratio test decides then. Degenerate vertices make
+  /// most steps of hard states such zero steps. Valid in solve_level only (each level resets it).
   int zero_step_row(const Bounds& bounds, const Eigen::Ref<const Eigen::VectorXd>& dx, double dx_norm,
                     const Change& last, int& side);
   int canonical_row(const Bounds& bounds, int j) const;
