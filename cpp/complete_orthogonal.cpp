@@ -21,6 +21,7 @@ void CompleteOrthogonal::grow(int rows, int cols) {
     norms_direct_.resize(k);
     work_rows_.resize(k + 1);
     work_cols_.resize(k + 1);
+    work_right_.resize(k);  // X Q and X V for X of up to k rows (apply_q_right, apply_v_right)
     perm_.resize(k);
   }
 }

@@ -52,7 +52,7 @@ double scale_of(double bound) { return std::max(1.0, std::abs(bound)); }
 HierarchicalSolver::HierarchicalSolver(int n, int max_rows, const SolverSettings& settings)
     : n_(n), settings_(settings) {
   QPWBC_REQUIRE(n > 0, "HierarchicalSolver: n must be positive, got " + std::to_string(n));
-  for (auto& z : z_) z.resize(n, n);
+  z0_.resize(n, n);
   const int k = n + 1;
   for (auto* v : {&x_, &x_ls_, &beta_, &w_, &w_star_, &dw_, &dx_, &x_trial_, &u_, &lambda_, &grad_, &c_, &tmp_n_,
                   &held_norm_, &x_start_})
@@ -60,7 +60,7 @@ HierarchicalSolver::HierarchicalSolver(int n, int max_rows, const SolverSettings
   tmp_matrix_.resize(n, n);
   tri_factor_.resize(n, n);
   tri_inverse_.resize(n, n);
-  tri_damped_.resize(n, n);
+  chain_.x.resize(n);
   ws_.reserve(n);
   seed_ws_.reserve(n);
   held_.reserve(n);
@@ -102,6 +102,9 @@ void HierarchicalSolver::reserve(int rows, int level_rows, int levels) {
     lv_objective_.reserve(rows);
     memory_objective_.reserve(rows);
     solution_.relaxation.resize(rows);
+    chain_.gx.resize(rows);
+    chain_.seed.reserve(rows + n_);
+    chain_.rows.reserve(rows);
     rows_buffer_.resize(rows, n_);
     row_cache_.resize(n_, rows);
     row_stamp_.assign(rows, 0);  // coordinates_ counts from 1: nothing is cached
@@ -114,6 +117,20 @@ void HierarchicalSolver::reserve(int rows, int level_rows, int levels) {
   const int cod_rows = std::max({rows, level_rows, n_});
   cod_.reserve(cod_rows, n_);
   cod_small_.reserve(cod_rows, n_);
+  const bool grown = static_cast<int>(factors_.size()) < levels + 1;
+  if (grown) {
+    factors_.resize(levels + 1);
+    for (LevelFactors& factors : factors_) {
+      factors.triangular.resize(n_, n_);
+      factors.damped_factor.resize(n_, n_);
+    }
+    zt_.resize(levels + 2);
+    for (Eigen::MatrixXd& zt : zt_) zt.resize(n_, n_);
+  }
+  if (factor_rows_ < std::max(level_rows, n_) || grown) {  // only when a level's rows or the levels grow
+    factor_rows_ = std::max({factor_rows_, level_rows, n_});
+    for (LevelFactors& factors : factors_) factors.cod.reserve(factor_rows_, n_);
+  }
   if (static_cast<int>(memory_.size()) < levels + 1) {
     const int capacity = static_cast<int>(kind_.size()) + n_;
     memory_.resize(levels + 1);
@@ -147,7 +164,7 @@ void HierarchicalSolver::reset() {
 }
 
 Eigen::Ref<const Eigen::MatrixXd> HierarchicalSolver::z_block(const NullSpace& z) const {
-  return z_[z.buffer].block(0, z.offset, n_, z.cols);
+  return z.basis->block(0, z.offset, n_, z.cols);
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -208,10 +225,16 @@ const Solution& HierarchicalSolver::solve(const std::vector<Level>& levels, cons
     bool running = least_violation(bounds);
     if (running) equality_null_space(bounds, true);
     solution_.levels[0].time_us = watch.lap();
+    for (int k = 0; k <= p; ++k) factors_[k].level = -1;
+    chain_.allowed = true;
+    chain_.from = -1;
+    chain_.broken = false;
+    chain_.again = -1;
     for (int k = 1; k <= p && running; ++k) {
       running = solve_level(k, levels[k - 1], bounds);
-      solution_.levels[k].time_us = watch.lap();
+      solution_.levels[k].time_us += watch.lap();
     }
+    if (chain_.from > 0) end_unconstrained_chain(levels, bounds, watch);
     finish(levels);
   } catch (...) {
     reset();  // the working sets of a failed call are no guess for the next one
@@ -295,8 +318,8 @@ void HierarchicalSolver::equality_null_space(const Bounds& bounds, bool relaxabl
   }
   const int r = cod_.compute(settings_.rank_eps, settings_.rank_floor * scale);
   tmp_matrix_.setIdentity();
-  cod_.apply_v_right(tmp_matrix_, z_[0]);
-  z_cur_ = NullSpace{false, 0, r, n_ - r};
+  cod_.apply_v_right(tmp_matrix_, z0_);
+  z_cur_ = NullSpace{false, &z0_, r, n_ - r};
 }
 
 bool HierarchicalSolver::any_outside(const Eigen::Ref<const Eigen::VectorXd>& gx, double slack) const {
@@ -1013,58 +1036,57 @@ void HierarchicalSolver::remove_held(int position) {
 // ---------------------------------------------------------------------------------------------
 // levels 1..p
 
-void HierarchicalSolver::damp(double band, LevelSolution& report) {
+void HierarchicalSolver::damp(double band, LevelSolution& report, LevelFactors& factors) {
   // the level's spectrum from T (T^T T has the eigenvalues of the level in its metric), then, in the
   // band, ||T a - beta||^2 + lambda^2 ||a||^2 = ||T_lambda a - beta_lambda||^2 + const with
-  // T_lambda^T T_lambda = T^T T + lambda^2 I (= L L^T) and beta_lambda = L^-1 T^T beta
-  const int r = lvl_rank_;
+  // T_lambda^T T_lambda = T^T T + lambda^2 I (= L L^T) and beta_lambda = L^-1 T^T beta (solve_level)
+  const int r = factors.rank;
   auto T = tri_factor_.topLeftCorner(r, r);
-  T = cod_.triangular();
+  T = factors.cod.triangular();
   auto inverse = tri_inverse_.topLeftCorner(r, r);
   upper_triangular_inverse(T, inverse);
   report.spectrum = LevelSpectrum{r, T.squaredNorm(), inverse.squaredNorm()};
   report.damping = band > 0.0 ? report.spectrum.damping(band) : 0.0;
-  lvl_damped_ = report.damping > 0.0;
-  if (!lvl_damped_) return;
-  auto gram = tri_damped_.topLeftCorner(r, r);
+  factors.damped = report.damping > 0.0;
+  if (!factors.damped) return;
+  factors.triangular.topLeftCorner(r, r) = T;
+  auto gram = factors.damped_factor.topLeftCorner(r, r);
   gram.noalias() = T.transpose() * T;
   gram.diagonal().array() += report.damping;
   cholesky_in_place(gram);  // L in the lower triangle
-  auto beta = beta_.head(r);
-  auto projected = rhs_.head(r);
-  projected.noalias() = T.transpose() * beta;
-  gram.triangularView<Eigen::Lower>().solveInPlace(projected);
-  beta = projected;
 }
 
 void HierarchicalSolver::level_row(const Bounds& bounds, int j, Eigen::Ref<Eigen::VectorXd> out) {
   // E_j = [T^-T (Z V_1)^T G_j^T ; Z_k^T G_j^T]  (T_lambda = L^T when damped: T_lambda^-T = L^-1)
-  if (lvl_zt_.identity)
+  const LevelFactors& level = *lvl_;
+  if (level.view.identity)
     out = bounds.G.row(j).transpose();
   else
-    out.noalias() = z_block(lvl_zt_).transpose() * bounds.G.row(j).transpose();
-  if (lvl_identity_ || lvl_rank_ == 0) return;
-  if (lvl_damped_)
-    tri_damped_.topLeftCorner(lvl_rank_, lvl_rank_).triangularView<Eigen::Lower>().solveInPlace(out.head(lvl_rank_));
+    out.noalias() = z_block(level.view).transpose() * bounds.G.row(j).transpose();
+  const int r = level.rank;
+  if (level.identity || r == 0) return;
+  if (level.damped)
+    level.damped_factor.topLeftCorner(r, r).triangularView<Eigen::Lower>().solveInPlace(out.head(r));
   else
-    cod_.triangular().adjoint().solveInPlace(out.head(lvl_rank_));
+    level.cod.triangular().adjoint().solveInPlace(out.head(r));
 }
 
 void HierarchicalSolver::level_direction(const Eigen::Ref<const Eigen::VectorXd>& dw, Eigen::Ref<Eigen::VectorXd> dx) {
   // dx = Zt [T^-1 de; df]
+  const LevelFactors& level = *lvl_;
+  const int r = level.rank;
   auto t = tmp_n_.head(lvl_dim_);
   t = dw;
-  if (!lvl_identity_ && lvl_rank_ > 0) {
-    if (lvl_damped_)
-      tri_damped_.topLeftCorner(lvl_rank_, lvl_rank_).triangularView<Eigen::Lower>().adjoint().solveInPlace(
-          t.head(lvl_rank_));
+  if (!level.identity && r > 0) {
+    if (level.damped)
+      level.damped_factor.topLeftCorner(r, r).triangularView<Eigen::Lower>().adjoint().solveInPlace(t.head(r));
     else
-      cod_.triangular().solveInPlace(t.head(lvl_rank_));
+      level.cod.triangular().solveInPlace(t.head(r));
   }
-  if (lvl_zt_.identity)
+  if (level.view.identity)
     dx = t;
   else
-    dx.noalias() = z_block(lvl_zt_) * t;
+    dx.noalias() = z_block(level.view) * t;
 }
 
 void HierarchicalSolver::level_point(const Eigen::Ref<const Eigen::VectorXd>& w, Eigen::Ref<Eigen::VectorXd> x) {
@@ -1100,7 +1122,7 @@ void HierarchicalSolver::level_eqp_through(Eigen::Ref<Eigen::VectorXd> w) {
 
 void HierarchicalSolver::level_minimise(Eigen::Ref<Eigen::VectorXd> w) {
   // w (on the held rows) <- w + Q2 u,  u the minimum-norm minimiser of ||(w + Q2 u)_{1..r}|| = ||e||
-  const int d = lvl_dim_, r = lvl_rank_, k = static_cast<int>(held_.size());
+  const int d = lvl_dim_, r = lvl_->rank, k = static_cast<int>(held_.size());
   const int free = d - k;
   if (r == d || free == 0) return;  // full-rank level: the particular solution is the minimiser
   if (level_meets_held_rows_freely(w)) return;
@@ -1120,7 +1142,7 @@ bool HierarchicalSolver::level_meets_held_rows_freely(Eigen::Ref<Eigen::VectorXd
   // E_2 has full row rank k, the rows are met at e = w_{1..r} = 0, and the minimum-norm such w is
   // [0; E_2^+ c] with c = E_W w: a k x (d - r) decomposition instead of one of Q2's r x (d - k)
   // top rows. Only a well-conditioned E_2 takes this path; the general one decides the rest.
-  const int d = lvl_dim_, r = lvl_rank_, k = static_cast<int>(held_.size());
+  const int d = lvl_dim_, r = lvl_->rank, k = static_cast<int>(held_.size());
   if (k >= r || k > d - r) return false;  // the general path is no larger, or E_2 (d - r columns) cannot have rank k
   auto E2 = cod_small_.input(k, d - r);
   auto c = rhs_.head(k);  // level_minimise's scratch (level_eqp's c_ stays as it was)
@@ -1306,7 +1328,108 @@ void HierarchicalSolver::unpin() {
   pins_ = 0;
 }
 
+HierarchicalSolver::LevelFactors& HierarchicalSolver::factors_of(int k, const Level& level, LevelSolution& report) {
+  if (factors_[k].level == k) return factors_[k];
+  if (factors_[0].level == k) return factors_[0];
+  const bool chained = chain_.from > 0;
+  LevelFactors& factors = factors_[chained ? k : 0];
+  decompose(level, report, factors, zt_[chained ? k + 1 : k % 2]);
+  factors.level = k;
+  return factors;
+}
+
+void HierarchicalSolver::decompose(const Level& level, LevelSolution& report, LevelFactors& factors,
+                                   Eigen::MatrixXd& zt) {
+  const int d = z_cur_.cols;
+  factors.next = z_cur_;
+  if (level.identity) {  // T = I, V = I: the level takes every direction left
+    factors.identity = true;
+    factors.damped = false;
+    factors.rank = d;
+    factors.view = z_cur_;
+    factors.next.identity = false;
+    factors.next.cols = 0;
+    report.rank = d;
+    report.sigma_min = report.sigma_ratio = 1.0;
+    report.spectrum = LevelSpectrum{d, double(d), double(d)};
+    report.damping = 0.0;
+    return;
+  }
+  factors.identity = false;
+  const int rows = static_cast<int>(level.A.rows());
+  auto C = factors.cod.input(rows, d);
+  if (z_cur_.identity)
+    C = level.A;
+  else
+    C.noalias() = level.A * z_block(z_cur_);
+  const double scale = rows > 0 ? level.A.rowwise().norm().maxCoeff() : 0.0;
+  const double floor = std::max(settings_.rank_floor * scale, settings_.rank_absolute);
+  const int r = rows > 0 ? factors.cod.compute(settings_.rank_eps, floor) : 0;
+  factors.rank = report.rank = r;
+  if (r == 0) return;
+  report.sigma_min = factors.cod.pivot(r - 1);
+  report.sigma_ratio = factors.cod.pivot(r - 1) / factors.cod.pivot(0);
+  damp(level.band, report, factors);
+  if (z_cur_.identity) {
+    tmp_matrix_.setIdentity();
+    factors.cod.apply_v_right(tmp_matrix_, zt);
+  } else {
+    tmp_matrix_.leftCols(d) = z_block(z_cur_);
+    factors.cod.apply_v_right(tmp_matrix_.leftCols(d), zt.leftCols(d));
+  }
+  factors.view = NullSpace{false, &zt, 0, d};
+  factors.next = NullSpace{false, &zt, r, d - r};
+}
+
+void HierarchicalSolver::end_unconstrained_chain(const std::vector<Level>& levels, const Bounds& bounds,
+                                                 Stopwatch& watch) {
+  // Every level from `from` on ended at its x_LS. The last point x_p lies in each level's set of
+  // unconstrained optima (each step moved in the null space of the levels above), so if it keeps
+  // every row, each level's optimum within the rows is its unconstrained one, reached at x_p: the
+  // hierarchy's solution, with no row held (the unique one under a strictly convex last level).
+  const int from = chain_.from, p = static_cast<int>(levels.size()), n = n_, m = m_;
+  chain_.from = -1;
+  auto gx = gx_.head(m);
+  if (!chain_.broken) {
+    // usually a row the chain's first step broke is still broken: those rows first, then all of them
+    const auto x = x_.head(n);
+    bool optimal = true;
+    for (int j : chain_.rows) {
+      const double g = bounds.G.row(j).dot(x);
+      optimal = optimal && g <= hi_[j] && g >= lo_[j];
+    }
+    if (optimal) {
+      gx.noalias() = bounds.G * x;
+      optimal = feasible(gx, 0.0);
+    }
+    solution_.levels[p].time_us += watch.lap();
+    if (optimal) {
+      for (int k = from; k <= p; ++k) memory_[k].clear();
+      return;
+    }
+  }
+  // solved again from level `from`, as if the chain had not been tried (the factors are kept)
+  chain_.allowed = false;
+  chain_.broken = false;
+  chain_.again = from;
+  x_.head(n) = chain_.x.head(n);
+  gx = chain_.gx.head(m);
+  z_cur_ = chain_.z;
+  iterations_left_ = chain_.iterations_left;
+  previous_level_ = chain_.seed;
+  for (int k = from; k <= p; ++k) {
+    solution_.levels[k].iterations = 0;
+    solution_.levels[k].finished = false;
+  }
+  bool running = true;
+  for (int k = from; k <= p && running; ++k) {
+    running = solve_level(k, levels[k - 1], bounds);
+    solution_.levels[k].time_us += watch.lap();
+  }
+}
+
 bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bounds) {
+  if (chain_.broken) return true;  // the cap met the unconstrained chain: this level waits for its solve again
   LevelSolution& report = solution_.levels[k];
   const int n = n_, m = m_;
   const int d = z_cur_.cols;
@@ -1318,71 +1441,44 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
   }
   auto x = x_.head(n);
   report.available = d;
-  // --- the level's decomposition: Zt = Z V = [Z V_1 | Z_k], T, beta = (U^T (b - A x))_{1..r}
-  NullSpace next = z_cur_;
-  if (level.identity) {
-    lvl_identity_ = true;
-    lvl_rank_ = d;
-    lvl_zt_ = z_cur_;
-    auto beta = beta_.head(d);
-    if (z_cur_.identity)
+  // --- the level's decomposition: Zt = Z V = [Z V_1 | Z_k], T
+  const LevelFactors& factors = factors_of(k, level, report);
+  const int r = factors.rank;
+  if (r == 0) {  // nothing this level can move: x and Z stay
+    report.finished = true;
+    memory.clear();
+    return true;
+  }
+  lvl_ = &factors;
+  lvl_dim_ = d;
+  const NullSpace next = factors.next;
+  // beta = (U^T (b - A x))_{1..r}, and beta_lambda = L^-1 T^T beta when damped (an identity level: Z^T (b - x))
+  auto beta = beta_.head(r);
+  if (factors.identity) {
+    if (z_cur_.identity) {
       beta = level.b - x;
-    else
-    {
+    } else {
       auto difference = tmp_n_.head(n);
       difference = level.b - x;
       beta.noalias() = z_block(z_cur_).transpose() * difference;
     }
-    report.rank = d;
-    report.sigma_min = report.sigma_ratio = 1.0;
-    report.spectrum = LevelSpectrum{d, double(d), double(d)};
-    report.damping = 0.0;
-    lvl_damped_ = false;
-    next.identity = false;
-    next.cols = 0;
   } else {
-    lvl_identity_ = false;
-    const int rows = static_cast<int>(level.A.rows());
-    auto C = cod_.input(rows, d);
-    if (z_cur_.identity)
-      C = level.A;
-    else
-      C.noalias() = level.A * z_block(z_cur_);
-    auto residual = rhs_.head(rows);
+    auto residual = rhs_.head(level.A.rows());
     residual = level.b;
     residual.noalias() -= level.A * x;
-    const double scale = rows > 0 ? level.A.rowwise().norm().maxCoeff() : 0.0;
-    const double floor = std::max(settings_.rank_floor * scale, settings_.rank_absolute);
-    const int r = rows > 0 ? cod_.compute(settings_.rank_eps, floor) : 0;
-    report.rank = r;
-    if (r == 0) {  // nothing this level can move: x and Z stay
-      report.finished = true;
-      memory.clear();
-      return true;
+    factors.cod.apply_ut(residual);
+    beta = residual.head(r);
+    if (factors.damped) {
+      auto projected = rhs_.head(r);
+      projected.noalias() = factors.triangular.topLeftCorner(r, r).transpose() * beta;
+      factors.damped_factor.topLeftCorner(r, r).triangularView<Eigen::Lower>().solveInPlace(projected);
+      beta = projected;
     }
-    report.sigma_min = cod_.pivot(r - 1);
-    report.sigma_ratio = cod_.pivot(r - 1) / cod_.pivot(0);
-    lvl_rank_ = r;
-    cod_.apply_ut(residual);
-    beta_.head(r) = residual.head(r);
-    damp(level.band, report);
-    const int other = z_cur_.identity ? 0 : 1 - z_cur_.buffer;
-    if (z_cur_.identity) {
-      tmp_matrix_.setIdentity();
-      cod_.apply_v_right(tmp_matrix_, z_[other]);
-    } else {
-      tmp_matrix_.leftCols(d) = z_block(z_cur_);
-      cod_.apply_v_right(tmp_matrix_.leftCols(d), z_[other].leftCols(d));
-    }
-    lvl_zt_ = NullSpace{false, other, 0, d};
-    next = NullSpace{false, other, r, d - r};
   }
-  lvl_dim_ = d;
   new_coordinates(false);
   at_bound_known_ = false;  // level 0 relaxed and widened bounds, and a seed moves the point
-  const int r = lvl_rank_;
   // ||E_j|| = ||[T^-T (Z V_1)^T G_j; Z_k^T G_j]|| <= (1 + ||T^-1||) ||G_j||  (identity level: T = I, not applied)
-  row_scale_ = lvl_identity_ ? 1.0 : 1.0 + std::sqrt(report.spectrum.inverse_trace);
+  row_scale_ = factors.identity ? 1.0 : 1.0 + std::sqrt(report.spectrum.inverse_trace);
   const double beta_norm = beta_.head(r).norm();
   // unconstrained minimum-norm solution: x_LS = x + Z V_1 T^-1 beta, i.e. w = 0
   auto w = w_.head(d), w_star = w_star_.head(d), dw = dw_.head(d);
@@ -1396,24 +1492,50 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
   for (const Held& h : held_) position_[h.row] = -1;  // the level above's rows are no longer held
   held_.clear();
 
+  // the level ends at x_LS (one iteration, no row held): the level above's rows go, x and Z move on
+  auto end_at_unconstrained_point = [&]() {
+    --iterations_left_;
+    ++report.iterations;
+    w.setZero();
+    x = x_ls_.head(n);
+    report.finished = true;
+    previous_level_.clear();
+    z_cur_ = next;
+    return true;
+  };
+  // in the unconstrained chain (see solve) x_LS is taken untested, and the memory kept for a solve again
+  if (chain_.from > 0) {
+    if (iterations_left_ <= 0) chain_.broken = true;
+    return chain_.broken || end_at_unconstrained_point();
+  }
   // the unconstrained point, when it keeps every row, is the level's optimum whatever the seeds:
   // the minimum-norm least squares in the null space of the levels above (one iteration, no row
   // held). The seeded loop below would end there too, after holding and dropping its seeds.
   lvl_ls_within_slack_ = true;
-  if (iterations_left_ > 0) {
+  if (k == chain_.again) {  // solved again after the chain: its start tested this x_LS, which breaks a row
+    chain_.again = -1;
+    lvl_ls_within_slack_ = chain_.within_slack;
+  } else if (iterations_left_ > 0) {
     gtrial.noalias() = bounds.G * x_ls_.head(n);
     lvl_ls_within_slack_ = feasible(gtrial, kBoundSlack);
     if (lvl_ls_within_slack_ && feasible(gtrial, 0.0)) {
-      --iterations_left_;
-      ++report.iterations;
-      w.setZero();
-      x = x_ls_.head(n);
       gx = gtrial;
-      report.finished = true;
-      previous_level_.clear();
       memory.clear();
-      z_cur_ = next;
-      return true;
+      return end_at_unconstrained_point();
+    }
+    if (chain_.allowed) {  // the chain starts here: what a solve again of this level starts from
+      chain_.from = k;
+      chain_.broken = false;
+      chain_.rows.clear();
+      for (int j = 0; j < m; ++j)  // feasible's rows (none is held here)
+        if (kind_[j] == kInequality && (gtrial[j] > hi_[j] || gtrial[j] < lo_[j])) chain_.rows.push_back(j);
+      chain_.z = z_cur_;
+      chain_.iterations_left = iterations_left_;
+      chain_.x.head(n) = x;
+      chain_.gx.head(m) = gx;
+      chain_.seed = previous_level_;
+      chain_.within_slack = lvl_ls_within_slack_;
+      return end_at_unconstrained_point();
     }
   }
   // nothing of the level above may steer this one: per-level marks start clean

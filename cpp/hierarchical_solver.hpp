@@ -20,7 +20,18 @@
 // unconstrained minimum-norm solution (an identity level has T = I, V = I: no factorisation).
 //
 // A level whose unconstrained point x_LS keeps every row ends there, before any seed is tried.
-// Otherwise the inequalities are handled by a primal active-set method started from the feasible x_{k-1}:
+// The first level whose x_LS breaks a row starts the unconstrained chain: it and every level below
+// end at their x_LS untested. Each x_LS moves in the null space of the levels above, so the chain's
+// last point lies in every level's set of unconstrained optima; if it keeps every row, it is the
+// hierarchy's solution: each level's optimum within the rows is then its unconstrained one, and the
+// point is the unique one under a strictly convex last level (the cascade's), else the minimum-norm
+// one of the levels without rows. Otherwise those levels are solved again from the state saved at
+// the chain's start, exactly as without it, with the decompositions the chain made: they depend on
+// A_k and the null spaces Z_k only, never on the points. (A level's x_LS often breaks a row that the
+// levels below take back inside: on a robot standing on one foot, the minimum-norm step of the
+// centre-of-mass level alone takes the contact force out of its friction or centre-of-pressure rows,
+// and the lower levels bring it back. The chain spares those levels their active-set iterations.)
+// A level solved with its rows runs a primal active-set method started from the feasible x_{k-1}:
 // the working rows in w coordinates are kept as an updated QR (WorkingSetQr: a Householder append,
 // Givens removal); the equality-constrained step is minimum-norm, so a full-rank level needs no
 // other factorisation. Each step lies in the null space of the held rows (dw = Q2 u: the held rows
@@ -89,6 +100,7 @@
 #include "complete_orthogonal.hpp"
 #include "level_decomposition.hpp"
 #include "singularity_robust.hpp"
+#include "stopwatch.hpp"
 #include "working_set.hpp"
 
 namespace qpwbc {
@@ -236,9 +248,38 @@ class HierarchicalSolver {
     /// first, a tie within kTie keeps the lower row, and a near-tie shortens the step.
     void offer(int j, double a, int s);
   };
-  struct NullSpace {  // Z: identity, or columns [offset, offset + cols) of buffer z_[buffer]
+  struct NullSpace {  // Z: identity, or columns [offset, offset + cols) of *basis
     bool identity = true;
-    int buffer = 0, offset = 0, cols = 0;
+    const Eigen::MatrixXd* basis = nullptr;
+    int offset = 0, cols = 0;
+  };
+  /// What a level's decomposition leaves: a function of A_k and Z_{k-1} only, and Z_{k-1} of the
+  /// levels above only (never of their points), so a level solved again after a failed unconstrained
+  /// chain reuses it (see solve). Its Zt = Z_{k-1} V = [Z_{k-1} V_1 | Z_k] (n x d) is in zt_.
+  struct LevelFactors {
+    int level = -1;         // the level whose factors these are in this call, -1 if none
+    bool identity = false;  // A = I: T = I, V = I, no factorisation
+    bool damped = false;    // in the band: T_lambda = L^T replaces T
+    int rank = 0;           // r; 0: the level moves nothing
+    LevelDecomposition cod; // C = A_k Z_{k-1},  C V = U [T 0; 0 0]
+    Eigen::MatrixXd triangular, damped_factor;  // damped only: T, and L with T^T T + lambda^2 I = L L^T
+    NullSpace view, next;   // the level's coordinates Zt, and Z_k (the next level's Z)
+  };
+  /// The unconstrained chain (see solve): from the first level whose unconstrained point x_LS
+  /// breaks a row, every level ends at its x_LS untested; if the last point keeps every row, it is
+  /// the hierarchy's optimum, otherwise the levels from there are solved again from what was saved.
+  struct UnconstrainedChain {
+    bool allowed = true;    // false while the levels are solved again
+    int from = -1;          // the level it started at, -1 if none
+    bool broken = false;    // the iteration cap met the chain: the levels are solved again
+    std::vector<int> rows;  // the rows level `from`'s x_LS breaks: the last point is tested on them first
+    // the state at level `from`'s start, and its x_LS test (not repeated when the level is solved again)
+    NullSpace z;
+    int iterations_left = 0;
+    Eigen::VectorXd x, gx;
+    std::vector<Held> seed;  // previous_level_
+    bool within_slack = false;
+    int again = -1;         // the level being solved again first, -1 if none
   };
 
   void reserve(int rows, int level_rows, int levels);
@@ -251,8 +292,16 @@ class HierarchicalSolver {
   void finish(const std::vector<Level>& levels);
 
   // level helpers (valid during solve_level)
-  /// The current level's spectrum and, with band > 0, its damping: T_lambda and beta_lambda replace T and beta.
-  void damp(double band, LevelSolution& report);
+  /// The level's factors (LevelFactors) at Z_{k-1} = z_cur_, and its rank, pivots and spectrum in the report.
+  void decompose(const Level& level, LevelSolution& report, LevelFactors& factors, Eigen::MatrixXd& zt);
+  /// Level k's factors: those kept from earlier in the call, or decomposed now (into the chain's own
+  /// slot k while the chain runs, else into the slot of the levels solved in turn).
+  LevelFactors& factors_of(int k, const Level& level, LevelSolution& report);
+  /// The level's spectrum and, with band > 0, its damping: T_lambda = L^T replaces T (decompose).
+  void damp(double band, LevelSolution& report, LevelFactors& factors);
+  /// The chain began at level `chain_.from`: its last point is the optimum if it keeps every row,
+  /// otherwise those levels are solved again, as if it had not been tried.
+  void end_unconstrained_chain(const std::vector<Level>& levels, const Bounds& bounds, Stopwatch& watch);
   /// out = E_j, row j of G in the current level's w coordinates
   void level_row(const Bounds& bounds, int j, Eigen::Ref<Eigen::VectorXd> out);
   void level_point(const Eigen::Ref<const Eigen::VectorXd>& w, Eigen::Ref<Eigen::VectorXd> x);
@@ -390,23 +439,26 @@ class HierarchicalSolver {
   std::vector<std::uint8_t> weak_tried_;  // rows with a zero multiplier already tried out of this level
   std::vector<int> equality_rows_;
 
-  // null spaces: z_[0], z_[1] double buffer (n x n); base_ = Z_0 of levels >= 1
-  Eigen::MatrixXd z_[2];
+  // null spaces: z0_ = Z_0 of the equalities (n x n), then each level's in its factors
+  Eigen::MatrixXd z0_;
   NullSpace z_cur_;
-  LevelDecomposition cod_;             // the current level's C = A_k Z_{k-1} (and the equalities' rows)
+  LevelDecomposition cod_;             // the equalities' rows
+  // the levels' factors and Zt: factors_[0] and zt_[k % 2] for the levels solved in turn (a level
+  // needs only the Z of the one above), factors_[k] and zt_[k + 1] for level k in the chain
+  std::vector<LevelFactors> factors_;
+  std::vector<Eigen::MatrixXd> zt_;
+  int factor_rows_ = 0;                // the rows each factors_[k].cod is reserved for
+  const LevelFactors* lvl_ = nullptr;  // the current level's
+  UnconstrainedChain chain_;
   LevelDecomposition cod_small_;       // the small least squares inside an equality-constrained step
   RowMatrixXd rows_buffer_;            // gathered rows (m x n)
   Eigen::MatrixXd tmp_matrix_;         // scratch (max(m, level rows) x n)
 
-  // the current level: T (from cod_, or identity; T_lambda in tri_damped_ when damped), x_LS, Zt = [Z V_1 | Z_k]
-  bool lvl_identity_ = false;
-  bool lvl_damped_ = false;
+  // the current level (its factors in lvl_): x_LS, beta
   bool lvl_ls_within_slack_ = true;    // x_LS keeps every row to kBoundSlack (tested before the seeds)
-  Eigen::MatrixXd tri_factor_;         // T, dense upper (n x n buffer)
-  RowMatrixXd tri_inverse_;            // T^-1 (n x n buffer)
-  Eigen::MatrixXd tri_damped_;         // T^T T + lambda^2 I and its Cholesky factor (n x n buffer)
-  int lvl_dim_ = 0, lvl_rank_ = 0;
-  NullSpace lvl_zt_;
+  Eigen::MatrixXd tri_factor_;         // decompose's scratch: T, dense upper (n x n buffer)
+  RowMatrixXd tri_inverse_;            // ... and T^-1 (n x n buffer)
+  int lvl_dim_ = 0;
   Eigen::VectorXd x_, x_ls_, beta_, w_, w_star_, dw_, dx_, x_trial_, rhs_, u_, lambda_, grad_, c_, tmp_n_;
   // coordinates_row: column j holds row j in the coordinates numbered coordinates_ if row_stamp_[j] says so
   Eigen::MatrixXd row_cache_;          // n x m

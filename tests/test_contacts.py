@@ -497,6 +497,20 @@ def test_one_foot_balance_keeps_the_centre_of_pressure_in_the_sole(one_foot_run)
     check_balance_and_momentum(scenario, log, lambda f: f[:3])   # 9.9e-5 measured on the momentum
 
 
+def test_one_foot_levels_hold_no_row_that_the_levels_below_take_back(one_foot_run):
+    """On one foot, the balance and reach levels' least squares alone take the contact force out of
+    its sole's rows, and the levels below bring it back: on the closed loop's states no level holds a
+    row, each takes one iteration, and the torques are the analytic controller's (1e-9 relative)."""
+    scenario, log = one_foot_run
+    robot = scenario.robot
+    qp, analytic = scenario.controller("qp"), scenario.controller("analytic")
+    for q, v in zip(log.q[::25], log.v[::25]):
+        cmd = qp.solve(robot.state(q, v))
+        assert not any(level.qp for level in cmd.levels)
+        assert cmd.timings["iterations"] == len(cmd.levels)
+        assert rel(cmd.tau, analytic.solve(robot.state(q, v)).tau) <= 1e-9
+
+
 def check_balance_and_momentum(scenario, log, feet_force) -> None:
     """Shared by the standing runs: the CoM stays over the feet in x, y (1e-4 m) and the right hand
     reaches (1e-3 m), both from pinocchio's kinematics; the linear momentum changes by the impulse of the

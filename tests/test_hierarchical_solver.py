@@ -134,6 +134,72 @@ def test_identity_level_projects_onto_the_box(n, seed):
     assert np.abs(sol.x - expected).max() <= 1e-14
 
 
+@pytest.mark.parametrize("target, expected, active, limited", [
+    (-1.0, [1.0, -1.0], [[], []], [False, False]),   # the second level takes the row back inside
+    (0.0, [1.0, -0.5], [[0], [0]], [False, True]),   # it cannot: the row holds in both levels
+])
+def test_a_row_that_a_lower_level_takes_back_inside_is_never_held(target, expected, active, limited):
+    """Levels x_0 = 1, then x_1 = target, under x_0 + x_1 <= 0.5 from x = 0. The first level's
+    least squares (1, 0) breaks the row; with target -1 the last point (1, -1) keeps it, so it is
+    the hierarchy's solution and no level holds the row (one iteration a level). With target 0 the
+    row gives way in the second level (closed forms)."""
+    e = np.eye(2)
+    box = Bounds(np.ones((1, 2)), np.array([-np.inf]), np.array([0.5]), np.zeros(1, bool))
+    sol = HierarchicalSolver(2).solve([(e[:1], np.ones(1)), (e[1:], np.array([target]))], box, np.zeros(2))
+    assert np.abs(sol.x - np.array(expected)).max() <= 1e-15
+    assert [sol.levels[k].active for k in (1, 2)] == active
+    assert [sol.levels[k].limited for k in (1, 2)] == limited
+    if not active[0]:
+        assert [sol.levels[k].iterations for k in (1, 2)] == [1, 1]
+
+
+def nested_least_squares(levels, x_start):
+    """The hierarchy with no rows: x_k = x_{k-1} + (A_k N)^+ (b_k - A_k x_{k-1}), N the projector
+    onto the null space of the levels above (pseudo-inverses, a second formula)."""
+    x, N = x_start.copy(), np.eye(x_start.size)
+    for A, b in levels:
+        AN = A @ N
+        pinv = np.linalg.pinv(AN, rcond=1e-10)
+        x = x + pinv @ (b - A @ x)
+        N = N @ (np.eye(x.size) - pinv @ AN)
+    return x
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_rows_broken_on_the_way_and_kept_at_the_end_leave_the_unconstrained_hierarchy(seed):
+    """Random levels (2, 3 and 2 rows of 9 variables, then the identity) and rows whose bounds hold
+    the start and the hierarchy's unconstrained solution (with a margin) but not the first level's
+    least squares: the solution is the unconstrained one (1e-12), no level holds a row, and each
+    level takes one iteration."""
+    rng = np.random.default_rng(seed)
+    n = 9
+    levels = [(rng.normal(size=(rows, n)), rng.normal(size=rows)) for rows in (2, 3, 2)]
+    levels.append((np.eye(n), rng.normal(size=n)))
+    x_start = np.zeros(n)
+    final = nested_least_squares(levels, x_start)
+    first = nested_least_squares(levels[:1], x_start)
+    G, lo, hi = [], [], []
+    while len(G) < 4:   # rows on which the first level's point lies beyond both the start and the end
+        g = rng.normal(size=n)
+        at_end, at_first = g @ final, g @ first
+        low, high = min(at_end, 0.0), max(at_end, 0.0)
+        if at_first > high + 0.2:
+            bound = (low - 1.0, 0.5 * (high + at_first))
+        elif at_first < low - 0.2:
+            bound = (0.5 * (low + at_first), high + 1.0)
+        else:
+            continue
+        G.append(g)
+        lo.append(bound[0])
+        hi.append(bound[1])
+    box = Bounds(np.array(G), np.array(lo), np.array(hi), np.zeros(len(G), bool))
+    sol = HierarchicalSolver(n).solve([Level(A, b) for A, b in levels[:3]] + [Level(None, levels[3][1], identity=True)],
+                                      box, x_start)
+    assert rel(sol.x, final) <= 1e-12
+    assert all(sol.levels[k].active == [] and not sol.levels[k].limited for k in range(1, 5))
+    assert [sol.levels[k].iterations for k in range(1, 5)] == [1, 1, 1, 1]
+
+
 def test_a_level_in_the_span_of_a_higher_one_does_nothing():
     """A level whose rows lie in the row span of the first, with a conflicting target: rank 0, and
     every x is bit-identical to the hierarchy without it."""
