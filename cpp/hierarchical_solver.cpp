@@ -127,8 +127,8 @@ void HierarchicalSolver::reserve(int rows, int level_rows, int levels) {
     zt_.resize(levels + 2);
     for (Eigen::MatrixXd& zt : zt_) zt.resize(n_, n_);
   }
-  if (factor_rows_ < std::max(level_rows, n_) || grown) {  // only when a level's rows or the levels grow
-    factor_rows_ = std::max({factor_rows_, level_rows, n_});
+  if (factor_rows_ < cod_rows || grown) {  // only when the rows or the levels grow
+    factor_rows_ = std::max(factor_rows_, cod_rows);
     for (LevelFactors& factors : factors_) factors.cod.reserve(factor_rows_, n_);
   }
   if (static_cast<int>(memory_.size()) < levels + 1) {
@@ -138,6 +138,18 @@ void HierarchicalSolver::reserve(int rows, int level_rows, int levels) {
     solution_.levels.reserve(levels + 1);  // the reports themselves: shape_levels, reserved there
     spare_levels_.reserve(levels + 1);
   }
+}
+
+void LevelSolution::clear() {
+  rank = available = 0;
+  sigma_min = sigma_ratio = 0.0;
+  spectrum = LevelSpectrum{};
+  damping = 0.0;
+  residual = 0.0;
+  active.clear();
+  iterations = 0;
+  limited = capped = finished = false;
+  time_us = 0.0;
 }
 
 void HierarchicalSolver::shape_levels(int count) {
@@ -200,18 +212,7 @@ const Solution& HierarchicalSolver::solve(const std::vector<Level>& levels, cons
   const int p = static_cast<int>(levels.size());
   shape_levels(p + 1);
   if (solution_.relaxation.size() != m) solution_.relaxation.resize(m);
-  for (int k = 0; k <= p; ++k) {
-    LevelSolution& report = solution_.levels[k];
-    report.rank = report.available = 0;
-    report.sigma_min = report.sigma_ratio = 0.0;
-    report.spectrum = LevelSpectrum{};
-    report.damping = 0.0;
-    report.residual = 0.0;
-    report.active.clear();
-    report.iterations = 0;
-    report.limited = report.capped = report.finished = false;
-    report.time_us = 0.0;
-  }
+  for (int k = 0; k <= p; ++k) solution_.levels[k].clear();
   solution_.status = SolveStatus::ok;
   solution_.capped_level = -1;
   iterations_left_ = settings_.max_iterations;
@@ -1036,7 +1037,7 @@ void HierarchicalSolver::remove_held(int position) {
 // ---------------------------------------------------------------------------------------------
 // levels 1..p
 
-void HierarchicalSolver::damp(double band, LevelSolution& report, LevelFactors& factors) {
+void HierarchicalSolver::damp(double band, LevelFactors& factors) {
   // the level's spectrum from T (T^T T has the eigenvalues of the level in its metric), then, in the
   // band, ||T a - beta||^2 + lambda^2 ||a||^2 = ||T_lambda a - beta_lambda||^2 + const with
   // T_lambda^T T_lambda = T^T T + lambda^2 I (= L L^T) and beta_lambda = L^-1 T^T beta (solve_level)
@@ -1045,14 +1046,14 @@ void HierarchicalSolver::damp(double band, LevelSolution& report, LevelFactors& 
   T = factors.cod.triangular();
   auto inverse = tri_inverse_.topLeftCorner(r, r);
   upper_triangular_inverse(T, inverse);
-  report.spectrum = LevelSpectrum{r, T.squaredNorm(), inverse.squaredNorm()};
-  report.damping = band > 0.0 ? report.spectrum.damping(band) : 0.0;
-  factors.damped = report.damping > 0.0;
+  factors.spectrum = LevelSpectrum{r, T.squaredNorm(), inverse.squaredNorm()};
+  factors.damping = band > 0.0 ? factors.spectrum.damping(band) : 0.0;
+  factors.damped = factors.damping > 0.0;
   if (!factors.damped) return;
   factors.triangular.topLeftCorner(r, r) = T;
   auto gram = factors.damped_factor.topLeftCorner(r, r);
   gram.noalias() = T.transpose() * T;
-  gram.diagonal().array() += report.damping;
+  gram.diagonal().array() += factors.damping;
   cholesky_in_place(gram);  // L in the lower triangle
 }
 
@@ -1328,34 +1329,42 @@ void HierarchicalSolver::unpin() {
   pins_ = 0;
 }
 
-HierarchicalSolver::LevelFactors& HierarchicalSolver::factors_of(int k, const Level& level, LevelSolution& report) {
-  if (factors_[k].level == k) return factors_[k];
-  if (factors_[0].level == k) return factors_[0];
-  const bool chained = chain_.from > 0;
-  LevelFactors& factors = factors_[chained ? k : 0];
-  decompose(level, report, factors, zt_[chained ? k + 1 : k % 2]);
-  factors.level = k;
-  return factors;
+const HierarchicalSolver::LevelFactors& HierarchicalSolver::factors_of(int k, const Level& level,
+                                                                       LevelSolution& report) {
+  LevelFactors* factors = factors_[k].level == k ? &factors_[k] : factors_[0].level == k ? &factors_[0] : nullptr;
+  if (factors == nullptr) {
+    const bool chained = chain_.from > 0;
+    factors = &factors_[chained ? k : 0];
+    Eigen::MatrixXd& zt = chained ? zt_[k + 1] : zt_[z_cur_.basis == &zt_[0] ? 1 : 0];
+    decompose(level, *factors, zt);
+    factors->level = k;
+  }
+  report.rank = factors->rank;
+  report.sigma_min = factors->sigma_min;
+  report.sigma_ratio = factors->sigma_ratio;
+  report.spectrum = factors->spectrum;
+  report.damping = factors->damping;
+  return *factors;
 }
 
-void HierarchicalSolver::decompose(const Level& level, LevelSolution& report, LevelFactors& factors,
-                                   Eigen::MatrixXd& zt) {
+void HierarchicalSolver::decompose(const Level& level, LevelFactors& factors, Eigen::MatrixXd& zt) {
   const int d = z_cur_.cols;
   factors.next = z_cur_;
+  factors.damped = false;
+  factors.damping = 0.0;
   if (level.identity) {  // T = I, V = I: the level takes every direction left
     factors.identity = true;
-    factors.damped = false;
     factors.rank = d;
+    factors.sigma_min = factors.sigma_ratio = 1.0;
+    factors.spectrum = LevelSpectrum{d, double(d), double(d)};
     factors.view = z_cur_;
     factors.next.identity = false;
     factors.next.cols = 0;
-    report.rank = d;
-    report.sigma_min = report.sigma_ratio = 1.0;
-    report.spectrum = LevelSpectrum{d, double(d), double(d)};
-    report.damping = 0.0;
     return;
   }
   factors.identity = false;
+  factors.sigma_min = factors.sigma_ratio = 0.0;
+  factors.spectrum = LevelSpectrum{};
   const int rows = static_cast<int>(level.A.rows());
   auto C = factors.cod.input(rows, d);
   if (z_cur_.identity)
@@ -1365,11 +1374,11 @@ void HierarchicalSolver::decompose(const Level& level, LevelSolution& report, Le
   const double scale = rows > 0 ? level.A.rowwise().norm().maxCoeff() : 0.0;
   const double floor = std::max(settings_.rank_floor * scale, settings_.rank_absolute);
   const int r = rows > 0 ? factors.cod.compute(settings_.rank_eps, floor) : 0;
-  factors.rank = report.rank = r;
+  factors.rank = r;
   if (r == 0) return;
-  report.sigma_min = factors.cod.pivot(r - 1);
-  report.sigma_ratio = factors.cod.pivot(r - 1) / factors.cod.pivot(0);
-  damp(level.band, report, factors);
+  factors.sigma_min = factors.cod.pivot(r - 1);
+  factors.sigma_ratio = factors.cod.pivot(r - 1) / factors.cod.pivot(0);
+  damp(level.band, factors);
   if (z_cur_.identity) {
     tmp_matrix_.setIdentity();
     factors.cod.apply_v_right(tmp_matrix_, zt);
@@ -1417,9 +1426,11 @@ void HierarchicalSolver::end_unconstrained_chain(const std::vector<Level>& level
   z_cur_ = chain_.z;
   iterations_left_ = chain_.iterations_left;
   previous_level_ = chain_.seed;
-  for (int k = from; k <= p; ++k) {
-    solution_.levels[k].iterations = 0;
-    solution_.levels[k].finished = false;
+  for (int k = from; k <= p; ++k) {  // as not yet solved; the time the chain spent stays
+    LevelSolution& report = solution_.levels[k];
+    const double spent = report.time_us;
+    report.clear();
+    report.time_us = spent;
   }
   bool running = true;
   for (int k = from; k <= p && running; ++k) {
@@ -1504,8 +1515,10 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
     return true;
   };
   // in the unconstrained chain (see solve) x_LS is taken untested, and the memory kept for a solve again
+  // A damped level's point depends on where it starts (lambda^2 ||x - x_{k-1}||^2), and the
+  // chain's start is not the point the level above would solve to: a damped level ends the chain.
   if (chain_.from > 0) {
-    if (iterations_left_ <= 0) chain_.broken = true;
+    if (iterations_left_ <= 0 || factors.damped) chain_.broken = true;
     return chain_.broken || end_at_unconstrained_point();
   }
   // the unconstrained point, when it keeps every row, is the level's optimum whatever the seeds:
@@ -1523,7 +1536,9 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
       memory.clear();
       return end_at_unconstrained_point();
     }
-    if (chain_.allowed) {  // the chain starts here: what a solve again of this level starts from
+    // the chain starts here, unless this x_LS would be its last point (no level below, or none can
+    // move: Z_k is empty); what a solve again of this level starts from
+    if (chain_.allowed && k + 1 < static_cast<int>(solution_.levels.size()) && next.cols > 0) {
       chain_.from = k;
       chain_.broken = false;
       chain_.rows.clear();

@@ -185,6 +185,9 @@ struct LevelSolution {
   bool finished = false;
   /// time spent in the level [us] (level 0 includes the preparation of the bounds)
   double time_us = 0.0;
+
+  /// Back to a level not yet solved (`active` keeps its capacity).
+  void clear();
 };
 
 /// The result of one call; it lives in the solver and is overwritten by the next call.
@@ -261,6 +264,9 @@ class HierarchicalSolver {
     bool identity = false;  // A = I: T = I, V = I, no factorisation
     bool damped = false;    // in the band: T_lambda = L^T replaces T
     int rank = 0;           // r; 0: the level moves nothing
+    double sigma_min = 0.0, sigma_ratio = 0.0;  // the report's (LevelSolution), copied on each use
+    LevelSpectrum spectrum;
+    double damping = 0.0;   // lambda^2
     LevelDecomposition cod; // C = A_k Z_{k-1},  C V = U [T 0; 0 0]
     Eigen::MatrixXd triangular, damped_factor;  // damped only: T, and L with T^T T + lambda^2 I = L L^T
     NullSpace view, next;   // the level's coordinates Zt, and Z_k (the next level's Z)
@@ -292,13 +298,14 @@ class HierarchicalSolver {
   void finish(const std::vector<Level>& levels);
 
   // level helpers (valid during solve_level)
-  /// The level's factors (LevelFactors) at Z_{k-1} = z_cur_, and its rank, pivots and spectrum in the report.
-  void decompose(const Level& level, LevelSolution& report, LevelFactors& factors, Eigen::MatrixXd& zt);
-  /// Level k's factors: those kept from earlier in the call, or decomposed now (into the chain's own
-  /// slot k while the chain runs, else into the slot of the levels solved in turn).
-  LevelFactors& factors_of(int k, const Level& level, LevelSolution& report);
+  /// The level's factors (LevelFactors) at Z_{k-1} = z_cur_.
+  void decompose(const Level& level, LevelFactors& factors, Eigen::MatrixXd& zt);
+  /// Level k's factors, and their rank, pivots and spectrum in its report: those kept from earlier
+  /// in the call, or decomposed now (into the chain's own slot k while the chain runs, else into
+  /// the slot of the levels solved in turn, with the Zt buffer the level above's Z is not in).
+  const LevelFactors& factors_of(int k, const Level& level, LevelSolution& report);
   /// The level's spectrum and, with band > 0, its damping: T_lambda = L^T replaces T (decompose).
-  void damp(double band, LevelSolution& report, LevelFactors& factors);
+  void damp(double band, LevelFactors& factors);
   /// The chain began at level `chain_.from`: its last point is the optimum if it keeps every row,
   /// otherwise those levels are solved again, as if it had not been tried.
   void end_unconstrained_chain(const std::vector<Level>& levels, const Bounds& bounds, Stopwatch& watch);
@@ -443,8 +450,9 @@ class HierarchicalSolver {
   Eigen::MatrixXd z0_;
   NullSpace z_cur_;
   LevelDecomposition cod_;             // the equalities' rows
-  // the levels' factors and Zt: factors_[0] and zt_[k % 2] for the levels solved in turn (a level
-  // needs only the Z of the one above), factors_[k] and zt_[k + 1] for level k in the chain
+  // the levels' factors and Zt: factors_[0] and zt_[0] or zt_[1] for the levels solved in turn (a
+  // level needs only the Z of the one above), factors_[k] and zt_[k + 1] for level k in the chain
+  // (k > 1: the chain's first level is decomposed before it starts)
   std::vector<LevelFactors> factors_;
   std::vector<Eigen::MatrixXd> zt_;
   int factor_rows_ = 0;                // the rows each factors_[k].cod is reserved for

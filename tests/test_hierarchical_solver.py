@@ -153,6 +153,36 @@ def test_a_row_that_a_lower_level_takes_back_inside_is_never_held(target, expect
         assert [sol.levels[k].iterations for k in (1, 2)] == [1, 1]
 
 
+def test_a_damped_level_below_a_broken_row_starts_from_the_point_the_level_above_solved():
+    """Levels x_0 = 1, then (x_1, 0.01 x_2) = (-1, 0) damped in its band, under x_0 + x_1 <= 0.5 from
+    x = 0. The first level's point is (1, -0.5, 0) (the row held, met in x_1); the damped level
+    min |A y - r|^2 + lambda^2 |y|^2 from there gives x_1 = -0.5 - 0.5 / (1 + lambda^2) (closed form),
+    not the -1 / (1 + lambda^2) of a start at the first level's least squares (1, 0, 0)."""
+    box = Bounds(np.array([[1.0, 1.0, 0.0]]), np.array([-np.inf]), np.array([0.5]), np.zeros(1, bool))
+    levels = [Level(np.array([[1.0, 0.0, 0.0]]), np.ones(1)),
+              Level(np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 0.01]]), np.array([-1.0, 0.0]), band=0.1)]
+    sol = HierarchicalSolver(3).solve(levels, box, np.zeros(3))
+    damping = sol.levels[2].damping
+    assert damping > 1e-3   # the level's smaller direction (0.01) lies in the band
+    assert np.abs(sol.x - np.array([1.0, -0.5 - 0.5 / (1.0 + damping), 0.0])).max() <= 1e-14
+    assert sol.levels[1].active == [0] and sol.levels[2].active == []
+
+
+def test_reports_after_a_capped_second_pass_are_those_of_levels_not_reached():
+    """The chain of ``x_0 = 1``, ``x_1 = 0`` under x_0 + x_1 <= 0.5 fails, and a cap of one iteration
+    stops the second pass in the first level: the second level reports nothing solved (rank 0, no
+    iteration), as a level the cap never reached."""
+    e = np.eye(2)
+    box = Bounds(np.ones((1, 2)), np.array([-np.inf]), np.array([0.5]), np.zeros(1, bool))
+    solver = HierarchicalSolver(2)
+    solver.settings.max_iterations = 1
+    sol = solver.solve([(e[:1], np.ones(1)), (e[1:], np.zeros(1))], box, np.zeros(2))
+    assert sol.status == SolveStatus.capped and sol.capped_level == 1
+    second = sol.levels[2]
+    assert (second.rank, second.available, second.iterations, second.finished) == (0, 0, 0, False)
+    assert second.damping == 0.0 and second.ratio == pytest.approx(sol.levels[0].ratio)
+
+
 def nested_least_squares(levels, x_start):
     """The hierarchy with no rows: x_k = x_{k-1} + (A_k N)^+ (b_k - A_k x_{k-1}), N the projector
     onto the null space of the levels above (pseudo-inverses, a second formula)."""
