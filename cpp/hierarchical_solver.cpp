@@ -1392,10 +1392,8 @@ void HierarchicalSolver::decompose(const Level& level, LevelFactors& factors, Ei
 
 void HierarchicalSolver::end_unconstrained_chain(const std::vector<Level>& levels, const Bounds& bounds,
                                                  Stopwatch& watch) {
-  // Every level from `from` on ended at its x_LS. The last point x_p lies in each level's set of
-  // unconstrained optima (each step moved in the null space of the levels above), so if it keeps
-  // every row, each level's optimum within the rows is its unconstrained one, reached at x_p: the
-  // hierarchy's solution, with no row held (the unique one under a strictly convex last level).
+  // Every level from `from` on ended at its x_LS: the last point, if it keeps every row, is the
+  // hierarchy's solution with no row held (the header's argument).
   const int from = chain_.from, p = static_cast<int>(levels.size()), n = n_, m = m_;
   chain_.from = -1;
   auto gx = gx_.head(m);
@@ -1489,7 +1487,7 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
   new_coordinates(false);
   at_bound_known_ = false;  // level 0 relaxed and widened bounds, and a seed moves the point
   // ||E_j|| = ||[T^-T (Z V_1)^T G_j; Z_k^T G_j]|| <= (1 + ||T^-1||) ||G_j||  (identity level: T = I, not applied)
-  row_scale_ = factors.identity ? 1.0 : 1.0 + std::sqrt(report.spectrum.inverse_trace);
+  row_scale_ = factors.identity ? 1.0 : 1.0 + std::sqrt(factors.spectrum.inverse_trace);
   const double beta_norm = beta_.head(r).norm();
   // unconstrained minimum-norm solution: x_LS = x + Z V_1 T^-1 beta, i.e. w = 0
   auto w = w_.head(d), w_star = w_star_.head(d), dw = dw_.head(d);
@@ -1514,9 +1512,9 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
     z_cur_ = next;
     return true;
   };
-  // in the unconstrained chain (see solve) x_LS is taken untested, and the memory kept for a solve again
-  // A damped level's point depends on where it starts (lambda^2 ||x - x_{k-1}||^2), and the
-  // chain's start is not the point the level above would solve to: a damped level ends the chain.
+  // in the unconstrained chain x_LS is taken untested, and the memory kept for a solve again; a
+  // damped level ends the chain: its point depends on where it starts (lambda^2 ||x - x_{k-1}||^2),
+  // and the chain's x_{k-1} is not the point the level above would solve to
   if (chain_.from > 0) {
     if (iterations_left_ <= 0 || factors.damped) chain_.broken = true;
     return chain_.broken || end_at_unconstrained_point();

@@ -23,9 +23,8 @@
 // The first level whose x_LS breaks a row starts the unconstrained chain: it and every level below
 // end at their x_LS untested (unless it is the last level or leaves nothing free; a damped level
 // below ends the chain, since its point depends on where it starts). Each x_LS moves in the null
-// space of the levels above, so the chain's
-// last point lies in every level's set of unconstrained optima; if it keeps every row, it is the
-// hierarchy's solution: each level's optimum within the rows is then its unconstrained one, and the
+// space of the levels above, so the chain's last point lies in every level's set of unconstrained
+// optima; if it keeps every row, it is the hierarchy's solution: each level's optimum within the rows is then its unconstrained one, and the
 // point is the unique one under a strictly convex last level (the cascade's), else the minimum-norm
 // one of the levels without rows. Otherwise those levels are solved again from the state saved at
 // the chain's start, exactly as without it, with the decompositions the chain made: they depend on
