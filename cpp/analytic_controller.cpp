@@ -26,6 +26,7 @@ AnalyticController::AnalyticController(int n, std::vector<std::shared_ptr<TaskLe
   nullspace_.resize(n_, n_);
   controlled_.resize(n_, n_);
   joint_acceleration_.resize(n_);
+  metric_step_.resize(n_);
 }
 
 void AnalyticController::reset() {
@@ -109,7 +110,6 @@ const Command& AnalyticController::solve(RobotSample& sample) {
   const ControlledSystem& system = base_.update(sample);
   times.reduction = sample.times().reduction - reduced;  // free floating, on the state's first use
   times.tasks = 0.0;
-  const auto& llt = system.actuated_inertia_llt();
   const RowMatrixXd& U_inverse = system.actuated_inverse_factor();  // A* = U^T U
   VectorXd& tau = generalized_force_;
   tau.setZero();
@@ -188,9 +188,9 @@ const Command& AnalyticController::solve(RobotSample& sample) {
     tau += w.step;
     if (needs_inverse) {
       joint_acceleration_.noalias() += w.inertia_inv_jt * w.force;
-    } else {
-      llt.solveInPlace(w.step);
-      joint_acceleration_ += w.step;
+    } else {  // qdd_r += A*^-1 J|p^T F_k, as two products with U^-1
+      metric_step_.noalias() = U_inverse.transpose() * w.step;
+      joint_acceleration_.noalias() += U_inverse * metric_step_;
     }
     if (k < last && report.rank > 0) {
       w.lock_left.noalias() = w.inertia_inv_jt * w.kept;

@@ -177,6 +177,8 @@ ActuatedBase::ActuatedBase(int n, std::shared_ptr<const BaseActuation> base, std
     contact_ = std::make_unique<ContactDynamics>(n + 6, std::move(contacts));
     limit_matrix_.setZero(rows, nc);
     limit_force_.setZero(rows, contact_->size());
+    force_map_.setZero(nc, contact_->size());
+    force_offset_.setZero(nc);
     limit_bound_.setZero(rows);
   }
   if (base_->kind() != BaseKind::free_floating) actuated_ = std::make_unique<ActuatedDynamics>(n + 6, *base_);
@@ -210,11 +212,12 @@ void ActuatedBase::contact_bounds(const ConstRowMatrixRef& U_inverse, Eigen::Ref
                                   VectorRef hi) {
   if (!contact_) return;
   contact_->limit_rows(limit_matrix_, limit_bound_);
-  limit_force_.noalias() = limit_matrix_ * contact_->force_map();
-  G.leftCols(limit_force_.cols()).noalias() = limit_force_ * U_inverse.triangularView<Eigen::Upper>();
+  contact_->force_map(force_map_, force_offset_);
+  limit_force_.noalias() = limit_matrix_ * force_map_;
+  G.leftCols(limit_force_.cols()).noalias() = limit_force_ * U_inverse;  // dense: its lower zeros are stored
   G.rightCols(contact_->internal()).noalias() = -limit_matrix_ * contact_->internal_force_map();
   hi = limit_bound_;
-  hi.noalias() -= limit_matrix_ * contact_->force_offset();
+  hi.noalias() -= limit_matrix_ * force_offset_;
   lo.setConstant(-std::numeric_limits<double>::infinity());
 }
 

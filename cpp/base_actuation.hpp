@@ -198,6 +198,8 @@ class ActuatedBase {
   std::unique_ptr<ContactDynamics> contact_;    // null without contacts
   RowMatrixXd limit_matrix_, limit_force_;      // C (rows x nc) and C F (rows x n)
   VectorXd limit_bound_;                        // d
+  RowMatrixXd force_map_;                       // F (nc x n)
+  VectorXd force_offset_;                       // f_0
   MatrixXd allocation_inverse_;   // B^+ (k x 6)
   MatrixXd reduced_allocation_;   // P^T B (r x k)
   MatrixXd thrust_map_;           // M = (P^T B)^+ (k x r)

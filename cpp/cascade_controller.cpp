@@ -150,7 +150,7 @@ const Command& CascadeController::solve(RobotSample& sample) {
   }
   times.solver = watch.lap();
   const int na = system.size();
-  system_variables_ = system.actuated_inertia_llt().matrixU().solve(z->head(na));  // x = U^-1 z
+  system_variables_.noalias() = system.actuated_inverse_factor() * z->head(na);  // x = U^-1 z
   base_.output_variables(system, system_variables_, z->tail(base_.internal()), command_);
   // the torque box exactly: what rounding left outside it goes onto the bound, and qdd follows
   bool moved = false;

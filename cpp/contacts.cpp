@@ -133,10 +133,6 @@ ContactDynamics::ContactDynamics(int nv, std::shared_ptr<const ContactSet> conta
   joint_force_.setZero(n_, nv);
   support_bias_.setZero(n_);
   chain_work_.setZero(nr_, nv);
-  motion_.setZero(nv, e_);
-  motion_offset_.setZero(nv);
-  force_map_.setZero(nc_, e_);
-  force_offset_.setZero(nc_);
   axes_.resize(contacts_->contacts().size(), Eigen::Matrix3d::Identity());
   for (std::size_t i = 0; i < axes_.size(); ++i) {  // a given normal: fixed axes, tangents completing it
     const ContactLimits& limits = contacts_->contacts()[i].limits;
@@ -178,17 +174,22 @@ void ContactDynamics::update(RobotSample& sample) {
     throw std::runtime_error("the contacts do not pin " + std::to_string(rank_) +
                              " independent base directions at this state (J_cb is degenerate)");
   base_range_ = base_qr_.householderQ();
-  row_space_ = R.topRows(rank_).transpose().triangularView<Eigen::Lower>();  // R_1^T, then Pi R_1^T
-  row_space_ = base_qr_.colsPermutation() * row_space_;
-  row_qr_.compute(row_space_);
-  base_rotation_ = row_qr_.householderQ();
   const auto U_1 = base_range_.leftCols(rank_), U_2 = base_range_.rightCols(nr_);
-  const auto V_1 = base_rotation_.leftCols(rank_), V_2 = base_rotation_.rightCols(o_);
+  const auto V_2 = base_rotation_.rightCols(o_);
   // J_cb^+ = V_1 T^-T U_1^T;  K = -J_cb^+ J_cr, k_0 = -J_cb^+ c_c
   scaled_.topRows(rank_) = U_1.transpose();
-  row_qr_.matrixQR().topLeftCorner(rank_, rank_).triangularView<Eigen::Upper>().transpose().solveInPlace(
-      scaled_.topRows(rank_));
-  base_inverse_.noalias() = V_1 * scaled_.topRows(rank_);
+  if (o_ == 0) {  // rank 6: J_cb = U_1 R_1 Pi^T is already the form, with V = Pi and T = R_1^T
+    R.topLeftCorner(6, 6).triangularView<Eigen::Upper>().solveInPlace(scaled_);
+    base_inverse_.noalias() = base_qr_.colsPermutation() * scaled_;
+  } else {
+    row_space_ = R.topRows(rank_).transpose().triangularView<Eigen::Lower>();  // R_1^T, then Pi R_1^T
+    row_space_ = base_qr_.colsPermutation() * row_space_;
+    row_qr_.compute(row_space_);
+    base_rotation_ = row_qr_.householderQ();
+    row_qr_.matrixQR().topLeftCorner(rank_, rank_).triangularView<Eigen::Upper>().transpose().solveInPlace(
+        scaled_.topRows(rank_));
+    base_inverse_.noalias() = base_rotation_.leftCols(rank_) * scaled_.topRows(rank_);
+  }
   pinned_.noalias() = -base_inverse_ * jacobian_.rightCols(n_);
   pinned_offset_.noalias() = -base_inverse_ * drift_;
   // A_b N_x = A_bb K + A_br and A_b qdd_0 + h_b = A_bb k_0 + h_b, then A'_xx and h'_x over x = qdd_r
@@ -300,7 +301,7 @@ void ContactDynamics::update(RobotSample& sample) {
     auto F_S = joint_force_.topRows(s);
     auto h_S = support_bias_.head(s);
     for (int i = 0; i < s; ++i) {
-      F_S.row(i) = A.row(6 + support_[i]);
+      F_S.row(i) = A.col(6 + support_[i]).transpose();  // A's row, read as its (contiguous) column
       h_S(i) = h(6 + support_[i]);
     }
     F_S.noalias() -= J_cS.transpose() * force_rows_;
@@ -310,14 +311,6 @@ void ContactDynamics::update(RobotSample& sample) {
     chain_drift_.noalias() = Q_perp.transpose() * h_S;
     force_bias_.noalias() += chain_force_ * chain_drift_;
   }
-  // F = M [B_w; P], f_0 = M [b_0w; q_0] + m_0
-  motion_.topRows(6) = base_map_;
-  motion_.bottomRows(n_) = joint_basis_;
-  motion_offset_.head<6>() = base_offset_;
-  motion_offset_.tail(n_) = joint_offset_;
-  force_map_.noalias() = force_rows_ * motion_;
-  force_offset_ = force_bias_;
-  force_offset_.noalias() += force_rows_ * motion_offset_;
 }
 
 void ContactDynamics::limit_rows(Eigen::Ref<RowMatrixXd> C, VectorRef d) const {

@@ -11,7 +11,8 @@
 // contacts pin rank J_cb = rho base directions (J_cb: the base block of J_c, nc x 6; rho from the
 // kinds, ContactSet::base_rank). With the complete orthogonal decomposition J_cb = U_1 M V_1^T (the
 // pivoted QR J_cb Pi = [U_1 U_2] [R_1; 0], then the QR Pi R_1^T = [V_1 V_2] [T; 0], M = T^T; V_2:
-// 6 x o, o = 6 - rho, the free base directions), every consistent acceleration is
+// 6 x o, o = 6 - rho, the free base directions; at rho = 6 the first QR is the form already, with
+// V = Pi and M = R_1), every consistent acceleration is
 //
 //   qdd = [V_2; 0] y + [K; I] x + [k_0; 0],   K = -J_cb^+ J_cr,  k_0 = -J_cb^+ c_c,  J_cb^+ = V_1 T^-T U_1^T,
 //
@@ -150,12 +151,11 @@ class ContactDynamics : public FormedSystem {
   void torque(const ConstVectorRef& x, const ConstVectorRef& internal, VectorRef torque) const;
   /// f (nc) under the full acceleration qdd (nv) and joint torques Gamma (n).
   void contact_force(const ConstVectorRef& acceleration, const ConstVectorRef& torque, VectorRef force) const;
-  /// f = F w + F_nu nu + f_0: F (nc x e) ...
-  const MatrixXd& force_map() const { return force_map_; }
-  /// ... F_nu = -internal_force_map(), where internal_force_map() = U_2 T^-1 (nc x (n - e)) ...
+  /// f = F w + F_nu nu + f_0: F (nc x e) and f_0 (nc) written here, the reduction (reduce()) of the
+  /// rows M qdd + m_0 of contact_force() ...
+  void force_map(Eigen::Ref<RowMatrixXd> map, VectorRef offset) const { reduce(force_rows_, force_bias_, map, offset); }
+  /// ... and F_nu = -internal_force_map(), where internal_force_map() = U_2 T^-1 (nc x (n - e)).
   const MatrixXd& internal_force_map() const { return chain_force_; }
-  /// ... and f_0 (nc).
-  const VectorXd& force_offset() const { return force_offset_; }
   /// The rows C f <= d (contacts().limit_rows() of them, C: rows x nc) in the contacts' axes at the
   /// last update.
   void limit_rows(Eigen::Ref<RowMatrixXd> C, VectorRef d) const;
@@ -185,7 +185,7 @@ class ContactDynamics : public FormedSystem {
   Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::ColMajor, kMaxContactRows, kMaxContactRows> base_range_;
   Eigen::Matrix<double, 6, Eigen::Dynamic, Eigen::ColMajor, 6, 6> row_space_;  // Pi R_1^T (6 x rho)
   Eigen::HouseholderQR<Eigen::Matrix<double, 6, Eigen::Dynamic, Eigen::ColMajor, 6, 6>> row_qr_;
-  Eigen::Matrix<double, 6, 6> base_rotation_;  // V
+  Eigen::Matrix<double, 6, 6> base_rotation_;  // V (rho < 6; Pi at rho = 6)
   MatrixXd base_inverse_, scaled_;       // J_cb^+ = V_1 T^-T U_1^T (6 x nc); T^-T U_1^T
   MatrixXd pinned_;                      // K (6 x n), then B
   VectorXd pinned_offset_;               // k_0 (6), then b_0
@@ -217,10 +217,6 @@ class ContactDynamics : public FormedSystem {
   MatrixXd force_rows_;                  // M (nc x nv)
   VectorXd force_bias_;                  // m_0 (nc)
   MatrixXd joint_force_, chain_work_;    // A_S - J_cS^T W A_b (s x nv in n x nv); P_perp^T of A_r - J_cr^T W A_b (nr x nv)
-  MatrixXd motion_;                      // [B_w; P] (nv x e)
-  VectorXd motion_offset_;               // [b_w; q_0]
-  MatrixXd force_map_;                   // F (nc x e)
-  VectorXd force_offset_;                // f_0 (nc)
   JointMap map_;
   std::vector<Eigen::Matrix3d> axes_;    // per contact [t_1 t_2 n] (world) at the last update
   mutable RowMatrixXd limit_matrix_;     // C, assess()'s workspace

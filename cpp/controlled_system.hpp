@@ -84,7 +84,8 @@ class FormedSystem : public ControlledSystem {
         llt_(size),
         inverse_factor_(RowMatrixXd::Zero(size, size)),
         bias_(Eigen::VectorXd::Zero(size)),
-        zero_force_acceleration_(Eigen::VectorXd::Zero(size)) {}
+        zero_force_acceleration_(Eigen::VectorXd::Zero(size)),
+        solve_work_(Eigen::VectorXd::Zero(size)) {}
 
   /// Once inertia_ (its lower triangle) and bias_ are formed: A_a made exactly symmetric, its
   /// factor and U^-1, and x at f = 0. False if A_a is not positive definite.
@@ -93,8 +94,8 @@ class FormedSystem : public ControlledSystem {
     llt_.compute(inertia_);
     if (llt_.info() != Eigen::Success) return false;
     upper_triangular_inverse(llt_.matrixLLT().transpose(), inverse_factor_);
-    zero_force_acceleration_ = -bias_;  // in place: `-llt.solve(b)` would allocate a temporary
-    llt_.solveInPlace(zero_force_acceleration_);
+    zero_force_acceleration_ = -bias_;
+    inverse_factor_solve(inverse_factor_, zero_force_acceleration_, solve_work_);
     return true;
   }
 
@@ -103,6 +104,7 @@ class FormedSystem : public ControlledSystem {
   RowMatrixXd inverse_factor_;   // U^-1
   Eigen::VectorXd bias_;         // h_a
   Eigen::VectorXd zero_force_acceleration_;
+  Eigen::VectorXd solve_work_;   // U^-T h_a
 };
 
 }  // namespace qpwbc

@@ -12,7 +12,8 @@ FloatingBaseDynamics::FloatingBaseDynamics(int nv)
       joint_inertia_llt_(nv - 6),
       joint_inverse_factor_(RowMatrixXd::Zero(nv - 6, nv - 6)),
       joint_bias_(nv - 6),
-      zero_torque_acceleration_(nv - 6) {}
+      zero_torque_acceleration_(nv - 6),
+      solve_work_(nv - 6) {}
 
 bool FloatingBaseDynamics::update(const ConstMatrixRef& inertia) {
   inertia_.triangularView<Eigen::Upper>() = inertia.triangularView<Eigen::Upper>();
@@ -36,8 +37,8 @@ bool FloatingBaseDynamics::reduce_joints(const ConstVectorRef& nonlinear) {
   joint_inertia_llt_.compute(joint_inertia_);
   if (joint_inertia_llt_.info() != Eigen::Success) return false;
   upper_triangular_inverse(joint_inertia_llt_.matrixLLT().transpose(), joint_inverse_factor_);
-  zero_torque_acceleration_ = -joint_bias_;  // in place: `-llt.solve(b)` would allocate a temporary
-  joint_inertia_llt_.solveInPlace(zero_torque_acceleration_);
+  zero_torque_acceleration_ = -joint_bias_;
+  inverse_factor_solve(joint_inverse_factor_, zero_torque_acceleration_, solve_work_);
   return true;
 }
 

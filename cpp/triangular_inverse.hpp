@@ -5,6 +5,9 @@
 // (row i of U X = I past the diagonal). Each row is one vector-matrix product with the rows of X
 // already formed, contiguous in a row-major X: at n ~ 20-32 this takes a third of the time of a
 // blocked triangular solve on the identity (1.3 against 4.0 us at n = 32, 0.6 against 1.4 at 20).
+//
+// With X = U^-1 of A = U^T U formed, A^-1 b = X (X^T b) is two matrix-vector products: a quarter of
+// the time of the two triangular solves (0.2 against 0.9 us at n = 26-32).
 #pragma once
 
 #include <Eigen/Core>
@@ -26,6 +29,14 @@ void upper_triangular_inverse(const Upper& upper, RowMajorOut&& X) {
     if (rest > 0)
       X.row(i).tail(rest).noalias() = -inverse_pivot * (upper.row(i).tail(rest) * X.bottomRightCorner(rest, rest));
   }
+}
+
+/// x <- A^-1 x = X (X^T x) for A = U^T U and X = U^-1 (upper_triangular_inverse's output);
+/// `work` is a vector of x's size.
+template <typename RowMajorInverse, typename Vector, typename Work>
+void inverse_factor_solve(const RowMajorInverse& X, Vector&& x, Work&& work) {
+  work.noalias() = X.transpose() * x;
+  x.noalias() = X * work;
 }
 
 }  // namespace qpwbc
