@@ -127,9 +127,8 @@ const Command& AnalyticController::solve(RobotSample& sample) {
     const int m = level.rows(), d = n_ - controlled;
     // the identity in x only for joints that are x; with a closed chain (qdd_r = P x + q_0) a posture
     // over every joint is A = P, an isometry (A^T A = I)
-    const JointMap* map = system.joint_map();
     const bool identity = level.is_identity(), restricted = m > d && d > 0;
-    const bool isometry = map && level.identity(int(map->basis->rows()));
+    const bool isometry = level.is_joint_basis();
     if (k == 0) {
       w.projected = A;
     } else if (identity) {

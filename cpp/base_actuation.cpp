@@ -176,8 +176,8 @@ ActuatedBase::ActuatedBase(int n, std::shared_ptr<const BaseActuation> base, std
     const int rows = contacts->limit_rows(), nc = contacts->size();
     contact_ = std::make_unique<ContactDynamics>(n + 6, std::move(contacts));
     limit_matrix_.setZero(rows, nc);
-    limit_force_.setZero(rows, contact_->size());
     force_map_.setZero(nc, contact_->size());
+    metric_force_.setZero(nc, contact_->size());
     force_offset_.setZero(nc);
     limit_bound_.setZero(rows);
   }
@@ -213,8 +213,9 @@ void ActuatedBase::contact_bounds(const ConstRowMatrixRef& U_inverse, Eigen::Ref
   if (!contact_) return;
   contact_->limit_rows(limit_matrix_, limit_bound_);
   contact_->force_map(force_map_, force_offset_);
-  limit_force_.noalias() = limit_matrix_ * force_map_;
-  G.leftCols(limit_force_.cols()).noalias() = limit_force_ * U_inverse;  // dense: its lower zeros are stored
+  // C (F U^-1): the nc rows of F meet U^-1, not the more rows of C
+  metric_force_.noalias() = force_map_ * U_inverse;  // dense: its lower zeros are stored
+  G.leftCols(metric_force_.cols()).noalias() = limit_matrix_ * metric_force_;
   G.rightCols(contact_->internal()).noalias() = -limit_matrix_ * contact_->internal_force_map();
   hi = limit_bound_;
   hi.noalias() -= limit_matrix_ * force_offset_;

@@ -196,9 +196,9 @@ class ActuatedBase {
   std::shared_ptr<const BaseActuation> base_;
   std::unique_ptr<ActuatedDynamics> actuated_;  // null when free floating
   std::unique_ptr<ContactDynamics> contact_;    // null without contacts
-  RowMatrixXd limit_matrix_, limit_force_;      // C (rows x nc) and C F (rows x n)
+  RowMatrixXd limit_matrix_;                    // C (rows x nc)
   VectorXd limit_bound_;                        // d
-  RowMatrixXd force_map_;                       // F (nc x n)
+  RowMatrixXd force_map_, metric_force_;        // F and F U^-1 (nc x n)
   VectorXd force_offset_;                       // f_0
   MatrixXd allocation_inverse_;   // B^+ (k x 6)
   MatrixXd reduced_allocation_;   // P^T B (r x k)

@@ -33,7 +33,11 @@ CascadeController::CascadeController(int n, std::vector<std::shared_ptr<TaskLeve
   start_.setZero(n_);
   for (const auto& level : levels_) monitors_.emplace_back(settings.robustness.for_level(level->band()));
   metric_levels_.resize(levels_.size());
-  for (std::size_t k = 0; k < levels_.size(); ++k) metric_levels_[k].setZero(levels_[k]->rows(), n_);
+  joint_targets_.resize(levels_.size());
+  for (std::size_t k = 0; k < levels_.size(); ++k) {
+    metric_levels_[k].setZero(levels_[k]->rows(), n_);
+    joint_targets_[k].setZero(na);
+  }
   lo_.resize(rows);
   hi_.resize(rows);
   relaxable_.setConstant(rows, false);  // the base rows are hard
@@ -71,8 +75,13 @@ void CascadeController::assemble(RobotSample& sample, const ControlledSystem& sy
   for (std::size_t k = 0; k < levels_.size(); ++k) {
     TaskLevel& level = *levels_[k];
     level.assemble(sample, system);
-    if (!level.is_identity())  // an identity level's matrix in z is U^-1 itself (views_ below)
-      metric_levels_[k].leftCols(na).noalias() = level.matrix() * U_inverse;  // dense: its lower zeros are stored
+    if (level.is_identity()) continue;  // its matrix in z is U^-1 itself (views_ below)
+    if (level.is_joint_basis()) {  // A = P, P^T P = I: ||P U^-1 z - b||^2 = ||U^-1 z - P^T b||^2 + const
+      metric_levels_[k].topLeftCorner(na, na) = U_inverse;
+      joint_targets_[k].noalias() = system.joint_map()->basis->transpose() * level.target();
+      continue;
+    }
+    metric_levels_[k].leftCols(na).noalias() = level.matrix() * U_inverse;  // dense: its lower zeros are stored
   }
   int at = 0;
   for (const auto& limit : limits_) {
@@ -94,9 +103,14 @@ void CascadeController::assemble(RobotSample& sample, const ControlledSystem& sy
   start_.head(na).noalias() = U * system_variables_;  // z_0 = U x_0
   views_.clear();
   for (std::size_t k = 0; k < levels_.size(); ++k) {
-    const ConstRowMatrixRef matrix =
-        levels_[k]->is_identity() ? ConstRowMatrixRef(U_inverse) : ConstRowMatrixRef(metric_levels_[k]);
-    views_.push_back(Level{matrix, levels_[k]->target(), false, monitors_[k].band()});
+    const TaskLevel& level = *levels_[k];
+    if (level.is_identity()) {
+      views_.push_back(Level{U_inverse, level.target(), false, monitors_[k].band()});
+    } else if (level.is_joint_basis()) {  // the e rows of [U^-1 0], for P^T b
+      views_.push_back(Level{metric_levels_[k].topRows(na), joint_targets_[k], false, monitors_[k].band()});
+    } else {
+      views_.push_back(Level{metric_levels_[k], level.target(), false, monitors_[k].band()});
+    }
   }
   if (settings_.final_level == FinalLevel::inertia) {  // f^T A_a^-1 f = ||z - z_0||^2
     if (internal == 0) {

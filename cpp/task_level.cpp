@@ -26,12 +26,23 @@ void TaskLevel::assemble(RobotSample& sample, const ControlledSystem& system) {
     residual_rows_.resize(rows_);
     matrix_is_identity_ = false;
   }
-  // a posture over every joint with x = qdd_r (no closed chain): its rows J = [0 I], drift 0, give
-  // A = I and c_a = 0 on every controlled system, so only b = acc changes; I is written once
-  if (system.joint_map() == nullptr && identity(n)) {
+  // a posture over every joint: its rows J = [0 I], drift 0. With x = qdd_r (no closed chain) they
+  // give A = I and c_a = 0 on every controlled system, so only b = acc changes and I is written once;
+  // in a closed chain (qdd_r = P x + q_0) they give A = P and c_a = q_0, the joint map itself
+  const JointMap* map = system.joint_map();
+  if (identity(map ? int(map->basis->rows()) : n)) {
     TaskRows& rows = task_rows_.front();
     tasks_.front()->sample_inputs(sample);
     tasks_.front()->compute(sample, rows);
+    if (map) {
+      matrix_ = *map->basis;
+      reduced_drift_ = *map->offset;
+      target_ = rows.acc.head(rows_) - reduced_drift_;
+      matrix_is_identity_ = false;
+      matrix_is_joint_basis_ = true;
+      return;
+    }
+    matrix_is_joint_basis_ = false;
     if (!matrix_is_identity_) {
       matrix_.setIdentity();
       reduced_drift_.setZero();
@@ -40,7 +51,7 @@ void TaskLevel::assemble(RobotSample& sample, const ControlledSystem& system) {
     target_ = rows.acc;
     return;
   }
-  matrix_is_identity_ = false;
+  matrix_is_identity_ = matrix_is_joint_basis_ = false;
   int at = 0;
   for (std::size_t i = 0; i < tasks_.size(); ++i) {
     TaskRows& rows = task_rows_[i];

@@ -37,6 +37,9 @@ class TaskLevel {
   /// After assemble(): A = I and c_a = 0, a posture over every joint on a system whose variables
   /// are the joints (no closed chain: x = qdd_r), decided once here for both controllers.
   bool is_identity() const { return matrix_is_identity_; }
+  /// After assemble(): A = P, the joint map's basis (system.joint_map()), for the same posture in
+  /// a closed chain (qdd_r = P x + q_0).
+  bool is_joint_basis() const { return matrix_is_joint_basis_; }
   const VectorXd& target() const { return target_; }  ///< b (rows)
   /// || J qdd + drift - acc || over the level's rows, unweighted, for the full qdd (nv).
   double residual(const ConstVectorRef& acceleration) const;
@@ -50,6 +53,7 @@ class TaskLevel {
   std::vector<TaskRows> task_rows_;
   RowMatrixXd matrix_;
   bool matrix_is_identity_ = false;  // matrix_ = I and reduced_drift_ = 0 (the identity level's, see assemble)
+  bool matrix_is_joint_basis_ = false;  // matrix_ = P and reduced_drift_ = q_0
   VectorXd target_;
   VectorXd reduced_drift_;
   mutable VectorXd residual_rows_;  // J qdd + drift - acc, residual()'s workspace
