@@ -210,7 +210,7 @@ void ActuatedBase::size_contacts(Command& command) const {
 
 void ActuatedBase::contact_bounds(const ConstRowMatrixRef& U_inverse, Eigen::Ref<RowMatrixXd> G, VectorRef lo,
                                   VectorRef hi) {
-  if (!contact_) return;
+  if (!contact_ || limit_matrix_.rows() == 0) return;  // bilateral contacts only: no row
   contact_->limit_rows(limit_matrix_, limit_bound_);
   contact_->force_map(force_map_, force_offset_);
   // C (F U^-1): the nc rows of F meet U^-1, not the more rows of C

@@ -198,7 +198,7 @@ class ActuatedBase {
   std::unique_ptr<ContactDynamics> contact_;    // null without contacts
   RowMatrixXd limit_matrix_;                    // C (rows x nc)
   VectorXd limit_bound_;                        // d
-  RowMatrixXd force_map_, metric_force_;        // F and F U^-1 (nc x n)
+  RowMatrixXd force_map_, metric_force_;        // F and F U^-1 (nc x e)
   VectorXd force_offset_;                       // f_0
   MatrixXd allocation_inverse_;   // B^+ (k x 6)
   MatrixXd reduced_allocation_;   // P^T B (r x k)

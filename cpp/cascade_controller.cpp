@@ -1,5 +1,6 @@
 #include "cascade_controller.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <utility>
@@ -36,7 +37,7 @@ CascadeController::CascadeController(int n, std::vector<std::shared_ptr<TaskLeve
   joint_targets_.resize(levels_.size());
   for (std::size_t k = 0; k < levels_.size(); ++k) {
     metric_levels_[k].setZero(levels_[k]->rows(), n_);
-    joint_targets_[k].setZero(na);
+    joint_targets_[k].setZero(levels_[k]->rows());
   }
   lo_.resize(rows);
   hi_.resize(rows);
@@ -76,9 +77,11 @@ void CascadeController::assemble(RobotSample& sample, const ControlledSystem& sy
     TaskLevel& level = *levels_[k];
     level.assemble(sample, system);
     if (level.is_identity()) continue;  // its matrix in z is U^-1 itself (views_ below)
-    if (level.is_joint_basis()) {  // A = P, P^T P = I: ||P U^-1 z - b||^2 = ||U^-1 z - P^T b||^2 + const
-      metric_levels_[k].topLeftCorner(na, na) = U_inverse;
-      joint_targets_[k].noalias() = system.joint_map()->basis->transpose() * level.target();
+    if (level.is_joint_basis()) {  // A = P: [P P_perp]^T (P U^-1 z - b) = [U^-1 z - P^T b; -P_perp^T b]
+      const JointMap& map = *system.joint_map();
+      metric_levels_[k].topLeftCorner(na, na) = U_inverse;  // [U^-1 0; 0 0]: the rows below stay zero
+      joint_targets_[k].head(na).noalias() = map.basis->transpose() * level.target();
+      joint_targets_[k].tail(internal).noalias() = map.internal->transpose() * level.target();
       continue;
     }
     metric_levels_[k].leftCols(na).noalias() = level.matrix() * U_inverse;  // dense: its lower zeros are stored
@@ -106,8 +109,8 @@ void CascadeController::assemble(RobotSample& sample, const ControlledSystem& sy
     const TaskLevel& level = *levels_[k];
     if (level.is_identity()) {
       views_.push_back(Level{U_inverse, level.target(), false, monitors_[k].band()});
-    } else if (level.is_joint_basis()) {  // the e rows of [U^-1 0], for P^T b
-      views_.push_back(Level{metric_levels_[k].topRows(na), joint_targets_[k], false, monitors_[k].band()});
+    } else if (level.is_joint_basis()) {
+      views_.push_back(Level{metric_levels_[k], joint_targets_[k], false, monitors_[k].band()});
     } else {
       views_.push_back(Level{metric_levels_[k], level.target(), false, monitors_[k].band()});
     }
@@ -193,7 +196,10 @@ const Command& CascadeController::solve(RobotSample& sample) {
     report.residual = levels_[k]->residual(command_.acceleration);
     report.ratio = outcome.spectrum.ratio();
     report.damping = outcome.spectrum.rank ? std::sqrt(outcome.damping / outcome.spectrum.mean()) : 0.0;
-    report.status = monitors_[k].update(outcome.spectrum, outcome.rank < std::min(report.rows, outcome.available));
+    // the internal torques nu are free at every task level (no task row reads them), so a level can
+    // control at most the available directions less theirs
+    const int reachable = std::max(0, std::min(report.rows, outcome.available - base_.internal()));
+    report.status = monitors_[k].update(outcome.spectrum, outcome.rank < reachable);
     report.limited = outcome.limited;
     report.bounded = !outcome.active.empty();
     times.levels[k] = outcome.time_us;

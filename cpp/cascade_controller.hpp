@@ -88,8 +88,8 @@ class CascadeController {
   std::vector<LevelMonitor> monitors_;
   // per-step workspaces
   RowMatrixXd G_;                            // [G U^-1, G_nu], on (z, nu)
-  std::vector<RowMatrixXd> metric_levels_;   // [A_k U^-1, 0]; [U^-1 0] on a joint-basis level's first e rows
-  std::vector<VectorXd> joint_targets_;      // P^T b_k, a joint-basis level's target
+  std::vector<RowMatrixXd> metric_levels_;   // [A_k U^-1, 0]; [U^-1 0; 0 0] on a joint-basis level
+  std::vector<VectorXd> joint_targets_;      // [P^T b_k; P_perp^T b_k], a joint-basis level's target
   VectorXd lo_, hi_;
   Eigen::Array<bool, Eigen::Dynamic, 1> relaxable_;
   RowMatrixXd final_matrix_;

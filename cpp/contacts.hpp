@@ -179,13 +179,13 @@ class ContactDynamics : public FormedSystem {
   MatrixXd base_inertia_;                // A_b, the first six rows of A (6 x nv), at the last update
   Vector6d base_nonlinear_;              // h_b
   ContactBaseBlock base_block_;          // J_cb
-  // J_cb = U_1 T^T V_1^T from two QRs in fixed-capacity storage (no allocation): J_cb Pi = U [R_1; 0]
-  // and Pi R_1^T = V [T; 0]; U = [U_1 U_2] (nc x nc), V = [V_1 V_2] (6 x 6)
+  // J_cb = U_1 T^T V_1^T from QRs in fixed-capacity storage (no allocation): J_cb Pi = U [R_1; 0],
+  // then, at rho < 6 only, Pi R_1^T = V [T; 0]; U = [U_1 U_2] (nc x nc), V = [V_1 V_2] (6 x 6)
   Eigen::ColPivHouseholderQR<ContactBaseBlock> base_qr_;
   Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::ColMajor, kMaxContactRows, kMaxContactRows> base_range_;
   Eigen::Matrix<double, 6, Eigen::Dynamic, Eigen::ColMajor, 6, 6> row_space_;  // Pi R_1^T (6 x rho)
   Eigen::HouseholderQR<Eigen::Matrix<double, 6, Eigen::Dynamic, Eigen::ColMajor, 6, 6>> row_qr_;
-  Eigen::Matrix<double, 6, 6> base_rotation_;  // V (rho < 6; Pi at rho = 6)
+  Eigen::Matrix<double, 6, 6> base_rotation_;  // V (rho < 6 only)
   MatrixXd base_inverse_, scaled_;       // J_cb^+ = V_1 T^-T U_1^T (6 x nc); T^-T U_1^T
   MatrixXd pinned_;                      // K (6 x n), then B
   VectorXd pinned_offset_;               // k_0 (6), then b_0

@@ -104,7 +104,7 @@ class FormedSystem : public ControlledSystem {
   RowMatrixXd inverse_factor_;   // U^-1
   Eigen::VectorXd bias_;         // h_a
   Eigen::VectorXd zero_force_acceleration_;
-  Eigen::VectorXd solve_work_;   // U^-T h_a
+  Eigen::VectorXd solve_work_;   // inverse_factor_solve's U^-T x
 };
 
 }  // namespace qpwbc

@@ -80,7 +80,7 @@ class FloatingBaseDynamics : public ControlledSystem {
   RowMatrixXd joint_inverse_factor_;  // U^-1, A* = U^T U
   VectorXd joint_bias_;
   VectorXd zero_torque_acceleration_;
-  VectorXd solve_work_;               // U^-T h*
+  VectorXd solve_work_;               // inverse_factor_solve's U^-T x
 };
 
 }  // namespace qpwbc

@@ -738,3 +738,39 @@ def test_a_posture_over_a_closed_chain_is_decomposed_as_an_isometry():
             assert a.min_kept == pytest.approx(b.min_kept, rel=1e-9)
             assert a.condition == pytest.approx(b.condition, rel=1e-9)
     posture.identity = True
+
+
+@pytest.mark.parametrize("above", (("balance", "reach", "torso"), ("balance",), ()), ids=("full", "com", "alone"))
+def test_a_posture_over_a_closed_chain_is_solved_in_the_chains_coordinates(above):
+    """Two feet: the cascade solves the posture J = P as U^-1 z ~ P^T b (P^T P = I, with P_perp^T b as
+    rows that no torque moves). Forced onto its general path (the 32 rows of P U^-1), it gives the same
+    torques and level reports, whether the levels above leave it fewer free directions than the chain's
+    26 coordinates or more; its status is the analytic controller's."""
+    scenario = load_scenario("stand_reach")
+    robot, rng = scenario.robot, np.random.default_rng(9)
+    levels = [level for level in scenario.stack.levels if level.name in above] + [scenario.stack.levels[-1]]
+    stack = Stack(levels)
+    posture = levels[-1].tasks[0]
+    assert isinstance(posture, PostureTask)
+    fast = QPController(robot, stack, contacts=scenario.contacts)
+    general = QPController(robot, stack, contacts=scenario.contacts)
+    analytic = AnalyticController(robot, stack, contacts=scenario.contacts)
+    try:
+        for _ in range(4):
+            q = pin.integrate(robot.model, scenario.q0, 0.005 * rng.normal(size=robot.nv))
+            state = robot.state(q, np.zeros(robot.nv))
+            posture.identity = True
+            cmd, reference_an = fast.solve(state), analytic.solve(state)
+            posture.identity = False
+            reference = general.solve(state)
+            assert not any(c.active for c in cmd.constraints)  # so the analytic controller is the same command
+            assert rel(cmd.tau, reference.tau) < 1e-12
+            assert rel(cmd.tau, reference_an.tau) < 1e-9
+            for a, b, c in zip(cmd.levels, reference.levels, reference_an.levels):
+                assert (a.rank, a.limited, a.status) == (b.rank, b.limited, b.status)
+                assert a.min_kept == pytest.approx(b.min_kept, rel=1e-9)
+                assert a.condition == pytest.approx(b.condition, rel=1e-9)
+                assert a.residual == pytest.approx(b.residual, rel=1e-9, abs=1e-12)
+                assert (a.rank, a.status) == (c.rank, c.status)
+    finally:
+        posture.identity = True
