@@ -187,9 +187,9 @@ const Command& AnalyticController::solve(RobotSample& sample) {
     tau += w.step;
     if (needs_inverse) {
       joint_acceleration_.noalias() += w.inertia_inv_jt * w.force;
-    } else {  // qdd_r += A*^-1 J|p^T F_k, as two products with U^-1
-      metric_step_.noalias() = U_inverse.transpose() * w.step;
-      joint_acceleration_.noalias() += U_inverse * metric_step_;
+    } else {  // qdd_r += A*^-1 J|p^T F_k
+      inverse_factor_solve(U_inverse, w.step, metric_step_);
+      joint_acceleration_ += w.step;
     }
     if (k < last && report.rank > 0) {
       w.lock_left.noalias() = w.inertia_inv_jt * w.kept;

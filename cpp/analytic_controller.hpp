@@ -128,7 +128,7 @@ class AnalyticController {
   MatrixXd nullspace_;          // N_{k-1} (n x n)
   MatrixXd controlled_;         // rows U_r^T A_j of the levels above, transposed (n x sum r)
   VectorXd joint_acceleration_; // qdd_r(Gamma_{k-1})
-  VectorXd metric_step_;        // U^-T J|p^T F_k (the last level's, when it needs no A*^-1 J|p^T)
+  VectorXd metric_step_;        // inverse_factor_solve's workspace (a last level with no A*^-1 J|p^T)
 };
 
 }  // namespace qpwbc

@@ -107,13 +107,10 @@ void CascadeController::assemble(RobotSample& sample, const ControlledSystem& sy
   views_.clear();
   for (std::size_t k = 0; k < levels_.size(); ++k) {
     const TaskLevel& level = *levels_[k];
-    if (level.is_identity()) {
-      views_.push_back(Level{U_inverse, level.target(), false, monitors_[k].band()});
-    } else if (level.is_joint_basis()) {
-      views_.push_back(Level{metric_levels_[k], joint_targets_[k], false, monitors_[k].band()});
-    } else {
-      views_.push_back(Level{metric_levels_[k], level.target(), false, monitors_[k].band()});
-    }
+    const VectorXd& target = level.is_joint_basis() ? joint_targets_[k] : level.target();
+    const ConstRowMatrixRef matrix =
+        level.is_identity() ? ConstRowMatrixRef(U_inverse) : ConstRowMatrixRef(metric_levels_[k]);
+    views_.push_back(Level{matrix, target, false, monitors_[k].band()});
   }
   if (settings_.final_level == FinalLevel::inertia) {  // f^T A_a^-1 f = ||z - z_0||^2
     if (internal == 0) {

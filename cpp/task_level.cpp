@@ -30,6 +30,7 @@ void TaskLevel::assemble(RobotSample& sample, const ControlledSystem& system) {
   // give A = I and c_a = 0 on every controlled system, so only b = acc changes and I is written once;
   // in a closed chain (qdd_r = P x + q_0) they give A = P and c_a = q_0, the joint map itself
   const JointMap* map = system.joint_map();
+  matrix_is_joint_basis_ = false;
   if (identity(map ? int(map->basis->rows()) : n)) {
     TaskRows& rows = task_rows_.front();
     tasks_.front()->sample_inputs(sample);
@@ -42,7 +43,6 @@ void TaskLevel::assemble(RobotSample& sample, const ControlledSystem& system) {
       matrix_is_joint_basis_ = true;
       return;
     }
-    matrix_is_joint_basis_ = false;
     if (!matrix_is_identity_) {
       matrix_.setIdentity();
       reduced_drift_.setZero();
@@ -51,7 +51,7 @@ void TaskLevel::assemble(RobotSample& sample, const ControlledSystem& system) {
     target_ = rows.acc;
     return;
   }
-  matrix_is_identity_ = matrix_is_joint_basis_ = false;
+  matrix_is_identity_ = false;
   int at = 0;
   for (std::size_t i = 0; i < tasks_.size(); ++i) {
     TaskRows& rows = task_rows_[i];
