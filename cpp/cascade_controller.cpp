@@ -15,6 +15,12 @@ int total_rows(const std::vector<std::shared_ptr<JointLimit>>& limits) {
   for (const auto& limit : limits) rows += limit->rows();
   return rows;
 }
+
+// The motion's solver stops where a row would have to be held or relaxed
+SolverSettings motion_settings(SolverSettings settings) {
+  settings.unconstrained_only = true;
+  return settings;
+}
 }  // namespace
 
 CascadeController::CascadeController(int n, std::vector<std::shared_ptr<TaskLevel>> levels,
@@ -29,6 +35,11 @@ CascadeController::CascadeController(int n, std::vector<std::shared_ptr<TaskLeve
       solver_(n_, total_rows(limits_) + base_.rows() + base_.contact_limit_rows(), settings.solver) {
   const int rows = total_rows(limits_) + base_.rows() + base_.contact_limit_rows(), na = base_.system_size(),
             internal = base_.internal();
+  if (base_.closes_chain()) {
+    motion_solver_.emplace(na, rows, motion_settings(settings.solver));
+    motion_views_.reserve(levels_.size() + 1);
+    motion_z_.setZero(n_);
+  }
   G_.setZero(rows, n_);  // each limit writes its rows whole, the columns on nu included
   system_variables_.setZero(na);
   start_.setZero(n_);
@@ -64,6 +75,7 @@ CascadeController::CascadeController(int n, std::vector<std::shared_ptr<TaskLeve
 
 void CascadeController::reset() {
   solver_.reset();
+  if (motion_solver_) motion_solver_->reset();
   for (LevelMonitor& monitor : monitors_) monitor.reset();
 }
 
@@ -126,6 +138,31 @@ void CascadeController::assemble(RobotSample& sample, const ControlledSystem& sy
   }
   // min ||nu||^2 (= ||u||^2 less what f_b fixes): the allocation left free by more thrusters than directions
   if (internal > 0) views_.push_back(Level{internal_matrix_, internal_target_, false});
+  if (!motion_solver_) return;
+  // the motion alone: each level on z (a joint-basis level's U^-1 against P^T b), then min ||z - z_0||^2
+  motion_views_.clear();
+  for (std::size_t k = 0; k < levels_.size(); ++k) {
+    const TaskLevel& level = *levels_[k];
+    const bool metric = level.is_identity() || level.is_joint_basis();
+    const ConstRowMatrixRef matrix =
+        metric ? ConstRowMatrixRef(U_inverse) : ConstRowMatrixRef(metric_levels_[k].leftCols(na));
+    const ConstVectorXdRef target =
+        level.is_joint_basis() ? ConstVectorXdRef(joint_targets_[k].head(na)) : ConstVectorXdRef(level.target());
+    motion_views_.push_back(Level{matrix, target, false, monitors_[k].band()});
+  }
+  if (settings_.final_level == FinalLevel::inertia)
+    motion_views_.push_back(Level{U_inverse, start_.head(na), true});
+  else
+    motion_views_.push_back(Level{final_matrix_.leftCols(na), final_target_, false});
+}
+
+const Solution* CascadeController::solve_motion() {
+  const int na = base_.system_size();
+  const Bounds bounds{G_.leftCols(na), lo_, hi_, relaxable_};
+  const Solution& solution = motion_solver_->solve(motion_views_, bounds, start_.head(na));
+  if (solution.status != SolveStatus::ok) return nullptr;  // a row had to be held or relaxed
+  motion_z_.head(na) = solution.x;  // the tail, nu, stays 0
+  return &solution;
 }
 
 bool CascadeController::holds_hard_rows(const VectorXd& z) const {
@@ -150,16 +187,19 @@ const Command& CascadeController::solve(RobotSample& sample) {
   assemble(sample, system);
   times.tasks = watch.lap() - times.reduction;
   const Bounds bounds{G_, lo_, hi_, relaxable_};
-  const Solution& solution = solver_.solve(views_, bounds, start_);
+  // a closed chain's motion alone first (see the header); it frees no internal direction to a level
+  const Solution* motion = motion_solver_ ? solve_motion() : nullptr;
+  const Solution* solution = motion ? motion : &solver_.solve(views_, bounds, start_);
+  const int internal_free = motion ? 0 : base_.internal();
   // the hard rows are checked, not trusted: if the solver's point breaks one, the least-violation
   // point alone is taken, and failing that Gamma = 0 (inside every torque box)
   step.fallback = Fallback::none;
-  const VectorXd* z = &solution.x;
-  if (!holds_hard_rows(solution.x)) {
+  const VectorXd* z = motion ? &motion_z_ : &solution->x;
+  if (!holds_hard_rows(*z)) {
     views_.clear();
-    const Solution& least = solver_.solve(views_, bounds, start_);
-    step.fallback = holds_hard_rows(least.x) ? Fallback::least_violation : Fallback::zero_torque;
-    z = step.fallback == Fallback::least_violation ? &least.x : &start_;
+    solution = &solver_.solve(views_, bounds, start_);
+    step.fallback = holds_hard_rows(solution->x) ? Fallback::least_violation : Fallback::zero_torque;
+    z = step.fallback == Fallback::least_violation ? &solution->x : &start_;
     solver_.reset();  // a failed working set is no guess for the next step
   }
   times.solver = watch.lap();
@@ -186,7 +226,7 @@ const Command& CascadeController::solve(RobotSample& sample) {
       times.levels[k] = 0.0;
       continue;
     }
-    const LevelSolution& outcome = solution.levels[k + 1];
+    const LevelSolution& outcome = solution->levels[k + 1];
     report.rank = outcome.rank;
     report.smallest = outcome.sigma_min;
     report.condition = outcome.sigma_ratio > 0 ? 1.0 / outcome.sigma_ratio : std::numeric_limits<double>::infinity();
@@ -195,17 +235,16 @@ const Command& CascadeController::solve(RobotSample& sample) {
     report.damping = outcome.spectrum.rank ? std::sqrt(outcome.damping / outcome.spectrum.mean()) : 0.0;
     // the internal torques nu are free at every task level (no task row reads them), so a level can
     // control at most the available directions less theirs
-    const int reachable = std::max(0, std::min(report.rows, outcome.available - base_.internal()));
+    const int reachable = std::max(0, std::min(report.rows, outcome.available - internal_free));
     report.status = monitors_[k].update(outcome.spectrum, outcome.rank < reachable);
     report.limited = outcome.limited;
     report.bounded = !outcome.active.empty();
     times.levels[k] = outcome.time_us;
   }
-  const Solution& last = solver_.solution();  // the least-violation solve's after a fallback
-  times.least_violation = last.levels[0].time_us;
-  step.relaxed = last.levels[0].limited;
-  step.iterations = last.iterations;
-  step.capped = last.capped_level >= 0;
+  times.least_violation = solution->levels[0].time_us;  // the least-violation solve's after a fallback
+  step.relaxed = solution->levels[0].limited;
+  step.iterations = solution->iterations;
+  step.capped = solution->capped_level >= 0;
   for (std::size_t i = 0; i < limits_.size(); ++i)
     limits_[i]->report(sample, command_.torque, command_.acceleration, step.limits[i]);
   command_.pack();

@@ -28,9 +28,21 @@
 // their boxes exactly: the solver holds a torque row in z to its feasibility tolerance, and the way
 // back through x = U^-1 z adds the rounding of U^-1 (1e-10 relative on hard states); a torque that
 // ends outside goes onto its bound, and qdd (and the contact forces) follow the torques sent.
+//
+// In a closed chain the internal torques nu enter the contact and torque rows only, and the final
+// level takes them to 0. So each step first solves the motion alone: the hierarchy over z with
+// nu = 0 (its final level the identity, min ||z - z_0||^2, no internal level), on the rows G
+// restricted to z. If every level of it ends at its unconstrained optimum (no row held, none
+// relaxed), that point with nu = 0 is the whole hierarchy's solution: no level reads nu, so each
+// level's unconstrained optima are those of the motion times every nu, the point keeps every row,
+// and min ||nu||^2 is 0 there (docs/theory.md, section 11). Otherwise the whole problem is solved.
+// The motion's solver stops at the first row it would have to hold or relax
+// (SolverSettings::unconstrained_only): a failed attempt costs the decompositions of the levels down
+// to there, and no active-set iteration.
 #pragma once
 
 #include <memory>
+#include <optional>
 #include <vector>
 
 #include "base_actuation.hpp"
@@ -77,6 +89,9 @@ class CascadeController {
   void assemble(RobotSample& sample, const ControlledSystem& system);
   /// Whether z satisfies every non-relaxable row (torque and base limits) to the solver's feasibility tolerance.
   bool holds_hard_rows(const VectorXd& z) const;
+  /// The motion alone, nu = 0 (see above): its solution, with (z, 0) in motion_z_, if every level
+  /// ended at its unconstrained optimum; else null.
+  const Solution* solve_motion();
 
   ActuatedBase base_;
   int n_;  // the solver's variables: n free floating, r + n (+ k - r internal thrusts) with an actuated base
@@ -84,6 +99,7 @@ class CascadeController {
   std::vector<std::shared_ptr<JointLimit>> limits_;
   CascadeSettings settings_;
   HierarchicalSolver solver_;
+  std::optional<HierarchicalSolver> motion_solver_;  // over z alone, tried first in a closed chain
   Command command_;
   std::vector<LevelMonitor> monitors_;
   // per-step workspaces
@@ -99,6 +115,8 @@ class CascadeController {
   RowMatrixXd internal_matrix_;              // [0 I]: min ||nu||^2 (thrusters with k > r)
   VectorXd internal_target_;
   std::vector<Level> views_;
+  std::vector<Level> motion_views_;          // the levels on z alone, nu = 0 (a closed chain)
+  VectorXd motion_z_;                        // (z, 0) from the motion alone
 };
 
 }  // namespace qpwbc

@@ -223,7 +223,11 @@ const Solution& HierarchicalSolver::solve(const std::vector<Level>& levels, cons
     prepare(bounds, x_start);
     x_ = x_start;
     previous_level_.clear();  // least_violation leaves its final rows at a bound there, as the first level's seed
-    bool running = least_violation(bounds);
+    // unconstrained_only: a start outside a row, or an equality row (held throughout), stops the call
+    const auto rows_end = kind_.begin() + m_;
+    if (settings_.unconstrained_only && (violated_ || std::find(kind_.begin(), rows_end, kEquality) != rows_end))
+      solution_.status = SolveStatus::constrained;
+    bool running = solution_.status == SolveStatus::ok && least_violation(bounds);
     if (running) equality_null_space(bounds, true);
     solution_.levels[0].time_us = watch.lap();
     for (int k = 0; k <= p; ++k) factors_[k].level = -1;
@@ -1415,6 +1419,10 @@ void HierarchicalSolver::end_unconstrained_chain(const std::vector<Level>& level
       return;
     }
   }
+  if (settings_.unconstrained_only) {  // the levels would hold a row
+    solution_.status = SolveStatus::constrained;
+    return;
+  }
   // solved again from level `from`, as if the chain had not been tried (the factors are kept)
   chain_.allowed = false;
   chain_.broken = false;
@@ -1550,6 +1558,10 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
       chain_.within_slack = lvl_ls_within_slack_;
       return end_at_unconstrained_point();
     }
+  }
+  if (settings_.unconstrained_only) {  // the level would hold a row
+    solution_.status = SolveStatus::constrained;
+    return false;
   }
   // nothing of the level above may steer this one: per-level marks start clean
   std::fill(weak_tried_.begin(), weak_tried_.begin() + m, 0);

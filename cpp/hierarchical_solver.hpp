@@ -135,6 +135,11 @@ struct SolverSettings {
   int max_iterations = 400;
   /// start each level from its working set of the previous call
   bool warm_start = true;
+  /// stop, with status `constrained`, where a row would first have to be held or relaxed (a start
+  /// outside a row, an equality row, a level that would hold a row, an unconstrained chain whose
+  /// last point breaks one): a call that ends `ok` solved the hierarchy as if it had no rows, every
+  /// level at its unconstrained point, and that point keeps every row
+  bool unconstrained_only = false;
 };
 
 /// lo <= G x <= hi, a view of the caller's arrays (m rows). Relaxable rows may be violated (level 0).
@@ -156,7 +161,9 @@ struct Level {
   double band = 0.0;
 };
 
-enum class SolveStatus { ok, capped };
+/// ok: every level finished; capped: the iteration cap stopped the call; constrained: a row had to be
+/// held or relaxed under SolverSettings::unconstrained_only (x is then not a solution)
+enum class SolveStatus { ok, capped, constrained };
 
 /// What one level of one call did.
 struct LevelSolution {

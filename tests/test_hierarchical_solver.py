@@ -369,6 +369,45 @@ def test_a_capped_call_keeps_the_hard_bounds_and_the_finished_levels(seed, joint
     assert len(caps_seen) >= 2
 
 
+# --- unconstrained only ---------------------------------------------------------------------------
+
+LEVEL_SUM = (np.array([[1.0, 1.0, 0.0]]), np.array([2.0]))   # x_0 + x_1 = 2: from 0, x_LS = (1, 1, 0)
+
+
+@pytest.mark.parametrize("levels, rows, lo, hi, x_start, status, x", [
+    # the first level's x_LS breaks x_0 <= 0.5, the second takes it back (x_1 - x_0 = 2): the
+    # unconstrained chain's last point keeps the row, so that point is the hierarchy's solution
+    ([LEVEL_SUM, (np.array([[-1.0, 1.0, 0.0]]), np.array([2.0]))], [[1, 0, 0]], [-np.inf], [0.5], [0, 0, 0],
+     "ok", [0.0, 2.0, 0.0]),
+    # the chain's last point (1, 1, 0) breaks it: the hierarchy holds it, x_0 = 0.5
+    ([LEVEL_SUM, (np.array([[-1.0, 1.0, 0.0]]), np.array([0.0]))], [[1, 0, 0]], [-np.inf], [0.5], [0, 0, 0],
+     "constrained", [0.5, 1.5, 0.0]),
+    # the last level's x_LS breaks it: that level holds it
+    ([LEVEL_SUM], [[1, 0, 0]], [-np.inf], [0.5], [0, 0, 0], "constrained", [0.5, 1.5, 0.0]),
+    # the start is outside a relaxable row: the least violation would run (it finds x_0 = 0.5)
+    ([LEVEL_SUM], [[1, 0, 0]], [-np.inf], [0.5], [1, 0, 0], "constrained", [0.5, 1.5, 0.0]),
+    # an equality row (lo = hi) is held at every level
+    ([LEVEL_SUM], [[0, 1, 0]], [0.0], [0.0], [0, 0, 0], "constrained", [2.0, 0.0, 0.0]),
+])
+def test_unconstrained_only_solves_as_without_rows_or_says_constrained(levels, rows, lo, hi, x_start, status, x):
+    """``unconstrained_only`` ends ``ok`` exactly when every level's unconstrained point, taken in
+    turn, ends at a point that keeps every row: x is then the normal call's, bit for bit. Otherwise
+    the status is ``constrained``, while the normal call holds or relaxes the row (closed forms)."""
+    relaxable = np.ones(len(rows), bool)
+    box = Bounds(np.array(rows, float), np.array(lo, float), np.array(hi, float), relaxable)
+    start = np.array(x_start, float)
+    normal = HierarchicalSolver(3).solve(levels, box, start)
+    assert normal.status == SolveStatus.ok
+    assert np.abs(normal.x - np.array(x)).max() <= 1e-14
+    solver = HierarchicalSolver(3)
+    solver.settings.unconstrained_only = True
+    only = solver.solve(levels, box, start)
+    assert only.status == getattr(SolveStatus, status)
+    if status == "ok":
+        assert np.array_equal(only.x, normal.x)
+        assert only.iterations == len(levels) and all(level.active == [] for level in only.levels)
+
+
 # --- determinism and warm start -----------------------------------------------------------------
 
 def test_same_inputs_give_bit_identical_x_whatever_was_solved_before():

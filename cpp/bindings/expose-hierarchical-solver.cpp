@@ -72,9 +72,14 @@ void expose_hierarchical_solver(nb::module_& m) {
       .def_rw("dependence_eps", &SolverSettings::dependence_eps,
               "relative size of a row's part orthogonal to the working rows below which it is dependent")
       .def_rw("max_iterations", &SolverSettings::max_iterations, "active-set iterations over all levels of one call")
-      .def_rw("warm_start", &SolverSettings::warm_start, "start each level from its working set of the previous call");
+      .def_rw("warm_start", &SolverSettings::warm_start, "start each level from its working set of the previous call")
+      .def_rw("unconstrained_only", &SolverSettings::unconstrained_only,
+              "stop with status `constrained` where a row would first have to be held or relaxed");
 
-  nb::enum_<SolveStatus>(m, "SolveStatus").value("ok", SolveStatus::ok).value("capped", SolveStatus::capped);
+  nb::enum_<SolveStatus>(m, "SolveStatus")
+      .value("ok", SolveStatus::ok)
+      .value("capped", SolveStatus::capped)
+      .value("constrained", SolveStatus::constrained);
 
   nb::class_<LevelSolution>(m, "LevelSolution", "What one level of one call did")
       .def_ro("rank", &LevelSolution::rank)
