@@ -16,9 +16,10 @@ int total_rows(const std::vector<std::shared_ptr<JointLimit>>& limits) {
   return rows;
 }
 
-// The motion's solver stops where a row would have to be held or relaxed
-SolverSettings motion_settings(SolverSettings settings) {
-  settings.unconstrained_only = true;
+// `settings` with unconstrained_only as given: on for the motion's solver, which stops where a row
+// would have to be held or relaxed, off for the full problem's
+SolverSettings with_unconstrained_only(SolverSettings settings, bool only) {
+  settings.unconstrained_only = only;
   return settings;
 }
 }  // namespace
@@ -32,13 +33,18 @@ CascadeController::CascadeController(int n, std::vector<std::shared_ptr<TaskLeve
       levels_(std::move(levels)),
       limits_(std::move(limits)),
       settings_(settings),
-      solver_(n_, total_rows(limits_) + base_.rows() + base_.contact_limit_rows(), settings.solver) {
+      solver_(n_, total_rows(limits_) + base_.rows() + base_.contact_limit_rows(),
+              with_unconstrained_only(settings.solver, false)) {
   const int rows = total_rows(limits_) + base_.rows() + base_.contact_limit_rows(), na = base_.system_size(),
             internal = base_.internal();
   if (base_.closes_chain()) {
-    motion_solver_.emplace(na, rows, motion_settings(settings.solver));
+    motion_solver_.emplace(na, rows, with_unconstrained_only(settings.solver, true));
     motion_views_.reserve(levels_.size() + 1);
     motion_z_.setZero(n_);
+    // the full problem is solved on some steps only: sized now, not in the control loop
+    int level_rows = n_;  // the joint-basis, final and internal levels have at most n_ rows
+    for (const auto& level : levels_) level_rows = std::max(level_rows, level->rows());
+    solver_.reserve_for(rows, level_rows, static_cast<int>(levels_.size()) + 2);
   }
   G_.setZero(rows, n_);  // each limit writes its rows whole, the columns on nu included
   system_variables_.setZero(na);
@@ -142,13 +148,12 @@ void CascadeController::assemble(RobotSample& sample, const ControlledSystem& sy
   // the motion alone: each level on z (a joint-basis level's U^-1 against P^T b), then min ||z - z_0||^2
   motion_views_.clear();
   for (std::size_t k = 0; k < levels_.size(); ++k) {
-    const TaskLevel& level = *levels_[k];
-    const bool metric = level.is_identity() || level.is_joint_basis();
-    const ConstRowMatrixRef matrix =
-        metric ? ConstRowMatrixRef(U_inverse) : ConstRowMatrixRef(metric_levels_[k].leftCols(na));
-    const ConstVectorXdRef target =
-        level.is_joint_basis() ? ConstVectorXdRef(joint_targets_[k].head(na)) : ConstVectorXdRef(level.target());
-    motion_views_.push_back(Level{matrix, target, false, monitors_[k].band()});
+    const TaskLevel& level = *levels_[k];  // in a closed chain a posture is joint-basis, never the identity
+    const double band = monitors_[k].band();
+    if (level.is_joint_basis())
+      motion_views_.push_back(Level{U_inverse, joint_targets_[k].head(na), false, band});
+    else
+      motion_views_.push_back(Level{metric_levels_[k].leftCols(na), level.target(), false, band});
   }
   if (settings_.final_level == FinalLevel::inertia)
     motion_views_.push_back(Level{U_inverse, start_.head(na), true});
@@ -158,6 +163,7 @@ void CascadeController::assemble(RobotSample& sample, const ControlledSystem& sy
 
 const Solution* CascadeController::solve_motion() {
   const int na = base_.system_size();
+  if (!G_.rightCols(base_.internal()).allFinite()) return nullptr;  // the full solve names the row
   const Bounds bounds{G_.leftCols(na), lo_, hi_, relaxable_};
   const Solution& solution = motion_solver_->solve(motion_views_, bounds, start_.head(na));
   if (solution.status != SolveStatus::ok) return nullptr;  // a row had to be held or relaxed

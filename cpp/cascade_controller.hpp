@@ -31,14 +31,14 @@
 //
 // In a closed chain the internal torques nu enter the contact and torque rows only, and the final
 // level takes them to 0. So each step first solves the motion alone: the hierarchy over z with
-// nu = 0 (its final level the identity, min ||z - z_0||^2, no internal level), on the rows G
-// restricted to z. If every level of it ends at its unconstrained optimum (no row held, none
-// relaxed), that point with nu = 0 is the whole hierarchy's solution: no level reads nu, so each
-// level's unconstrained optima are those of the motion times every nu, the point keeps every row,
-// and min ||nu||^2 is 0 there (docs/theory.md, section 11). Otherwise the whole problem is solved.
-// The motion's solver stops at the first row it would have to hold or relax
-// (SolverSettings::unconstrained_only): a failed attempt costs the decompositions of the levels down
-// to there, and no active-set iteration.
+// nu = 0 (its final level min ||z - z_0||^2, an identity level, or ||U^T z + h_a||^2; no internal
+// level), on the rows G restricted to z. If every level of it ends at its unconstrained optimum (no
+// row held, none relaxed), that point with nu = 0 is the whole hierarchy's solution: no level reads
+// nu, so each level's unconstrained optima are those of the motion times every nu, the point keeps
+// every row, and min ||nu||^2 is 0 there (docs/theory.md, section 11). Otherwise the whole problem
+// is solved. The motion's solver stops at the first row it would have to hold or relax
+// (SolverSettings::unconstrained_only): a failed attempt costs the decompositions and unconstrained
+// points of the levels down to there, and no active-set iteration.
 #pragma once
 
 #include <memory>

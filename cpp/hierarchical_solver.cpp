@@ -140,6 +140,11 @@ void HierarchicalSolver::reserve(int rows, int level_rows, int levels) {
   }
 }
 
+void HierarchicalSolver::reserve_for(int rows, int level_rows, int levels) {
+  reserve(rows, level_rows, levels);
+  shape_levels(levels + 1);
+}
+
 void LevelSolution::clear() {
   rank = available = 0;
   sigma_min = sigma_ratio = 0.0;
@@ -221,12 +226,14 @@ const Solution& HierarchicalSolver::solve(const std::vector<Level>& levels, cons
   try {
     Stopwatch watch;
     prepare(bounds, x_start);
-    x_ = x_start;
+    x_.head(n_) = x_start;  // x_ keeps its size (n + 1): no allocation
     previous_level_.clear();  // least_violation leaves its final rows at a bound there, as the first level's seed
     // unconstrained_only: a start outside a row, or an equality row (held throughout), stops the call
     const auto rows_end = kind_.begin() + m_;
-    if (settings_.unconstrained_only && (violated_ || std::find(kind_.begin(), rows_end, kEquality) != rows_end))
+    if (settings_.unconstrained_only && (violated_ || std::find(kind_.begin(), rows_end, kEquality) != rows_end)) {
       solution_.status = SolveStatus::constrained;
+      solution_.relaxation.setZero();
+    }
     bool running = solution_.status == SolveStatus::ok && least_violation(bounds);
     if (running) equality_null_space(bounds, true);
     solution_.levels[0].time_us = watch.lap();

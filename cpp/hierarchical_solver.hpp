@@ -136,9 +136,9 @@ struct SolverSettings {
   /// start each level from its working set of the previous call
   bool warm_start = true;
   /// stop, with status `constrained`, where a row would first have to be held or relaxed (a start
-  /// outside a row, an equality row, a level that would hold a row, an unconstrained chain whose
-  /// last point breaks one): a call that ends `ok` solved the hierarchy as if it had no rows, every
-  /// level at its unconstrained point, and that point keeps every row
+  /// outside a relaxable row, an equality row, a level that would hold a row, an unconstrained chain
+  /// whose last point breaks one): a call that ends `ok` solved the hierarchy as if it had no rows,
+  /// every level at its unconstrained point, and that point keeps every row
   bool unconstrained_only = false;
 };
 
@@ -224,6 +224,10 @@ class HierarchicalSolver {
   /// Throws std::invalid_argument on inconsistent shapes, NaN/inf data, lo > hi, or an x_start
   /// that violates a non-relaxable row by more than feasibility_tol.
   const Solution& solve(const std::vector<Level>& levels, const Bounds& bounds, const ConstVectorXdRef& x_start);
+
+  /// Size every workspace for calls with up to `rows` hard rows and `levels` levels of up to
+  /// `level_rows` rows: such calls then allocate nothing (a call sizes what it needs otherwise).
+  void reserve_for(int rows, int level_rows, int levels);
 
   /// Forget the working sets of the previous call (the next call starts cold).
   void reset();

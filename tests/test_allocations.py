@@ -104,3 +104,34 @@ def test_the_first_step_allocates_nothing(counts, name):
     _, _, qp, analytic = counts[name]
     print(f"\n{name}: allocations in the first step: qp {qp}, analytic {analytic}")
     assert (qp, analytic) == (0, 0)
+
+
+FULL_AFTER_MOTION = r"""
+import ctypes
+from qpwbc.hard_states import hard_states
+from qpwbc.spec import load_constraints, load_scenario
+counter = ctypes.CDLL(None)
+counter.qpwbc_count_stop.restype = ctypes.c_long
+s = load_scenario("stand_reach")
+q0 = s.q0.copy()
+type(s.robot).neutral = lambda self: q0   # a warm-up that binds no row: it takes the motion path
+controller = s.controller("qp", "hierarchical", load_constraints("model_limits", s.robot, s.dt))
+core = controller._switch.engine(s.stack.phase(0.0).new).core
+for q, v in [(s.q0, s.v0)] * 2 + hard_states(s, 3, seed=5):
+    state = s.robot.state(q, v)
+    s.stack.prepare(state)
+    counter.qpwbc_count_start()
+    core.solve(state.sample)
+    print(counter.qpwbc_count_stop(), core.report.iterations)
+"""
+
+
+def test_a_closed_chains_full_problem_is_sized_before_its_first_solve(counter):
+    """Two feet: the cascade solves the motion alone while no row binds, and the full problem
+    otherwise. Its first full solve, on hard states after steps on the motion path only (the
+    controller's warm-up too), allocates nothing: the full problem's solver is sized when the
+    controller is built (193 allocations before)."""
+    lines = [line.split() for line in counter(FULL_AFTER_MOTION).splitlines()]
+    allocations, iterations = [int(a) for a, _ in lines], [int(i) for _, i in lines]
+    assert max(iterations[:2]) <= 5 < min(iterations[2:])   # the motion path, then the full problem
+    assert allocations == [0] * len(lines)

@@ -408,6 +408,29 @@ def test_unconstrained_only_solves_as_without_rows_or_says_constrained(levels, r
         assert only.iterations == len(levels) and all(level.active == [] for level in only.levels)
 
 
+def test_unconstrained_only_stops_where_a_chain_cannot_go_on():
+    """A damped level ends an unconstrained chain (its point depends on where it starts), and so
+    does the iteration cap: under ``unconstrained_only`` either is ``constrained``, never a point the
+    normal call would not return."""
+    box = Bounds(np.array([[1.0, 0.0, 0.0]]), np.array([-np.inf]), np.array([0.5]), np.ones(1, bool))
+    start = np.zeros(3)
+    # below the sum, two rows of singular values sqrt(2) and 1e-3 in its null space: rho = 2e-6, so
+    # a band of 0.1 damps it (lambda^2 = band^2 a - h > 0)
+    damped = Level(np.array([[-1.0, 1.0, 0.0], [0.0, 0.0, 1e-3]]), np.array([2.0, 0.0]), False, 0.1)
+    normal = HierarchicalSolver(3).solve([LEVEL_SUM, damped], box, start)
+    assert normal.status == SolveStatus.ok and normal.levels[2].damping > 0
+    only = HierarchicalSolver(3)
+    only.settings.unconstrained_only = True
+    assert only.solve([LEVEL_SUM, damped], box, start).status == SolveStatus.constrained
+    # undamped, the same chain ends where the normal call does ...
+    plain = [LEVEL_SUM, (np.array([[-1.0, 1.0, 0.0]]), np.array([2.0]))]
+    ok = only.solve(plain, box, start)
+    assert ok.status == SolveStatus.ok and np.array_equal(ok.x, HierarchicalSolver(3).solve(plain, box, start).x)
+    # ... unless the cap stops it first
+    only.settings.max_iterations = 1
+    assert only.solve(plain, box, start).status == SolveStatus.constrained
+
+
 # --- determinism and warm start -----------------------------------------------------------------
 
 def test_same_inputs_give_bit_identical_x_whatever_was_solved_before():
