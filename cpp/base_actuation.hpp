@@ -140,8 +140,8 @@ class ActuatedBase {
   /// k - r for thrusters (the thrust combinations that produce no wrench), n - e internal torques
   /// for contacts that close a chain, else 0
   int internal() const { return contact_ ? contact_->internal() : int(internal_directions_.cols()); }
-  /// Contacts that close a chain: nu are internal torques, which only the contact rows read and
-  /// which start at 0 (no base row: contacts hold a free-floating base only)
+  /// Contacts that close a chain: nu are internal torques, which only the torque and contact rows
+  /// read and which start at 0 (no base row: contacts hold a free-floating base only)
   bool closes_chain() const { return contact_ && contact_->internal() > 0; }
   /// r + n + (k - r): the cascade's variables (x, then nu)
   int variables() const { return system_size() + internal(); }

@@ -145,6 +145,12 @@ void HierarchicalSolver::reserve_for(int rows, int level_rows, int levels) {
   shape_levels(levels + 1);
 }
 
+bool HierarchicalSolver::stop_constrained() {
+  solution_.status = SolveStatus::constrained;
+  solution_.relaxation.setZero();  // nothing was relaxed
+  return false;
+}
+
 void LevelSolution::clear() {
   rank = available = 0;
   sigma_min = sigma_ratio = 0.0;
@@ -228,13 +234,11 @@ const Solution& HierarchicalSolver::solve(const std::vector<Level>& levels, cons
     prepare(bounds, x_start);
     x_.head(n_) = x_start;  // x_ keeps its size (n + 1): no allocation
     previous_level_.clear();  // least_violation leaves its final rows at a bound there, as the first level's seed
-    // unconstrained_only: a start outside a row, or an equality row (held throughout), stops the call
+    // unconstrained_only: a start outside a relaxable row, or an equality row (held throughout), stops the call
     const auto rows_end = kind_.begin() + m_;
-    if (settings_.unconstrained_only && (violated_ || std::find(kind_.begin(), rows_end, kEquality) != rows_end)) {
-      solution_.status = SolveStatus::constrained;
-      solution_.relaxation.setZero();
-    }
-    bool running = solution_.status == SolveStatus::ok && least_violation(bounds);
+    const bool stops = settings_.unconstrained_only &&
+                       (violated_ || std::find(kind_.begin(), rows_end, kEquality) != rows_end);
+    bool running = stops ? stop_constrained() : least_violation(bounds);
     if (running) equality_null_space(bounds, true);
     solution_.levels[0].time_us = watch.lap();
     for (int k = 0; k <= p; ++k) factors_[k].level = -1;
@@ -1427,7 +1431,7 @@ void HierarchicalSolver::end_unconstrained_chain(const std::vector<Level>& level
     }
   }
   if (settings_.unconstrained_only) {  // the levels would hold a row
-    solution_.status = SolveStatus::constrained;
+    stop_constrained();
     return;
   }
   // solved again from level `from`, as if the chain had not been tried (the factors are kept)
@@ -1566,10 +1570,7 @@ bool HierarchicalSolver::solve_level(int k, const Level& level, const Bounds& bo
       return end_at_unconstrained_point();
     }
   }
-  if (settings_.unconstrained_only) {  // the level would hold a row
-    solution_.status = SolveStatus::constrained;
-    return false;
-  }
+  if (settings_.unconstrained_only) return stop_constrained();  // the level would hold a row
   // nothing of the level above may steer this one: per-level marks start clean
   std::fill(weak_tried_.begin(), weak_tried_.begin() + m, 0);
   std::fill(skip_.begin(), skip_.begin() + m, 0);

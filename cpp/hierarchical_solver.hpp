@@ -301,6 +301,9 @@ class HierarchicalSolver {
   };
 
   void reserve(int rows, int level_rows, int levels);
+  /// unconstrained_only met a row it would have to hold or relax: status `constrained`; false (the
+  /// call stops)
+  bool stop_constrained();
   /// solution_.levels gets `count` reports, taken first from those a smaller call let go (spare_levels_)
   void shape_levels(int count);
   void prepare(const Bounds& bounds, const ConstVectorXdRef& x_start);
