@@ -63,25 +63,24 @@ int CompleteOrthogonal::compute(double rel, double floor, bool pivoting, bool co
     hcoeffs_[i] = tau;
     pivots_[i] = std::abs(beta);
     rank_ = i + 1;
-    const int rest = n - i - 1, below = m - i - 1;
-    if (rest > 0 && tau != 0.0) {
-      // H = I - tau v v^T, v = [1; essential], applied to A(i:, i+1:)
-      auto block = A.block(i, i + 1, m - i, rest);
-      auto w = work_cols_.head(rest);
-      w = block.row(0).transpose();
-      if (below > 0) w.noalias() += block.bottomRows(below).transpose() * A.col(i).tail(below);
-      w *= tau;  // scaled in place: outer products of plain blocks need no temporary
-      block.row(0) -= w.transpose();
-      if (below > 0) block.bottomRows(below).noalias() -= A.col(i).tail(below) * w.transpose();
-    }
-    // partial column norms, downdated as LAPACK's dlaqp2 does, recomputed when cancellation bites
-    for (int j = i + 1; pivoting && j < n; ++j) {
-      if (norms_[j] == 0.0) continue;
-      double t = std::abs(A(i, j)) / norms_[j];
+    // H = I - tau u u^T, u = [1; essential], applied to each later column, and that column's
+    // partial norm downdated as LAPACK's dlaqp2 does (recomputed when cancellation bites): one pass
+    // over each column, with no product kernel to call at these sizes
+    const int below = m - i - 1;
+    const auto essential = A.col(i).tail(below);
+    for (int j = i + 1; j < n; ++j) {
+      auto column = A.col(j).tail(m - i);
+      if (tau != 0.0) {
+        const double s = tau * (column[0] + essential.dot(column.tail(below)));
+        column[0] -= s;
+        column.tail(below) -= s * essential;
+      }
+      if (!pivoting || norms_[j] == 0.0) continue;
+      double t = std::abs(column[0]) / norms_[j];
       t = std::max(0.0, (1.0 + t) * (1.0 - t));
       const double ratio = norms_[j] / norms_direct_[j];
       if (t * ratio * ratio <= tol3z) {
-        norms_[j] = below > 0 ? A.col(j).tail(below).norm() : 0.0;
+        norms_[j] = below > 0 ? column.tail(below).norm() : 0.0;
         norms_direct_[j] = norms_[j];
       } else {
         norms_[j] *= std::sqrt(t);
