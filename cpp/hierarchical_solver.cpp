@@ -38,6 +38,9 @@ constexpr double kNullStep = 1e-13;
 /// level_meets_held_rows_freely takes the held rows' free parts E_2 only if every pivot of their QR is
 /// above this, relative to the largest pivot and to the largest held row (no ill-conditioned E_2^+)
 constexpr double kFreeRowsConditioning = 1e-6;
+/// least violation, a dropped row's step from the factors before (lv_extend_after_drop): only when
+/// those factors' pivots and the new column's part outside their range are above this, relative
+constexpr double kExtendConditioning = 1e-4;
 
 double scale_of(double bound) { return std::max(1.0, std::abs(bound)); }
 
@@ -55,7 +58,7 @@ HierarchicalSolver::HierarchicalSolver(int n, int max_rows, const SolverSettings
   z0_.resize(n, n);
   const int k = n + 1;
   for (auto* v : {&x_, &x_ls_, &beta_, &w_, &w_star_, &dw_, &dx_, &x_trial_, &u_, &lambda_, &grad_, &c_, &tmp_n_,
-                  &held_norm_, &x_start_})
+                  &held_norm_, &x_start_, &lv_optimum_})
     v->resize(k);
   tmp_matrix_.resize(n, n);
   tri_factor_.resize(n, n);
@@ -80,6 +83,8 @@ void HierarchicalSolver::reserve(int rows, int level_rows, int levels) {
     gx_.resize(rows);
     gd_.resize(rows);
     gtmp_.resize(rows);
+    lv_column_.resize(rows);
+    lv_residual_.resize(rows);
     kind_.resize(rows);
     position_.assign(rows, -1);
     skip_.assign(rows, 0);
@@ -467,29 +472,38 @@ void HierarchicalSolver::lv_eqp(const Bounds& bounds, Eigen::Ref<Eigen::VectorXd
 
 void HierarchicalSolver::lv_eqp_through(const Bounds& bounds, Eigen::Ref<Eigen::VectorXd> y) {
   // as lv_eqp with the held rows at their values at y: G_W Z y* = G_W Z y, so y* - y lies in Q2
+  if (lv_extend_after_drop(bounds, y)) return;
   ws_.project(y, y);
   lv_minimise(bounds, y);
+}
+
+void HierarchicalSolver::lv_targets(const Bounds& bounds, Eigen::Ref<Eigen::VectorXd> t) const {
+  const auto x_start = x_start_.head(n_);
+  for (int i = 0; i < t.size(); ++i) {
+    const int j = lv_objective_[i].row;
+    t[i] = bound_of(j, lv_objective_[i].side) - bounds.G.row(j).dot(x_start);
+  }
 }
 
 void HierarchicalSolver::lv_minimise(const Bounds& bounds, Eigen::Ref<Eigen::VectorXd> y) {
   // y (on the held rows) <- y + Q2 u,  u the minimum-norm minimiser of || G_V (x_start + Z (y + Q2 u)) - t_V ||
   const int nz = z_cur_.cols, k = static_cast<int>(held_.size());
-  const auto x_start = x_start_.head(n_);
   const int free = nz - k, v = static_cast<int>(lv_objective_.size());
   lv_rank_ = 0;
   lv_sigma_min_ = lv_sigma_max_ = 0.0;
+  lv_factorised_.valid = false;
   if (v == 0) return;
   // rows G_V Z (v x nz), kept for the gradient; then F = G_V Z Q2 (v x free)
   auto GZ = rows_buffer_.block(0, 0, v, nz);
-  auto t = rhs_.head(v);
   double scale = 0.0;
   for (int i = 0; i < v; ++i) {
     const int j = lv_objective_[i].row;
     scale = std::max(scale, row_norm_[j]);
     GZ.row(i) = coordinates_row(bounds, j).transpose();
-    t[i] = bound_of(j, lv_objective_[i].side) - bounds.G.row(j).dot(x_start);
   }
   if (free == 0) return;
+  auto t = rhs_.head(v);
+  lv_targets(bounds, t);
   t.noalias() -= GZ * y;
   auto F = cod_small_.input(v, free);
   F.noalias() = GZ * ws_.null_space();
@@ -501,22 +515,69 @@ void HierarchicalSolver::lv_minimise(const Bounds& bounds, Eigen::Ref<Eigen::Vec
   auto u = u_.head(free);
   cod_small_.solve_min_norm(t, u);
   y.noalias() += ws_.null_space() * u;
+  lv_factorised_ = LvFactorisation{ws_.version(), lv_objective_version_, true};
+  lv_optimum_.head(nz) = y;
+}
+
+bool HierarchicalSolver::lv_at_factorised_optimum(const Eigen::Ref<const Eigen::VectorXd>& y) const {
+  return lv_factorised_.valid && lv_factorised_.working_set == ws_.version() &&
+         lv_factorised_.objective == lv_objective_version_ && y == lv_optimum_.head(y.size());
+}
+
+bool HierarchicalSolver::lv_extend_after_drop(const Bounds& bounds, Eigen::Ref<Eigen::VectorXd> y) {
+  // A row dropped at the optimum y of the working set before: Q2 = [q Q2_b] (WorkingSetQr::remove),
+  // so F = [f F_b] with f = G_V Z q, and the residual r = t_V - G_V (x_start + Z y) is orthogonal to
+  // range(F_b). With F_b of full column rank (factorised: cod_small_) and f_perp = (I - F_b F_b^+) f
+  // away from 0, F has full column rank and the new optimum is unique:
+  //   y* = y + gamma (q - Q2_b F_b^+ f),   gamma = f^T r / ||f_perp||^2,
+  // from F_b's factors in O(v (n + nz)), with no product G_V Z Q2 and no decomposition of F.
+  const LvFactorisation dropped = lv_dropped_;
+  lv_dropped_.valid = false;
+  if (!dropped.valid || dropped.working_set != ws_.version() || dropped.objective != lv_objective_version_) return false;
+  const int nz = z_cur_.cols, v = static_cast<int>(lv_objective_.size());
+  const int before = ws_.dim() - ws_.size() - 1;  // F_b's columns
+  if (before < 1 || lv_rank_ != before || v <= before || !(lv_sigma_min_ > kExtendConditioning * lv_sigma_max_))
+    return false;
+  const auto GZ = rows_buffer_.block(0, 0, v, nz);  // lv_minimise's, for the same objective rows
+  const auto q = ws_.null_space().col(0);
+  auto f = lv_column_.head(v);
+  f.noalias() = GZ * q;
+  auto rotated = rhs_.head(v);  // U^T f: the entries past `before` are f_perp's
+  rotated = f;
+  cod_small_.apply_ut(rotated);
+  const double perp2 = rotated.tail(v - before).squaredNorm();
+  const double floor = kExtendConditioning * std::max(lv_sigma_max_, f.norm());
+  if (!(perp2 > floor * floor)) return false;
+  auto r = lv_residual_.head(v);
+  lv_targets(bounds, r);
+  r.noalias() -= GZ * y;
+  const double gamma = f.dot(r) / perp2;
+  auto w = u_.head(before);
+  cod_small_.solve_min_norm(f, w);  // F_b^+ f
+  w *= gamma;
+  y.noalias() += gamma * q;
+  y.noalias() -= ws_.null_space().rightCols(before) * w;
+  lv_rank_ = before + 1;
+  return true;
 }
 
 void HierarchicalSolver::lv_enter_objective(const Held& h) {
   auto by_row = [](const Held& a, const Held& b) { return a.row < b.row; };
   lv_objective_.insert(std::upper_bound(lv_objective_.begin(), lv_objective_.end(), h, by_row), h);
   in_objective_[h.row] = static_cast<std::int8_t>(h.side);
+  ++lv_objective_version_;
 }
 
 void HierarchicalSolver::lv_leave_objective(int j) {
   lv_objective_.erase(std::find_if(lv_objective_.begin(), lv_objective_.end(), [j](const Held& h) { return h.row == j; }));
   in_objective_[j] = 0;
+  ++lv_objective_version_;
 }
 
 void HierarchicalSolver::lv_initial_objective(const Bounds& bounds) {
   // relaxable equalities (target lo = hi) and the relaxable inequalities x_start violates
   lv_objective_.clear();
+  ++lv_objective_version_;
   const double tol = settings_.feasibility_tol;
   for (int j = 0; j < m_; ++j) {
     in_objective_[j] = 0;
@@ -749,6 +810,7 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
       in_objective_[j] = static_cast<std::int8_t>(h.side);
     }
     std::sort(lv_objective_.begin(), lv_objective_.end(), by_row);
+    ++lv_objective_version_;
     start_rows_ = memory_[0];
     std::sort(start_rows_.begin(), start_rows_.end(), by_row);
   }
@@ -934,8 +996,10 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
     }
     const Held leaving = held_[drop];
     last_ = Change{leaving.row, leaving.side, outward ? 1 : -1, true};
+    const bool extends = !outward && lv_at_factorised_optimum(y);  // the next step's optimum from its factors
     remove_held(drop);
     if (outward) lv_enter_objective(leaving);
+    lv_dropped_ = LvFactorisation{ws_.version(), lv_objective_version_, extends};
     at_optimum_of_working_set = false;
   }
 

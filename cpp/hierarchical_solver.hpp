@@ -362,6 +362,13 @@ class HierarchicalSolver {
   void lv_eqp(const Bounds& bounds, Eigen::Ref<Eigen::VectorXd> y);
   void lv_eqp_through(const Bounds& bounds, Eigen::Ref<Eigen::VectorXd> y);
   void lv_minimise(const Bounds& bounds, Eigen::Ref<Eigen::VectorXd> y);
+  /// t_i = bound_i - G_i x_start for the objective rows V, in their order
+  void lv_targets(const Bounds& bounds, Eigen::Ref<Eigen::VectorXd> t) const;
+  /// y is the optimum lv_minimise factorised last, for the sets as they are
+  bool lv_at_factorised_optimum(const Eigen::Ref<const Eigen::VectorXd>& y) const;
+  /// y <- the optimum once the row dropped at the factorised optimum y leaves the working set, from
+  /// that factorisation (see the definition); false, y unchanged, where lv_minimise must decide
+  bool lv_extend_after_drop(const Bounds& bounds, Eigen::Ref<Eigen::VectorXd> y);
   void lv_initial_objective(const Bounds& bounds);
   /// A relaxable row h joins the objective rows V (violated beyond its bound h.side) / leaves them.
   void lv_enter_objective(const Held& h);
@@ -513,6 +520,16 @@ class HierarchicalSolver {
   std::vector<std::int8_t> crossed_;   // per row: side * enter of its crossing at the last bulk step, 0 if none
   std::vector<int> crossed_rows_;      // the rows whose crossed_ is set
   int lv_rank_ = 0;
+  // lv_minimise's factorisation of F = G_V Z Q2 (cod_small_; G_V Z in rows_buffer_) is the sets' of
+  // these versions (the working set's, the objective's), its optimum lv_optimum_; lv_dropped_: the
+  // versions just after a row left the working set at that optimum (see lv_extend_after_drop)
+  struct LvFactorisation {
+    std::uint64_t working_set = 0, objective = 0;
+    bool valid = false;
+  };
+  LvFactorisation lv_factorised_, lv_dropped_;
+  std::uint64_t lv_objective_version_ = 0;  // counts the changes of lv_objective_
+  Eigen::VectorXd lv_optimum_, lv_column_, lv_residual_;
   double lv_gradient_scale_ = 0.0;
   double lv_sigma_min_ = 0.0, lv_sigma_max_ = 0.0;
   Eigen::VectorXd x_start_;

@@ -19,6 +19,7 @@ void WorkingSetQr::reset(int d) {
   reserve(d);
   dim_ = d;
   count_ = 0;
+  ++version_;
   Q_.topLeftCorner(d, d).setIdentity();
 }
 
@@ -27,6 +28,7 @@ void WorkingSetQr::copy_from(const WorkingSetQr& other) {
   reserve(d);
   dim_ = d;
   count_ = k;
+  ++version_;
   Q_.topLeftCorner(d, d) = other.Q_.topLeftCorner(d, d);
   R_.topLeftCorner(k, k).triangularView<Eigen::Upper>() = other.R_.topLeftCorner(k, k);  // R's only part read
 }
@@ -54,6 +56,7 @@ bool WorkingSetQr::append(const Eigen::Ref<const Eigen::VectorXd>& v, double flo
   R_.col(k).head(k) = t.head(k);
   R_(k, k) = beta;
   count_ = k + 1;
+  ++version_;
   return true;
 }
 
@@ -69,6 +72,7 @@ void WorkingSetQr::remove(int position) {
     Q_.block(0, 0, d, d).applyOnTheRight(i, i + 1, G);
   }
   count_ = k - 1;
+  ++version_;
 }
 
 void WorkingSetQr::particular(const Eigen::Ref<const Eigen::VectorXd>& c, Eigen::Ref<Eigen::VectorXd> out) {

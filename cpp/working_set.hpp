@@ -10,6 +10,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <cstdint>
 
 namespace qpwbc {
 
@@ -24,11 +25,14 @@ class WorkingSetQr {
   /// Appends row v (length dim()) unless its part orthogonal to the current rows is at most
   /// `floor` (then nothing changes and false is returned).
   bool append(const Eigen::Ref<const Eigen::VectorXd>& v, double floor);
-  /// Removes the row at `position` (0-based, in order of entry).
+  /// Removes the row at `position` (0-based, in order of entry). The rotations act on Q1's columns
+  /// only: Q2 becomes [q Q2_before], one new first column before the columns it had.
   void remove(int position);
 
   int size() const { return count_; }
   int dim() const { return dim_; }
+  /// Counts the changes (reset, copy_from, an append, a remove): equal counts, the same factorisation.
+  std::uint64_t version() const { return version_; }
   /// Q1, d x k: spans the working rows
   auto range() const { return Q_.block(0, 0, dim_, count_); }
   /// Q2, d x (d - k): the directions that keep every working row
@@ -45,6 +49,7 @@ class WorkingSetQr {
   Eigen::MatrixXd Q_, R_;
   Eigen::VectorXd t_, work_;
   int dim_ = 0, count_ = 0;
+  std::uint64_t version_ = 0;
 };
 
 }  // namespace qpwbc
