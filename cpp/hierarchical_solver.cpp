@@ -38,9 +38,10 @@ constexpr double kNullStep = 1e-13;
 /// level_meets_held_rows_freely takes the held rows' free parts E_2 only if every pivot of their QR is
 /// above this, relative to the largest pivot and to the largest held row (no ill-conditioned E_2^+)
 constexpr double kFreeRowsConditioning = 1e-6;
-/// least violation, a dropped row's step from the factors before (lv_extend_after_drop): only when
-/// those factors' pivots and the new column's part outside their range are above this, relative
-constexpr double kExtendConditioning = 1e-4;
+/// least violation, a dropped row's step from the factors before (lv_extend_after_drop): only when a
+/// lower bound of the new objective's smallest singular value clears lv_minimise's rank threshold
+/// by this factor (so that its decomposition would keep every column)
+constexpr double kExtendMargin = 1e3;
 
 double scale_of(double bound) { return std::max(1.0, std::abs(bound)); }
 
@@ -507,7 +508,8 @@ void HierarchicalSolver::lv_minimise(const Bounds& bounds, Eigen::Ref<Eigen::Vec
   t.noalias() -= GZ * y;
   auto F = cod_small_.input(v, free);
   F.noalias() = GZ * ws_.null_space();
-  lv_rank_ = cod_small_.compute(settings_.rank_eps, settings_.rank_floor * scale);
+  lv_rank_floor_ = settings_.rank_floor * scale;
+  lv_rank_ = cod_small_.compute(settings_.rank_eps, lv_rank_floor_);
   if (lv_rank_ > 0) {
     lv_sigma_min_ = cod_small_.pivot(lv_rank_ - 1);
     lv_sigma_max_ = cod_small_.pivot(0);
@@ -527,33 +529,41 @@ bool HierarchicalSolver::lv_at_factorised_optimum(const Eigen::Ref<const Eigen::
 bool HierarchicalSolver::lv_extend_after_drop(const Bounds& bounds, Eigen::Ref<Eigen::VectorXd> y) {
   // A row dropped at the optimum y of the working set before: Q2 = [q Q2_b] (WorkingSetQr::remove),
   // so F = [f F_b] with f = G_V Z q, and the residual r = t_V - G_V (x_start + Z y) is orthogonal to
-  // range(F_b). With F_b of full column rank (factorised: cod_small_) and f_perp = (I - F_b F_b^+) f
-  // away from 0, F has full column rank and the new optimum is unique:
-  //   y* = y + gamma (q - Q2_b F_b^+ f),   gamma = f^T r / ||f_perp||^2,
-  // from F_b's factors in O(v (n + nz)), with no product G_V Z Q2 and no decomposition of F.
+  // range(F_b). When lv_minimise would keep every column of F (below), the new optimum is unique:
+  //   y* = y + gamma (q - Q2_b F_b^+ f),   gamma = f^T r / ||f_perp||^2,   f_perp = (I - F_b F_b^+) f,
+  // from F_b's factors (F_b P = U [R_b; 0]) in O(v (n + nz) + before^3), with no product G_V Z Q2 and no
+  // decomposition of F.
   const LvFactorisation dropped = lv_dropped_;
   lv_dropped_.valid = false;
   if (!dropped.valid || dropped.working_set != ws_.version() || dropped.objective != lv_objective_version_) return false;
   const int nz = z_cur_.cols, v = static_cast<int>(lv_objective_.size());
   const int before = ws_.dim() - ws_.size() - 1;  // F_b's columns
-  if (before < 1 || lv_rank_ != before || v <= before || !(lv_sigma_min_ > kExtendConditioning * lv_sigma_max_))
-    return false;
+  if (before < 1 || lv_rank_ != before || v <= before) return false;  // F_b of full column rank, F tall
   const auto GZ = rows_buffer_.block(0, 0, v, nz);  // lv_minimise's, for the same objective rows
   const auto q = ws_.null_space().col(0);
   auto f = lv_column_.head(v);
   f.noalias() = GZ * q;
-  auto rotated = rhs_.head(v);  // U^T f: the entries past `before` are f_perp's
+  auto rotated = rhs_.head(v);  // U^T f = [beta_1; beta_2], ||beta_2|| = ||f_perp||
   rotated = f;
   cod_small_.apply_ut(rotated);
-  const double perp2 = rotated.tail(v - before).squaredNorm();
-  const double floor = kExtendConditioning * std::max(lv_sigma_max_, f.norm());
-  if (!(perp2 > floor * floor)) return false;
+  const double rho = rotated.tail(v - before).norm();
+  auto w = u_.head(before);
+  cod_small_.solve_min_norm(f, w);  // F_b^+ f = P R_b^-1 beta_1
+  // Every pivot of F's decomposition lies between sigma_min(F) and ||F||_F = (||R_b||_F^2 + ||f||^2)^1/2.
+  // [R_b beta_1; 0 rho] is U^T [F_b P f] rotated, and its inverse [R_b^-1, -R_b^-1 beta_1 / rho; 0, 1/rho]
+  // bounds sigma_min(F) >= 1 / (||R_b^-1||_F + (1 + ||w||) / rho): above the rank threshold, F keeps
+  // every column.
+  auto R = tri_factor_.topLeftCorner(before, before);
+  R = cod_small_.triangular();
+  auto inverse = tri_inverse_.topLeftCorner(before, before);
+  upper_triangular_inverse(R, inverse);
+  const double sigma_min = rho / (rho * inverse.norm() + 1.0 + w.norm());
+  const double threshold = std::max(settings_.rank_eps * std::sqrt(R.squaredNorm() + f.squaredNorm()), lv_rank_floor_);
+  if (!(sigma_min > kExtendMargin * threshold)) return false;
   auto r = lv_residual_.head(v);
   lv_targets(bounds, r);
   r.noalias() -= GZ * y;
-  const double gamma = f.dot(r) / perp2;
-  auto w = u_.head(before);
-  cod_small_.solve_min_norm(f, w);  // F_b^+ f
+  const double gamma = f.dot(r) / (rho * rho);
   w *= gamma;
   y.noalias() += gamma * q;
   y.noalias() -= ws_.null_space().rightCols(before) * w;

@@ -529,6 +529,7 @@ class HierarchicalSolver {
   };
   LvFactorisation lv_factorised_, lv_dropped_;
   std::uint64_t lv_objective_version_ = 0;  // counts the changes of lv_objective_
+  double lv_rank_floor_ = 0.0;              // lv_minimise's absolute rank floor, rank_floor * max ||G_j||
   Eigen::VectorXd lv_optimum_, lv_column_, lv_residual_;
   double lv_gradient_scale_ = 0.0;
   double lv_sigma_min_ = 0.0, lv_sigma_max_ = 0.0;

@@ -32,7 +32,7 @@ from hypothesis import strategies as st
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from hierarchy_oracle import cascade, least_violation  # noqa: E402
 from scipy.optimize import nnls  # noqa: E402
-from hierarchy_problems import problem, shuffled_rows, star_tree_problem, vertex_start_problem  # noqa: E402
+from hierarchy_problems import Problem, problem, shuffled_rows, star_tree_problem, vertex_start_problem  # noqa: E402
 
 from qpwbc._core import Bounds, HierarchicalSolver, Level, SolverSettings, SolveStatus  # noqa: E402
 
@@ -453,6 +453,39 @@ def test_same_inputs_give_bit_identical_x_whatever_was_solved_before():
     assert np.array_equal(again.x, x_cold)
     # and a second call on the same solver repeats itself
     assert np.array_equal(solve(target, used)[0].x, x_cold)
+
+
+@pytest.mark.parametrize("rank_eps", [1e-7, 1e-3])
+def test_a_row_dropped_where_the_objective_loses_rank_steps_as_a_fresh_solver(rank_eps):
+    # Two relaxable rows x1 +- delta x2 <= bound, nearly parallel: in the objective their x2 column
+    # is delta / |x1 column| ~ 1e-9 (or 5e-4, against rank_eps 1e-3), below the rank threshold, so the
+    # least violation leaves x2 where it is (minimum norm). The first problem pushes x1 onto its hard
+    # bound 1; the second, warm-started from it, drops that row at once. Its step must come out as a
+    # fresh solver's: a step from the old factors alone would take x2's column as independent.
+    delta = 1e-9 if rank_eps < 1e-6 else 5e-4
+    rows = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, delta], [1.0, -delta]])
+    relaxable = np.array([False, False, True, True])
+
+    def least_violation_problem(sign, his):
+        G = rows * np.array([1.0, 1.0, sign, sign])[:, None]
+        lo, hi = np.array([-10.0, -10.0, -np.inf, -np.inf]), np.array([1.0, 10.0, *his])
+        return Problem([(None, np.zeros(2), True)], G, lo, hi, relaxable, np.zeros(2))
+
+    first = least_violation_problem(-1.0, [-5.0, -5.0])   # x1 >= 5: held at x1 = 1
+    second = least_violation_problem(1.0, [-0.5, -0.5 - 2.0 * delta])
+    warm = HierarchicalSolver(2)
+    sol, _ = solve(first, warm, rank_eps=rank_eps)
+    assert sol.levels[0].active == [0]
+    fresh, _ = solve(second, rank_eps=rank_eps)
+    again, _ = solve(second, warm, rank_eps=rank_eps)
+    # closed form: both rows can hold, and the identity level projects 0 onto the tighter one,
+    # a^T x <= c with a = (1, -delta), c = -0.5 - 2 delta (the other holds there)
+    a, c = np.array([1.0, -delta]), -0.5 - 2.0 * delta
+    assert fresh.x == pytest.approx(c * a / (a @ a), abs=1e-12)
+    assert np.all(fresh.relaxation == 0.0)
+    assert np.array_equal(again.x, fresh.x)
+    assert np.array_equal(again.relaxation, fresh.relaxation)
+    assert again.levels[0].rank == fresh.levels[0].rank
 
 
 def test_reset_forgets_the_working_sets():
