@@ -495,13 +495,10 @@ void HierarchicalSolver::lv_minimise(const Bounds& bounds, Eigen::Ref<Eigen::Vec
   lv_factorised_.valid = false;
   if (v == 0) return;
   // rows G_V Z (v x nz), kept for the gradient; then F = G_V Z Q2 (v x free)
-  auto GZ = rows_buffer_.block(0, 0, v, nz);
+  lv_gather_rows(bounds);
+  const auto GZ = rows_buffer_.block(0, 0, v, nz);
   double scale = 0.0;
-  for (int i = 0; i < v; ++i) {
-    const int j = lv_objective_[i].row;
-    scale = std::max(scale, row_norm_[j]);
-    GZ.row(i) = coordinates_row(bounds, j).transpose();
-  }
+  for (const Held& h : lv_objective_) scale = std::max(scale, row_norm_[h.row]);
   if (free == 0) return;
   auto t = rhs_.head(v);
   lv_targets(bounds, t);
@@ -519,6 +516,13 @@ void HierarchicalSolver::lv_minimise(const Bounds& bounds, Eigen::Ref<Eigen::Vec
   y.noalias() += ws_.null_space() * u;
   lv_factorised_ = LvFactorisation{ws_.version(), lv_objective_version_, true};
   lv_optimum_.head(nz) = y;
+}
+
+void HierarchicalSolver::lv_gather_rows(const Bounds& bounds) {
+  const int nz = z_cur_.cols;
+  for (std::size_t i = 0; i < lv_objective_.size(); ++i)
+    rows_buffer_.row(Eigen::Index(i)).head(nz) = coordinates_row(bounds, lv_objective_[i].row).transpose();
+  lv_rows_objective_ = lv_objective_version_;
 }
 
 bool HierarchicalSolver::lv_at_factorised_optimum(const Eigen::Ref<const Eigen::VectorXd>& y) const {
@@ -620,13 +624,15 @@ bool HierarchicalSolver::lv_consistent(const Bounds& bounds, const Eigen::Ref<co
   return true;
 }
 
-bool HierarchicalSolver::lv_held_multipliers(const Eigen::Ref<const Eigen::VectorXd>& gx) {
+bool HierarchicalSolver::lv_held_multipliers(const Bounds& bounds, const Eigen::Ref<const Eigen::VectorXd>& gx) {
   const int k = static_cast<int>(held_.size()), v = static_cast<int>(lv_objective_.size()), nz = z_cur_.cols;
   if (k == 0 || v == 0) return false;
+  // lv_minimise's rows, unless the objective changed since (a row pinned back leaves it, see pin_at_bound)
+  if (lv_rows_objective_ != lv_objective_version_) lv_gather_rows(bounds);
   auto residual = rhs_.head(v);
   for (int i = 0; i < v; ++i) residual[i] = gx[lv_objective_[i].row] - bound_of(lv_objective_[i].row, lv_objective_[i].side);
   auto grad = grad_.head(nz);
-  grad.noalias() = rows_buffer_.block(0, 0, v, nz).transpose() * residual;  // G_V Z from lv_minimise
+  grad.noalias() = rows_buffer_.block(0, 0, v, nz).transpose() * residual;  // G_V Z
   const double grad_norm = grad.norm();
   if (!(grad_norm > 0.0)) return false;
   const double grad_ref = std::max(grad_norm, lv_gradient_scale_);  // see solve_level
@@ -649,7 +655,7 @@ bool HierarchicalSolver::lv_correct_start(const Bounds& bounds, const Eigen::Ref
   bool changed = false;
   // with `release`, a held hard row whose multiplier points inwards (the objective pulls the point
   // off its bound) is let go
-  if (release && lv_held_multipliers(gx)) {
+  if (release && lv_held_multipliers(bounds, gx)) {
     const auto mu = lambda_.head(static_cast<Eigen::Index>(held_.size()));
     for (std::size_t i = 0; i < held_.size(); ++i) {
       if (bounds.relaxable[held_[i].row] || mu[Eigen::Index(i)] >= -settings_.dual_tol) continue;
@@ -984,7 +990,7 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
     const int k = static_cast<int>(held_.size());
     int drop = -1;
     bool outward = false;
-    if (lv_held_multipliers(gx)) {
+    if (lv_held_multipliers(bounds, gx)) {
       const auto mu = lambda_.head(k);
       const bool bland = degenerate_steps_ >= kDegenerateSteps;
       double worst = 0.0;

@@ -364,6 +364,8 @@ class HierarchicalSolver {
   void lv_minimise(const Bounds& bounds, Eigen::Ref<Eigen::VectorXd> y);
   /// t_i = bound_i - G_i x_start for the objective rows V, in their order
   void lv_targets(const Bounds& bounds, Eigen::Ref<Eigen::VectorXd> t) const;
+  /// rows_buffer_ <- G_V Z, the objective rows in level 0's coordinates, in their order
+  void lv_gather_rows(const Bounds& bounds);
   /// y is the optimum lv_minimise factorised last, for the sets as they are
   bool lv_at_factorised_optimum(const Eigen::Ref<const Eigen::VectorXd>& y) const;
   /// y <- the optimum once the row dropped at the factorised optimum y leaves the working set, from
@@ -377,9 +379,9 @@ class HierarchicalSolver {
   /// A non-relaxable row that is not held leaves its bounds at G x = gx.
   bool lv_breaks_hard_row(const Bounds& bounds, const Eigen::Ref<const Eigen::VectorXd>& gx) const;
   /// lambda_ <- mu_i = side_i lambda_i ||E_i|| / (gradient scale), the held rows' multipliers at G x = gx
-  /// for the objective rows of the last lv_minimise (>= 0 at the optimum: a hard row with mu < 0 should
+  /// for the objective rows V (>= 0 at the optimum: a hard row with mu < 0 should
   /// leave); false if no row is held, no row is relaxed or the gradient is zero.
-  bool lv_held_multipliers(const Eigen::Ref<const Eigen::VectorXd>& gx);
+  bool lv_held_multipliers(const Bounds& bounds, const Eigen::Ref<const Eigen::VectorXd>& gx);
   /// Corrects the start's sets by the rows its point G x = gx breaks (see least_violation), and with
   /// `release` lets go the held rows whose multiplier has the wrong sign: false if none changed.
   bool lv_correct_start(const Bounds& bounds, const Eigen::Ref<const Eigen::VectorXd>& gx, bool release);
@@ -530,6 +532,7 @@ class HierarchicalSolver {
   LvFactorisation lv_factorised_, lv_dropped_;
   std::uint64_t lv_objective_version_ = 0;  // counts the changes of lv_objective_
   double lv_rank_floor_ = 0.0;              // lv_minimise's absolute rank floor, rank_floor * max ||G_j||
+  std::uint64_t lv_rows_objective_ = 0;     // the objective version rows_buffer_ holds the rows of
   Eigen::VectorXd lv_optimum_, lv_column_, lv_residual_;
   double lv_gradient_scale_ = 0.0;
   double lv_sigma_min_ = 0.0, lv_sigma_max_ = 0.0;
