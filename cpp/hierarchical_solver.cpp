@@ -525,9 +525,12 @@ void HierarchicalSolver::lv_gather_rows(const Bounds& bounds) {
   lv_rows_objective_ = lv_objective_version_;
 }
 
+bool HierarchicalSolver::lv_current(const LvFactorisation& sets) const {
+  return sets.valid && sets.working_set == ws_.version() && sets.objective == lv_objective_version_;
+}
+
 bool HierarchicalSolver::lv_at_factorised_optimum(const Eigen::Ref<const Eigen::VectorXd>& y) const {
-  return lv_factorised_.valid && lv_factorised_.working_set == ws_.version() &&
-         lv_factorised_.objective == lv_objective_version_ && y == lv_optimum_.head(y.size());
+  return lv_current(lv_factorised_) && y == lv_optimum_.head(y.size());
 }
 
 bool HierarchicalSolver::lv_extend_after_drop(const Bounds& bounds, Eigen::Ref<Eigen::VectorXd> y) {
@@ -537,9 +540,9 @@ bool HierarchicalSolver::lv_extend_after_drop(const Bounds& bounds, Eigen::Ref<E
   //   y* = y + gamma (q - Q2_b F_b^+ f),   gamma = f^T r / ||f_perp||^2,   f_perp = (I - F_b F_b^+) f,
   // from F_b's factors (F_b P = U [R_b; 0]) in O(v (n + nz) + before^3), with no product G_V Z Q2 and no
   // decomposition of F.
-  const LvFactorisation dropped = lv_dropped_;
+  const bool dropped = lv_current(lv_dropped_);
   lv_dropped_.valid = false;
-  if (!dropped.valid || dropped.working_set != ws_.version() || dropped.objective != lv_objective_version_) return false;
+  if (!dropped) return false;
   const int nz = z_cur_.cols, v = static_cast<int>(lv_objective_.size());
   const int before = ws_.dim() - ws_.size() - 1;  // F_b's columns
   if (before < 1 || lv_rank_ != before || v <= before) return false;  // F_b of full column rank, F tall

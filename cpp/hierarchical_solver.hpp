@@ -366,6 +366,13 @@ class HierarchicalSolver {
   void lv_targets(const Bounds& bounds, Eigen::Ref<Eigen::VectorXd> t) const;
   /// rows_buffer_ <- G_V Z, the objective rows in level 0's coordinates, in their order
   void lv_gather_rows(const Bounds& bounds);
+  /// The versions of level 0's working set and objective rows that a factorisation was made for
+  struct LvFactorisation {
+    std::uint64_t working_set = 0, objective = 0;
+    bool valid = false;
+  };
+  /// `sets` are the working set's and the objective's as they are now
+  bool lv_current(const LvFactorisation& sets) const;
   /// y is the optimum lv_minimise factorised last, for the sets as they are
   bool lv_at_factorised_optimum(const Eigen::Ref<const Eigen::VectorXd>& y) const;
   /// y <- the optimum once the row dropped at the factorised optimum y leaves the working set, from
@@ -523,12 +530,8 @@ class HierarchicalSolver {
   std::vector<int> crossed_rows_;      // the rows whose crossed_ is set
   int lv_rank_ = 0;
   // lv_minimise's factorisation of F = G_V Z Q2 (cod_small_; G_V Z in rows_buffer_) is the sets' of
-  // these versions (the working set's, the objective's), its optimum lv_optimum_; lv_dropped_: the
-  // versions just after a row left the working set at that optimum (see lv_extend_after_drop)
-  struct LvFactorisation {
-    std::uint64_t working_set = 0, objective = 0;
-    bool valid = false;
-  };
+  // these versions, its optimum lv_optimum_; lv_dropped_: the versions just after a row left the
+  // working set at that optimum (see lv_extend_after_drop)
   LvFactorisation lv_factorised_, lv_dropped_;
   std::uint64_t lv_objective_version_ = 0;  // counts the changes of lv_objective_
   double lv_rank_floor_ = 0.0;              // lv_minimise's absolute rank floor, rank_floor * max ||G_j||
