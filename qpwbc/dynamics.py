@@ -44,7 +44,7 @@ class DynamicsClock(NamedTuple):
         return (self.now - self.start) / 1e3
 
     def timings(self, stages: _core.SampleTimes, reduction: float = 0.0) -> dict[str, float]:
-        """``input`` (the arrays, a workspace from the pool), the core's ``stages`` ``crba``, ``nle``,
+        """``input`` (a workspace from the pool), the core's ``stages`` ``crba``, ``nle``,
         ``kinematics`` and ``factorisation``, and their sum ``dynamics`` [us]; ``reduction`` [us], the
         free-floating reduction made after the state was computed (by the first controller that
         needed it), is part of ``factorisation``."""
@@ -83,19 +83,23 @@ class State:
     def __init__(self, robot, q, v, t: float = 0.0):
         start = time.perf_counter_ns()
         self.robot = robot
-        self.q, self.v = q, v = robot.configuration_arrays(q, v)
         self.t = float(t)
         pool = robot._workspaces   # Robot.acquire_workspace, without its call when the pool has one
         self._workspace = workspace = pool.pop() if pool else robot.acquire_workspace()
         self.sample = sample = workspace.sample
         self.n = robot.n
 
-        tick = time.perf_counter_ns()   # q and v as arrays, a workspace from the pool: the stage "input"
+        tick = time.perf_counter_ns()   # a workspace from the pool: the stage "input"
         try:
-            positive_definite = sample.update(q, v)   # checks their values too (finite, unit quaternion)
+            try:   # float64 vectors, the usual case, go in as they are: no NumPy call (10 k instructions) a step
+                positive_definite = sample.update(q, v)   # checks their values too (finite, unit quaternion)
+            except TypeError:   # anything else as float arrays (or the located error on its shape)
+                q, v = robot.configuration_arrays(q, v)
+                positive_definite = sample.update(np.ascontiguousarray(q), np.ascontiguousarray(v))
         except ValueError as err:
             robot.check_configuration(q, v)   # names the field and what was wrong
             raise QpwbcError(str(err), "q, v") from None   # refused within rounding of Python's check
+        self.q, self.v = q, v
         # DynamicsClock(start, tick, now), without the Python-level __new__ of a NamedTuple
         self.clock = tuple.__new__(DynamicsClock, (start, tick, time.perf_counter_ns()))
         if not positive_definite:

@@ -270,6 +270,36 @@ def test_wrong_sizes_raise(robots, name):
         robot.state(q, np.append(v, 0.0))
 
 
+
+@pytest.mark.parametrize("name", ROBOT_NAMES)
+@pytest.mark.parametrize("kind", ["list", "float32", "strided", "read-only", "2-D"])
+def test_a_configuration_that_is_not_two_float64_vectors_is_converted_or_refused(robots, name, kind):
+    """Float64 vectors go to the core as they are; anything else is converted first (to the same
+    state: CRBA and RNEA of pinocchio on the float64 values), and a wrong shape still gets the
+    located error."""
+    robot = robots[name]
+    q, v = valid_state(robot)
+    if kind == "float32":   # q stays float64: a float32 quaternion is not of unit norm to 1e-6
+        q_in, v_in = q, v.astype(np.float32)
+        v = v_in.astype(float)
+    elif kind == "list":
+        q_in, v_in = list(q), list(v)
+    elif kind == "strided":   # views with a stride of two elements
+        q_in, v_in = np.repeat(q, 2)[::2], np.repeat(v, 2)[::2]
+    elif kind == "read-only":
+        q_in, v_in = q.copy(), v.copy()
+        q_in.flags.writeable = v_in.flags.writeable = False
+    else:
+        with pytest.raises(QpwbcError, match="q: expected a 1-D array"):
+            robot.state(q.reshape(-1, 1), v)
+        return
+    state = robot.state(q_in, v_in)
+    assert isinstance(state.q, np.ndarray) and state.q.dtype == np.float64 and state.v.dtype == np.float64
+    assert np.array_equal(state.q, q) and np.array_equal(state.v, v)
+    model = robot.model
+    assert rel(state.A, full_inertia(model, q)) < 1e-12
+    assert rel(state.h, pin.rnea(model, model.createData(), q, v, np.zeros(model.nv))) < 1e-10
+
 def test_a_free_floating_step_counts_the_reduction_in_the_states_factorisation():
     """Without contacts the controller that first needs the reduction makes it; its command reports it
     in the state's factorisation stage (not in its tasks); a second controller finds it made, and its

@@ -17,9 +17,12 @@ void expose_tasks(nb::module_& m) {
                           "q, v, pinocchio's rigid-body quantities (own pinocchio Data), the free-floating "
                           "reduction and the sampled frames of one state")
       .def(nb::init<std::shared_ptr<const RigidBodyModel>>(), "model"_a)
-      .def("update", &RobotSample::update, "q"_a, "v"_a,
+      // q and v as they are, with no conversion: a step's state costs no NumPy call (qpwbc.dynamics.State
+      // converts anything else itself, on a TypeError)
+      .def("update", &RobotSample::update, "q"_a.noconvert(), "v"_a.noconvert(),
            "crba, nonLinearEffects (twists and drifts too), placements, computeJointJacobians, "
            "updateFramePlacements, then A symmetric and A_bb's Cholesky factor; False if A_bb is not positive definite; "
+           "TypeError unless q and v are contiguous float64 vectors; "
            "ValueError on wrong sizes, non-finite entries or a quaternion of norm other than 1")
       .def("sample_frame", &RobotSample::sample_frame, "frame_id"_a, nb::rv_policy::reference_internal,
            "the frame's LOCAL_WORLD_ALIGNED Jacobian, drift, twist and placement at this state (sampled once)")
