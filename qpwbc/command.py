@@ -274,17 +274,19 @@ class Command:
             self._timings = timings = self._reports.timings(self)
             self._record = self._reports.release(self._record, "timings")
             if own is not None:
-                prepared, bookkeeping, total = own
-                timings["tasks"] = timings.get("tasks", 0.0) + prepared
-                timings["output"] = timings.get("output", 0.0) + bookkeeping
-                timings["total"] = total
+                start, prepared, handed, end, clock = own
+                timings["tasks"] = timings.get("tasks", 0.0) + (prepared - start) / 1e3
+                timings["output"] = timings.get("output", 0.0) + (end - handed) / 1e3
+                timings["total"] = (end - start + clock.now - clock.start) / 1e3
         return self._timings
 
-    def add_own_stages(self, prepared: float, bookkeeping: float, total: float) -> None:
-        """A switcher's own share of the step [us], added when the timings are first read:
-        ``prepared`` (the tasks' targets) to ``tasks``, ``bookkeeping`` (a blend, the reports' order)
-        to ``output``; ``total`` is the whole step, the state's dynamics included."""
-        self._own_stages = (prepared, bookkeeping, total)
+    def add_own_stages(self, start: int, prepared: int, handed: int, end: int, clock) -> None:
+        """A switcher's own share of the step, added to the stages when the timings are first read
+        (``perf_counter_ns``; the arithmetic waits until then): from ``start`` to ``prepared`` (the
+        tasks' targets) to ``tasks``, from ``handed`` (the engines' commands made) to ``end`` (a
+        blend, the reports' order) to ``output``; ``total`` is ``start`` to ``end`` and the state's
+        own computation (its :class:`~qpwbc.dynamics.DynamicsClock` ``clock``)."""
+        self._own_stages = (start, prepared, handed, end, clock)
 
     @property
     def levels(self) -> list[LevelReport]:

@@ -294,15 +294,16 @@ class Switcher:
         start = time.perf_counter_ns()
         phase = self._timeline.phase(state.t)
         self.stack.prepare(state)
-        prepared = (time.perf_counter_ns() - start) / 1e3
+        prepared = time.perf_counter_ns()
         last_config, engine = self._last
         new = (engine if phase.new is last_config else self.engine(phase.new)).solve(state)
-        old = None if phase.old is None else self.engine(phase.old).solve(state)
         handed = time.perf_counter_ns()
-        cmd = new if old is None and phase.new.complete else self._declared(old, new, phase, state)
-        end = time.perf_counter_ns()
-        clock = state.clock
-        cmd.add_own_stages(prepared, (end - handed) / 1e3, (end - start + clock.now - clock.start) / 1e3)
+        if phase.old is None and phase.new.complete:   # the usual step: the engine's command as it is
+            new.add_own_stages(start, prepared, handed, handed, state.clock)
+            return new
+        old = None if phase.old is None else self.engine(phase.old).solve(state)
+        cmd = self._declared(old, new, phase, state)
+        cmd.add_own_stages(start, prepared, handed, time.perf_counter_ns(), state.clock)
         return cmd
 
     def _declared(self, old: Command | None, new: Command, phase: Phase, state) -> Command:
