@@ -297,11 +297,12 @@ class Switcher:
         prepared = time.perf_counter_ns()
         last_config, engine = self._last
         new = (engine if phase.new is last_config else self.engine(phase.new)).solve(state)
-        handed = time.perf_counter_ns()
         if phase.old is None and phase.new.complete:   # the usual step: the engine's command as it is
+            handed = time.perf_counter_ns()
             new.add_own_stages(start, prepared, handed, handed, state.clock)
             return new
         old = None if phase.old is None else self.engine(phase.old).solve(state)
+        handed = time.perf_counter_ns()   # after both solves (their stages are their commands')
         cmd = self._declared(old, new, phase, state)
         cmd.add_own_stages(start, prepared, handed, time.perf_counter_ns(), state.clock)
         return cmd
