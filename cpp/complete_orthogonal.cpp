@@ -17,8 +17,8 @@ void CompleteOrthogonal::grow(int rows, int cols) {
     hcoeffs_.resize(k);
     zcoeffs_.resize(k);
     pivots_.resize(k);
-    norms_.resize(k);
-    norms_direct_.resize(k);
+    squared_norms_.resize(k);
+    squared_norms_exact_.resize(k);
     work_rows_.resize(k + 1);
     work_cols_.resize(k + 1);
     work_right_.resize(k);  // X Q and X V for X of up to k rows (apply_q_right, apply_v_right)
@@ -39,19 +39,19 @@ int CompleteOrthogonal::compute(double rel, double floor, bool pivoting, bool co
   auto A = qr_.block(0, 0, m, n);
   for (int j = 0; j < n; ++j) {
     perm_[j] = j;
-    norms_[j] = norms_direct_[j] = A.col(j).norm();
+    squared_norms_[j] = squared_norms_exact_[j] = A.col(j).squaredNorm();
   }
   rank_ = 0;
   double max_pivot = 0.0;
   const double tol3z = std::sqrt(std::numeric_limits<double>::epsilon());
   for (int i = 0; i < k; ++i) {
     Eigen::Index p = 0;
-    if (pivoting) norms_.segment(i, n - i).maxCoeff(&p);
+    if (pivoting) squared_norms_.segment(i, n - i).maxCoeff(&p);
     p += i;
     if (p != i) {
       A.col(i).swap(A.col(p));
-      std::swap(norms_[i], norms_[p]);
-      std::swap(norms_direct_[i], norms_direct_[p]);
+      std::swap(squared_norms_[i], squared_norms_[p]);
+      std::swap(squared_norms_exact_[i], squared_norms_exact_[p]);
       std::swap(perm_[i], perm_[p]);
     }
     const double column_norm = A.col(i).tail(m - i).norm();
@@ -63,9 +63,10 @@ int CompleteOrthogonal::compute(double rel, double floor, bool pivoting, bool co
     hcoeffs_[i] = tau;
     pivots_[i] = std::abs(beta);
     rank_ = i + 1;
-    // H = I - tau u u^T, u = [1; essential], applied to each later column, and that column's
-    // partial norm downdated as LAPACK's dlaqp2 does (recomputed when cancellation bites): one pass
-    // over each column, with no product kernel to call at these sizes
+    // H = I - tau u u^T, u = [1; essential], applied to each later column in one pass, with no
+    // product kernel to call at these sizes. The column's squared partial norm is downdated as
+    // LAPACK's dlaqp2 downdates the norm, ||a_j||^2 - a_ij^2, and recomputed when cancellation has
+    // taken it to tol3z of its last exact value: the same test, with no division or square root.
     const int below = m - i - 1;
     const auto essential = A.col(i).tail(below);
     for (int j = i + 1; j < n; ++j) {
@@ -75,15 +76,13 @@ int CompleteOrthogonal::compute(double rel, double floor, bool pivoting, bool co
         column[0] -= s;
         column.tail(below) -= s * essential;
       }
-      if (!pivoting || norms_[j] == 0.0) continue;
-      double t = std::abs(column[0]) / norms_[j];
-      t = std::max(0.0, (1.0 + t) * (1.0 - t));
-      const double ratio = norms_[j] / norms_direct_[j];
-      if (t * ratio * ratio <= tol3z) {
-        norms_[j] = below > 0 ? column.tail(below).norm() : 0.0;
-        norms_direct_[j] = norms_[j];
+      if (!pivoting || squared_norms_[j] == 0.0) continue;
+      const double downdated = squared_norms_[j] - column[0] * column[0];
+      if (downdated <= tol3z * squared_norms_exact_[j]) {
+        squared_norms_[j] = below > 0 ? column.tail(below).squaredNorm() : 0.0;
+        squared_norms_exact_[j] = squared_norms_[j];
       } else {
-        norms_[j] *= std::sqrt(t);
+        squared_norms_[j] = downdated;
       }
     }
   }

@@ -53,7 +53,7 @@ class CompleteOrthogonal {
   void grow(int rows, int cols);
 
   Eigen::MatrixXd qr_;
-  Eigen::VectorXd hcoeffs_, zcoeffs_, pivots_, norms_, norms_direct_, work_rows_, work_cols_, work_right_;
+  Eigen::VectorXd hcoeffs_, zcoeffs_, pivots_, squared_norms_, squared_norms_exact_, work_rows_, work_cols_, work_right_;
   std::vector<int> perm_;
   int rows_ = 0, cols_ = 0, rank_ = 0;
 };
