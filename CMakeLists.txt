@@ -13,10 +13,10 @@ option(QPWBC_NATIVE "Optimise for the building machine (-march=native); OFF for 
 # GEMM, GEMV and triangular kernels are otherwise private to it, so a step ran several copies of
 # the same code) and inlining across units. OFF for a quicker debug build.
 option(QPWBC_LTO "Link-time optimisation of the core (-flto)" ON)
-# Profile-guided optimisation (`make pgo`): `generate` builds an instrumented core, whose runs write
-# their profile to QPWBC_PGO_DIR; `use` builds the core again, laid out and inlined by that profile.
-# A profile belongs to one build directory and one state of the sources: a source changed since it
-# was taken is optimised without it (and warned about).
+# Profile-guided optimisation (`make install` takes both steps): `generate` builds an instrumented
+# core, whose runs write their profile to QPWBC_PGO_DIR; `use` builds the core again, laid out and
+# inlined by that profile. A profile belongs to one build directory and one state of the sources: a
+# source changed since it was taken is optimised without it (and warned about).
 set(QPWBC_PGO "" CACHE STRING "profile-guided optimisation: generate, use, or empty (none)")
 set(QPWBC_PGO_DIR "${CMAKE_SOURCE_DIR}/build/pgo" CACHE PATH "where the instrumented core writes its profile")
 if(NOT QPWBC_PGO MATCHES "^(|generate|use)$")

@@ -6,26 +6,32 @@ VENV   ?= .venv
 BIN     = $(VENV)/bin
 CORE    = pyproject.toml CMakeLists.txt $(wildcard cpp/*.hpp cpp/*.cpp cpp/bindings/*.hpp cpp/bindings/*.cpp)
 
-.PHONY: run test install pgo clean
+.PHONY: run test install clean
 
 install: $(VENV)/.installed
 
-$(VENV)/.installed: $(CORE)
+# The core is built profile-guided: an instrumented build (QPWBC_PGO=generate), the training
+# workload (examples/pgo_training.py: closed loops and hard states of every shipped scenario but the
+# benchmark's), then the build that lays out and inlines the hot path by that profile
+# (QPWBC_PGO=use). Both link-time optimise, as a plain build does.
+# `make install PGO=off` (or `make test PGO=off`) builds once, without a profile: quicker, slower core.
+PGO ?= on
+ifneq ($(PGO),$(filter $(PGO),on off))
+$(error PGO: expected on or off, got '$(PGO)')
+endif
+
+$(VENV)/.installed: $(CORE) examples/pgo_training.py
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[test]'
-	touch $@
-
-# profile-guided optimisation of the core, on top of `make install`: an instrumented build, the
-# training workload (examples/pgo_training.py, which leaves the benchmark's scenario out), then the
-# build that uses its profile. A later `make install` (after a source change) builds without it.
-pgo: install
-	rm -f $(VENV)/.installed   # until the optimised build is in: a failed run leaves no instrumented core "installed"
+ifeq ($(PGO),on)
 	rm -rf build/pgo
-	QPWBC_PGO=generate $(BIN)/python -m pip install --quiet --no-deps -e .
+	QPWBC_PGO=generate $(BIN)/python -m pip install --quiet -e '.[test]'
 	$(BIN)/python examples/pgo_training.py
 	QPWBC_PGO=use $(BIN)/python -m pip install --quiet --no-deps -e .
-	touch $(VENV)/.installed
+else
+	QPWBC_PGO= $(BIN)/python -m pip install --quiet -e '.[test]'
+endif
+	touch $@
 
 run: install
 	MPLBACKEND=Agg $(BIN)/qpwbc run

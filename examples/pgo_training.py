@@ -1,4 +1,4 @@
-"""The workload `make pgo` takes the compiled core's profile on (profile-guided optimisation).
+"""The workload `make install` takes the compiled core's profile on (profile-guided optimisation).
 
 With the instrumented core (``QPWBC_PGO=generate``) installed, this runs both controllers the way
 a control loop does and the way the worst case does, on the shipped scenarios except the

@@ -1,4 +1,5 @@
-"""`make pgo`'s pieces: the CMake option's checks, and the training workload it profiles."""
+"""The profile-guided build's pieces (`make install`): the CMake option's checks, and the training
+workload it profiles."""
 from __future__ import annotations
 
 import os
