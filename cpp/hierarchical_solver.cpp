@@ -75,6 +75,10 @@ HierarchicalSolver::HierarchicalSolver(int n, int max_rows, const SolverSettings
 }
 
 void HierarchicalSolver::reserve(int rows, int level_rows, int levels) {
+  // every workspace below grows with rows, level_rows and n_ or with levels alone, and never shrinks
+  if (rows <= reserved_.rows && level_rows <= reserved_.level_rows && levels <= reserved_.levels) return;
+  reserved_ = {std::max(rows, reserved_.rows), std::max(level_rows, reserved_.level_rows),
+               std::max(levels, reserved_.levels)};
   if (static_cast<int>(kind_.size()) < rows) {
     lo_.resize(rows);
     hi_.resize(rows);

@@ -300,6 +300,9 @@ class HierarchicalSolver {
     int again = -1;         // the level being solved again first, -1 if none
   };
 
+  /// Workspaces for `rows` bounds and `levels` levels of up to `level_rows` rows (grow only); a call
+  /// within what an earlier one reserved returns at once (the usual call: the shapes of a controller
+  /// stay the same from step to step).
   void reserve(int rows, int level_rows, int levels);
   /// unconstrained_only met a row it would have to hold or relax: status `constrained`; false (the
   /// call stops)
@@ -487,6 +490,9 @@ class HierarchicalSolver {
   std::vector<LevelFactors> factors_;
   std::vector<Eigen::MatrixXd> zt_;
   int factor_rows_ = 0;                // the rows each factors_[k].cod is reserved for
+  struct Reserved {                    // what reserve() has reserved for, componentwise
+    int rows = -1, level_rows = -1, levels = -1;
+  } reserved_;
   const LevelFactors* lvl_ = nullptr;  // the current level's
   UnconstrainedChain chain_;
   LevelDecomposition cod_small_;       // the small least squares inside an equality-constrained step
