@@ -252,7 +252,7 @@ const Solution& HierarchicalSolver::solve(const std::vector<Level>& levels, cons
     if (running) equality_null_space(bounds, true);
     solution_.levels[0].time_us = watch.lap();
     for (int k = 0; k <= p; ++k) factors_[k].level = -1;
-    chain_.allowed = true;
+    chain_.allowed = settings_.unconstrained_chain || settings_.unconstrained_only;
     chain_.from = -1;
     chain_.broken = false;
     chain_.again = -1;

@@ -20,7 +20,8 @@
 // unconstrained minimum-norm solution (an identity level has T = I, V = I: no factorisation).
 //
 // A level whose unconstrained point x_LS keeps every row ends there, before any seed is tried.
-// The first level whose x_LS breaks a row starts the unconstrained chain: it and every level below
+// The first level whose x_LS breaks a row starts the unconstrained chain (SolverSettings::
+// unconstrained_chain): it and every level below
 // end at their x_LS untested (unless it is the last level or leaves nothing free; a damped level
 // below ends the chain, since its point depends on where it starts). Each x_LS moves in the null
 // space of the levels above, so the chain's last point lies in every level's set of unconstrained
@@ -135,6 +136,11 @@ struct SolverSettings {
   int max_iterations = 400;
   /// start each level from its working set of the previous call
   bool warm_start = true;
+  /// try the unconstrained chain (header) from the first level whose x_LS breaks a row. It pays where
+  /// the levels below take such a row back inside (a contact force that the centre-of-mass level's
+  /// step takes out of its cone); where they do not (a joint limit the tasks keep pushing against, a
+  /// hard state) it fails and costs its levels' x_LS. unconstrained_only tries it whatever this says.
+  bool unconstrained_chain = true;
   /// stop, with status `constrained`, where a row would first have to be held or relaxed (a start
   /// outside a relaxable row, an equality row, a level that would hold a row, an unconstrained chain
   /// whose last point breaks one): a call that ends `ok` solved the hierarchy as if it had no rows,

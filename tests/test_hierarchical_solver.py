@@ -408,6 +408,27 @@ def test_unconstrained_only_solves_as_without_rows_or_says_constrained(levels, r
         assert only.iterations == len(levels) and all(level.active == [] for level in only.levels)
 
 
+def test_without_the_unconstrained_chain_the_levels_hold_the_row_and_end_at_the_same_point():
+    """``unconstrained_chain`` off: the first level's x_LS breaks x_0 <= 0.5 and the level holds it
+    (no chain), the second takes it back (x_1 - x_0 = 2): the hierarchy's solution (0, 2, 0) either
+    way (closed form), with the row held on the way instead of one x_LS per level. Under
+    ``unconstrained_only`` the chain is tried whatever the setting says."""
+    box = Bounds(np.array([[1.0, 0.0, 0.0]]), np.array([-np.inf]), np.array([0.5]), np.ones(1, bool))
+    levels = [LEVEL_SUM, (np.array([[-1.0, 1.0, 0.0]]), np.array([2.0]))]
+    chained = HierarchicalSolver(3).solve(levels, box, np.zeros(3))
+    solver = HierarchicalSolver(3)
+    solver.settings.unconstrained_chain = False
+    plain = solver.solve(levels, box, np.zeros(3))
+    for sol in (chained, plain):
+        assert sol.status == SolveStatus.ok
+        assert np.abs(sol.x - np.array([0.0, 2.0, 0.0])).max() <= 1e-14
+    assert chained.iterations == len(levels) and chained.levels[1].active == []
+    assert plain.iterations > len(levels) and plain.levels[1].active == [0]
+    solver.settings.unconstrained_only = True
+    only = solver.solve(levels, box, np.zeros(3))
+    assert only.status == SolveStatus.ok and np.array_equal(only.x, chained.x)
+
+
 def test_unconstrained_only_stops_where_a_chain_cannot_go_on():
     """A damped level ends an unconstrained chain (its point depends on where it starts), and so
     does the iteration cap: under ``unconstrained_only`` either is ``constrained``, never a point the

@@ -73,6 +73,8 @@ void expose_hierarchical_solver(nb::module_& m) {
               "relative size of a row's part orthogonal to the working rows below which it is dependent")
       .def_rw("max_iterations", &SolverSettings::max_iterations, "active-set iterations over all levels of one call")
       .def_rw("warm_start", &SolverSettings::warm_start, "start each level from its working set of the previous call")
+      .def_rw("unconstrained_chain", &SolverSettings::unconstrained_chain,
+              "try the unconstrained chain from the first level whose least squares breaks a row")
       .def_rw("unconstrained_only", &SolverSettings::unconstrained_only,
               "stop with status `constrained` where a row would first have to be held or relaxed");
 
