@@ -20,10 +20,10 @@
 // unconstrained minimum-norm solution (an identity level has T = I, V = I: no factorisation).
 //
 // A level whose unconstrained point x_LS keeps every row ends there, before any seed is tried.
-// The first level whose x_LS breaks a row starts the unconstrained chain (SolverSettings::
-// unconstrained_chain): it and every level below
-// end at their x_LS untested (unless it is the last level or leaves nothing free; a damped level
-// below ends the chain, since its point depends on where it starts). Each x_LS moves in the null
+// The first level whose x_LS breaks a row starts the unconstrained chain (when
+// SolverSettings::unconstrained_chain allows it): it and every level below end at their x_LS
+// untested (unless it is the last level or leaves nothing free; a damped level below ends the
+// chain, since its point depends on where it starts). Each x_LS moves in the null
 // space of the levels above, so the chain's last point lies in every level's set of unconstrained
 // optima; if it keeps every row, it is the hierarchy's solution: each level's optimum within the rows is then its unconstrained one, and the
 // point is the unique one under a strictly convex last level (the cascade's), else the minimum-norm
