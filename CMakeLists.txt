@@ -119,6 +119,13 @@ foreach(target qpwbc_rigid_body qpwbc_numerics _core)
   target_compile_options(${target} PRIVATE ${QPWBC_PGO_FLAGS})
   target_link_options(${target} PRIVATE ${QPWBC_PGO_LINK})
 endforeach()
+# pip builds in a fresh isolated environment each time, so nanobind's headers lie at another path
+# in the instrumented build than in this one: g++ drops the counts of their inlined functions in the
+# bindings and would say so once per function and unit (about 1,900 times). The same counts are
+# dropped either way; the core's own units keep the warning.
+if(QPWBC_PGO STREQUAL "use")
+  target_compile_options(_core PRIVATE -Wno-coverage-mismatch)
+endif()
 
 # _core finds libqpwbc_rigid_body next to it
 set_target_properties(_core PROPERTIES INSTALL_RPATH "$ORIGIN")
