@@ -2,8 +2,8 @@
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass, field
+from time import perf_counter_ns
 from typing import Callable
 
 import numpy as np
@@ -181,7 +181,9 @@ class CoreEngine:
         command = core.command
         self._outputs = command.outputs   # the core sized it once, for good
         sizes = (command.torque.size, command.acceleration.size, command.contact_force.size, 6, command.base.thrust.size)
-        self._ends = tuple(int(end) for end in np.cumsum(sizes))
+        tau_end, qdd_end, forces_end, wrench_end, thrust_end = (int(end) for end in np.cumsum(sizes))
+        self._tau, self._qdd, self._forces = slice(tau_end), slice(tau_end, qdd_end), slice(qdd_end, forces_end)
+        self._wrench, self._thrust, self._thrust_end = slice(forces_end, wrench_end), slice(wrench_end, thrust_end), thrust_end
         self._contacts, self._actuated = sizes[2] > 0, actuated
         self._size_workspaces(robot)
 
@@ -208,19 +210,22 @@ class CoreEngine:
 
     def solve(self, state) -> "Command":
         """The command at ``state`` (its tasks prepared), copied out of the core."""
+        core = self.core
         try:
-            self.core.solve(state.sample)
+            core.solve(state.sample)
         except (ValueError, RuntimeError) as err:
             raise QpwbcError(str(err), self._where) from None
-        solved = time.perf_counter_ns()
+        solved = perf_counter_ns()
         out = self._outputs.copy()
-        tau_end, qdd_end, forces_end, wrench_end, thrust_end = self._ends
-        forces = out[qdd_end:forces_end] if self._contacts else None
-        base = (BaseOutput(out[forces_end:wrench_end], out[wrench_end:thrust_end], bool(out[thrust_end]),
-                           float(out[thrust_end + 1])) if self._actuated else None)
-        record = (self.core.report, state.clock, solved, state if self._keeps_state else None)
-        cmd = Command(out[:tau_end], out[tau_end:qdd_end], self._reports, record, base=base, forces=forces)
-        cmd._built = time.perf_counter_ns()
+        cmd = Command(out[self._tau], out[self._qdd], self._reports,
+                      (core.report, state.clock, solved, state if self._keeps_state else None))
+        if self._contacts:
+            cmd.forces = out[self._forces]
+        if self._actuated:
+            end = self._thrust_end
+            cmd.base_wrench, cmd.thrust = out[self._wrench], out[self._thrust]
+            cmd.base_active, cmd.base_violation = bool(out[end]), float(out[end + 1])
+        cmd._built = perf_counter_ns()
         return cmd
 
     def assess_contacts(self, forces):
@@ -244,19 +249,21 @@ class Command:
     :class:`Reports`) from ``record``, so a loop that never reads them does not pay for them.
     """
 
-    __slots__ = ("tau", "qdd", "blend", "forces", "base_wrench", "thrust", "base_active", "base_violation",
-                 "_reports", "_record", "_levels", "_constraints", "_timings", "_own_stages", "_built")
+    # Until set, a command has these: a free-floating step's shared read-only zeros, no blend, and no
+    # report made yet. A step sets only what it has (a few attribute stores, not fifteen).
+    blend, forces, base_wrench, thrust, base_active, base_violation = 1.0, NO_FORCES, NO_WRENCH, NO_THRUST, False, 0.0
+    _levels = _constraints = _timings = _own_stages = _built = None
 
     def __init__(self, tau: np.ndarray, qdd: np.ndarray, reports: Reports, record=None, blend: float = 1.0,
                  base=None, forces=None):
-        self.tau, self.qdd, self._reports, self._record, self.blend = tau, qdd, reports, record, blend
-        self.forces = NO_FORCES if forces is None else forces
-        if base is None:   # free floating: shared read-only zeros (no allocation per step)
-            self.base_wrench, self.thrust, self.base_active, self.base_violation = NO_WRENCH, NO_THRUST, False, 0.0
-        else:   # a BaseOutput (slices of the copied outputs, or a blend)
+        self.tau, self.qdd, self._reports, self._record = tau, qdd, reports, record
+        if blend != 1.0:
+            self.blend = blend
+        if forces is not None:
+            self.forces = forces
+        if base is not None:   # a BaseOutput (slices of the copied outputs, or a blend)
             self.base_wrench, self.thrust = base.wrench, base.thrust
             self.base_active, self.base_violation = base.active, base.violation
-        self._levels = self._constraints = self._timings = self._own_stages = self._built = None
 
     @classmethod
     def deferred(cls, tau: np.ndarray, qdd: np.ndarray, levels: Callable[[], list[LevelReport]],

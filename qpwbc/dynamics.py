@@ -8,9 +8,9 @@ controllers, which read them without a copy.
 """
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 from functools import cached_property
+from time import perf_counter_ns
 from typing import NamedTuple
 
 import numpy as np
@@ -80,16 +80,15 @@ class State:
     reduction included once it is made) and their sum ``dynamics`` [us].
     """
 
+    _workspace = None   # until the pool gives one
+
     def __init__(self, robot, q, v, t: float = 0.0):
-        start = time.perf_counter_ns()
-        self.robot = robot
-        self.t = float(t)
+        start = perf_counter_ns()
+        self.robot, self.t, self.n = robot, float(t), robot.n
         pool = robot._workspaces   # Robot.acquire_workspace, without its call when the pool has one
         self._workspace = workspace = pool.pop() if pool else robot.acquire_workspace()
         self.sample = sample = workspace.sample
-        self.n = robot.n
-
-        tick = time.perf_counter_ns()   # a workspace from the pool: the stage "input"
+        tick = perf_counter_ns()   # a workspace from the pool: the stage "input"
         try:
             try:   # float64 vectors, the usual case, go in as they are: no NumPy call (10 k instructions) a step
                 positive_definite = sample.update(q, v)   # checks their values too (finite, unit quaternion)
@@ -101,7 +100,7 @@ class State:
             raise QpwbcError(str(err), "q, v") from None   # refused within rounding of Python's check
         self.q, self.v = q, v
         # DynamicsClock(start, tick, now), without the Python-level __new__ of a NamedTuple
-        self.clock = tuple.__new__(DynamicsClock, (start, tick, time.perf_counter_ns()))
+        self.clock = tuple.__new__(DynamicsClock, (start, tick, perf_counter_ns()))
         if not positive_definite:
             raise np.linalg.LinAlgError("the inertia A_bb is not positive definite")
 
@@ -113,7 +112,7 @@ class State:
         return self.clock.timings(stages, stages.reduction)
 
     def __del__(self):
-        workspace = getattr(self, "_workspace", None)
+        workspace = self._workspace
         if workspace is not None:
             self.robot._workspaces.append(workspace)   # back in the robot's pool
 

@@ -302,8 +302,9 @@ class Robot:
 
     def state(self, q, v, t: float = 0.0):
         """All per-step dynamics quantities at ``(q, v)`` and time ``t`` [s]: see :class:`State`."""
-        if not isinstance(t, (int, float, np.floating, np.integer)) or not math.isfinite(t):
-            raise QpwbcError(f"expected a finite time [s], got {t!r}", "t")
+        if t.__class__ is not float or t - t != 0.0:   # a finite float in one test (t - t is nan for inf and nan)
+            if not isinstance(t, (int, float, np.floating, np.integer)) or not math.isfinite(t):
+                raise QpwbcError(f"expected a finite time [s], got {t!r}", "t")
         return State(self, q, v, t)
 
     def describe(self) -> dict:

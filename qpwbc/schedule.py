@@ -28,9 +28,9 @@ met, and the blend.
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 from functools import cached_property
+from time import perf_counter_ns
 from typing import Callable
 
 from .base import FREE_FLOATING
@@ -291,20 +291,20 @@ class Switcher:
         """The command at ``state``: the current configuration's, or during a ramp the blend
         ``(1 - s) cmd_old + s cmd_new`` (torques, accelerations, base wrench and thrusts) with the new configuration's level
         reports; ``cmd.levels`` has one report per declared level, ``cmd.blend`` is ``s``."""
-        start = time.perf_counter_ns()
+        start = perf_counter_ns()
         phase = self._timeline.phase(state.t)
         self.stack.prepare(state)
-        prepared = time.perf_counter_ns()
+        prepared = perf_counter_ns()
         last_config, engine = self._last
         new = (engine if phase.new is last_config else self.engine(phase.new)).solve(state)
         if phase.old is None and phase.new.complete:   # the usual step: the engine's command as it is
-            handed = time.perf_counter_ns()
+            handed = perf_counter_ns()
             new.add_own_stages(start, prepared, handed, handed, state.clock)
             return new
         old = None if phase.old is None else self.engine(phase.old).solve(state)
-        handed = time.perf_counter_ns()   # after both solves (their stages are their commands')
+        handed = perf_counter_ns()   # after both solves (their stages are their commands')
         cmd = self._declared(old, new, phase, state)
-        cmd.add_own_stages(start, prepared, handed, time.perf_counter_ns(), state.clock)
+        cmd.add_own_stages(start, prepared, handed, perf_counter_ns(), state.clock)
         return cmd
 
     def _declared(self, old: Command | None, new: Command, phase: Phase, state) -> Command:
