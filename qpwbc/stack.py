@@ -71,6 +71,7 @@ class Stack:
         if isinstance(inactive, str):
             raise QpwbcError(f"expected a list of task names, got '{inactive}'", "Stack(inactive)")
         self._tasks = tuple(task for level in self.levels for task in level.tasks)   # what prepare() visits
+        self._prepared_for, self._task_changes, self._varying = None, -1, ()   # prepare()'s last full visit
         declared = [k for k, level in enumerate(self.levels) for _ in level.tasks]
         self.timeline = Timeline(Configuration.start([task.name for task in self.tasks], declared, inactive,
                                                      "Stack(inactive)"))
@@ -122,11 +123,18 @@ class Stack:
         return self._fixed[config]
 
     def prepare(self, state) -> None:
-        """Every task ready for ``state``: bound to its robot, time-varying targets sent (see :meth:`Task.prepare`)."""
+        """Every task ready for ``state``: bound to its robot, time-varying targets sent (see :meth:`Task.prepare`).
+        While no task changed its robot or time dependence (``Task.changes``) since the last call on
+        this robot, only the time-varying tasks are visited: the core has all the others need."""
         robot = state.robot
-        for task in self._tasks:
-            if task.time_varying or task._robot is not robot:   # else the core has all it needs
-                task.prepare(state)
+        if robot is not self._prepared_for or self._task_changes != Task.changes:
+            for task in self._tasks:
+                if task._robot is not robot:
+                    task.bind(robot)
+            self._varying = tuple(task for task in self._tasks if task.time_varying)
+            self._prepared_for, self._task_changes = robot, Task.changes
+        for task in self._varying:
+            task.prepare(state)
 
     def __len__(self) -> int:
         return len(self.levels)

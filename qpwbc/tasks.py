@@ -76,6 +76,9 @@ class Task:
     # until set (a subclass may set its target before calling Task.__init__)
     _target = _constant = _target_velocity = _target_acceleration = None
     core = _robot = None
+    #: counts the changes of any task's robot or time dependence: a stack whose count is current
+    #: knows which of its tasks need preparing (:meth:`qpwbc.stack.Stack.prepare`)
+    changes = 0
 
     def __init__(self, name: str, kp=10.0, kd=None, mask=None, weight: float = 1.0,
                  target_velocity=None, target_acceleration=None):
@@ -152,6 +155,7 @@ class Task:
     def _note_time_dependence(self) -> None:
         self.time_varying = self._constant is None or callable(self._target_velocity) or \
             callable(self._target_acceleration)
+        Task.changes += 1
 
     def target_at(self, t: float):
         """The checked target at time ``t`` [s]."""
@@ -188,6 +192,7 @@ class Task:
         """Resolve names against ``robot`` and build the core task (done on first use)."""
         self.core = self._build(robot)
         self._robot = robot
+        Task.changes += 1
         if self._constant is not None:
             self._send_target(self._constant)
         self._send_feedforward(0.0)

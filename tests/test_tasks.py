@@ -409,6 +409,32 @@ def test_posture_shortcut_changes_nothing(robots, name, controller):
         assert not task.identity
 
 
+@pytest.mark.parametrize("controller", sorted(CONTROLLERS))
+def test_a_target_made_a_function_after_binding_is_sent_every_step(robots, controller):
+    """A stack visits only its time-varying tasks while no task changed: a constant target turned
+    into a function of time on a bound task reaches the core at every later step, and back to a
+    constant it stays. Each command equals a fresh controller's whose target is the constant f(t)."""
+    robot = robots[ROBOT_NAMES[0]]
+    rng = np.random.default_rng(5)
+    q, v = random_state(robot, rng)
+    frame, start = FRAMES[ROBOT_NAMES[0]][0], np.array([0.3, -0.1, 0.2])
+    path = lambda t: start + np.array([0.1, 0.2, -0.1]) * t   # noqa: E731
+
+    def fresh(target, t):
+        hand = PositionTask(frame, target, kp=KP)
+        return CONTROLLERS[controller](robot, Stack([hand, PostureTask(np.zeros(robot.n), kp=5.0)])).solve(
+            robot.state(q, v, t)).tau
+
+    hand = PositionTask(frame, start, kp=KP)
+    ctrl = CONTROLLERS[controller](robot, Stack([hand, PostureTask(np.zeros(robot.n), kp=5.0)]))
+    assert rel(ctrl.solve(robot.state(q, v, 0.0)).tau, fresh(start, 0.0)) < 1e-12
+    hand.target = path
+    for t in (0.25, 0.5):
+        assert rel(ctrl.solve(robot.state(q, v, t)).tau, fresh(path(t), t)) < 1e-12
+    hand.target = path(0.5) + 0.05
+    assert rel(ctrl.solve(robot.state(q, v, 0.75)).tau, fresh(path(0.5) + 0.05, 0.75)) < 1e-12
+
+
 @pytest.mark.parametrize("name", ROBOT_NAMES)
 def test_feedforward_set_after_binding_reaches_the_core(robots, name):
     """A constant feed-forward set on a bound task is in its next rows: ``acc = a_ff + Kd (v_ff - J v)
