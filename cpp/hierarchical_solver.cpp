@@ -42,6 +42,11 @@ constexpr double kFreeRowsConditioning = 1e-6;
 /// lower bound of the new objective's smallest singular value clears lv_minimise's rank threshold
 /// by this factor (so that its decomposition would keep every column)
 constexpr double kExtendMargin = 1e3;
+/// a level of at most this many rows forms C = A_k Z_{k-1} as inner products of A_k's rows (row-major)
+/// with Z's columns: Eigen's general product packs both into panels first, which at a frame task's
+/// 3-6 rows costs more than the arithmetic (3 x 32 x 26: 0.37 against 0.6-0.9 us; 6 x 32 x 32: 0.8
+/// against 0.9-1.0 us, -march=native); from 8 rows on the general product is faster
+constexpr int kInnerProductRows = 6;
 
 double scale_of(double bound) { return std::max(1.0, std::abs(bound)); }
 
@@ -1471,6 +1476,8 @@ void HierarchicalSolver::decompose(const Level& level, LevelFactors& factors, Ei
   auto C = factors.cod.input(rows, d);
   if (z_cur_.identity)
     C = level.A;
+  else if (rows <= kInnerProductRows)
+    C.noalias() = level.A.lazyProduct(z_block(z_cur_));
   else
     C.noalias() = level.A * z_block(z_cur_);
   const double scale = rows > 0 ? level.A.rowwise().norm().maxCoeff() : 0.0;

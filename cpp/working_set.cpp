@@ -20,7 +20,15 @@ void WorkingSetQr::reset(int d) {
   dim_ = d;
   count_ = 0;
   ++version_;
-  Q_.topLeftCorner(d, d).setIdentity();
+  identity_ = true;
+}
+
+const Eigen::MatrixXd& WorkingSetQr::written_q() const {
+  if (identity_) {
+    Q_.topLeftCorner(dim_, dim_).setIdentity();
+    identity_ = false;
+  }
+  return Q_;
 }
 
 void WorkingSetQr::copy_from(const WorkingSetQr& other) {
@@ -29,7 +37,8 @@ void WorkingSetQr::copy_from(const WorkingSetQr& other) {
   dim_ = d;
   count_ = k;
   ++version_;
-  Q_.topLeftCorner(d, d) = other.Q_.topLeftCorner(d, d);
+  identity_ = other.identity_;
+  if (!identity_) Q_.topLeftCorner(d, d) = other.Q_.topLeftCorner(d, d);
   R_.topLeftCorner(k, k).triangularView<Eigen::Upper>() = other.R_.topLeftCorner(k, k);  // R's only part read
 }
 
@@ -37,13 +46,28 @@ bool WorkingSetQr::append(const Eigen::Ref<const Eigen::VectorXd>& v, double flo
   const int d = dim_, k = count_;
   if (k >= d) return false;
   auto t = t_.head(d);
-  t.noalias() = Q_.topLeftCorner(d, d).transpose() * v;
+  if (identity_)
+    t = v;
+  else
+    t.noalias() = Q_.topLeftCorner(d, d).transpose() * v;
   const int rest = d - k;
   const double orthogonal = t.tail(rest).norm();
   if (!(orthogonal > floor)) return false;
   double tau = 0.0, beta = 0.0;
   t.tail(rest).makeHouseholderInPlace(tau, beta);
-  if (tau != 0.0) {
+  if (identity_) {  // Q = I H = H = I - tau u u^T, u = [1; essential] (k = 0: t[0] is not read below)
+    auto Q = Q_.topLeftCorner(d, d);
+    if (tau == 0.0) {
+      Q.setIdentity();
+    } else {
+      t[0] = 1.0;
+      auto scaled = work_.head(d);
+      scaled = -tau * t;  // the outer product of plain blocks needs no temporary
+      Q.noalias() = scaled * t.transpose();
+      Q.diagonal().array() += 1.0;
+    }
+    identity_ = false;
+  } else if (tau != 0.0) {
     // Q2 <- Q2 H, H = I - tau u u^T, u = [1; essential]
     auto Q2 = Q_.block(0, k, d, rest);
     auto w = work_.head(d);

@@ -7,6 +7,10 @@
 // append: one Householder reflection on Q^T v below row k (O(d^2)); remove: Givens rotations that
 // restore R's triangle (O(k^2 + d k); the last row: nothing to compute). Q2 spans the
 // directions that keep every working row, and D y = c has the minimum-norm solution y = Q1 R^-T c.
+//
+// An empty working set has Q = I, written only when it is read: a level's fills reset the set and
+// usually append a row at once, and the first row's Q is its reflection H = I - tau u u^T itself
+// (one pass over Q instead of the identity, Q^T v and the update of Q2).
 #pragma once
 
 #include <Eigen/Core>
@@ -34,9 +38,9 @@ class WorkingSetQr {
   /// Counts the changes (reset, copy_from, an append, a remove): equal counts, the same factorisation.
   std::uint64_t version() const { return version_; }
   /// Q1, d x k: spans the working rows
-  auto range() const { return Q_.block(0, 0, dim_, count_); }
+  auto range() const { return written_q().block(0, 0, dim_, count_); }
   /// Q2, d x (d - k): the directions that keep every working row
-  auto null_space() const { return Q_.block(0, count_, dim_, dim_ - count_); }
+  auto null_space() const { return written_q().block(0, count_, dim_, dim_ - count_); }
   /// out = Q1 R^-T c: the minimum-norm y with D y = c (c: length size(), out: length dim())
   void particular(const Eigen::Ref<const Eigen::VectorXd>& c, Eigen::Ref<Eigen::VectorXd> out);
   /// out = Q1 Q1^T v: the minimum-norm y with D y = D v (v, out: length dim(); R is not used, so an
@@ -46,9 +50,14 @@ class WorkingSetQr {
   void multipliers(const Eigen::Ref<const Eigen::VectorXd>& g, Eigen::Ref<Eigen::VectorXd> lambda);
 
  private:
-  Eigen::MatrixXd Q_, R_;
+  /// Q_, with the identity written first if the set is empty and Q = I is not written yet
+  const Eigen::MatrixXd& written_q() const;
+
+  mutable Eigen::MatrixXd Q_;  // its d x d corner holds Q, or I once written_q() is called (identity_)
+  Eigen::MatrixXd R_;
   Eigen::VectorXd t_, work_;
   int dim_ = 0, count_ = 0;
+  mutable bool identity_ = false;  // Q = I, not written in Q_ (then count_ == 0)
   std::uint64_t version_ = 0;
 };
 
