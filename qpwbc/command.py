@@ -217,14 +217,12 @@ class CoreEngine:
             raise QpwbcError(str(err), self._where) from None
         solved = perf_counter_ns()
         out = self._outputs.copy()
+        end = self._thrust_end
+        base = (BaseOutput(out[self._wrench], out[self._thrust], bool(out[end]), float(out[end + 1]))
+                if self._actuated else None)
         cmd = Command(out[self._tau], out[self._qdd], self._reports,
-                      (core.report, state.clock, solved, state if self._keeps_state else None))
-        if self._contacts:
-            cmd.forces = out[self._forces]
-        if self._actuated:
-            end = self._thrust_end
-            cmd.base_wrench, cmd.thrust = out[self._wrench], out[self._thrust]
-            cmd.base_active, cmd.base_violation = bool(out[end]), float(out[end + 1])
+                      (core.report, state.clock, solved, state if self._keeps_state else None),
+                      base=base, forces=out[self._forces] if self._contacts else None)
         cmd._built = perf_counter_ns()
         return cmd
 

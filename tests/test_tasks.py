@@ -420,13 +420,14 @@ def test_a_target_made_a_function_after_binding_is_sent_every_step(robots, contr
     frame, start = FRAMES[ROBOT_NAMES[0]][0], np.array([0.3, -0.1, 0.2])
     path = lambda t: start + np.array([0.1, 0.2, -0.1]) * t   # noqa: E731
 
+    def controller_of(hand):
+        return CONTROLLERS[controller](robot, Stack([hand, PostureTask(np.zeros(robot.n), kp=5.0)]))
+
     def fresh(target, t):
-        hand = PositionTask(frame, target, kp=KP)
-        return CONTROLLERS[controller](robot, Stack([hand, PostureTask(np.zeros(robot.n), kp=5.0)])).solve(
-            robot.state(q, v, t)).tau
+        return controller_of(PositionTask(frame, target, kp=KP)).solve(robot.state(q, v, t)).tau
 
     hand = PositionTask(frame, start, kp=KP)
-    ctrl = CONTROLLERS[controller](robot, Stack([hand, PostureTask(np.zeros(robot.n), kp=5.0)]))
+    ctrl = controller_of(hand)
     assert rel(ctrl.solve(robot.state(q, v, 0.0)).tau, fresh(start, 0.0)) < 1e-12
     hand.target = path
     for t in (0.25, 0.5):
