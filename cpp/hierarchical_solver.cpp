@@ -513,7 +513,10 @@ void HierarchicalSolver::lv_minimise(const Bounds& bounds, Eigen::Ref<Eigen::Vec
   lv_targets(bounds, t);
   t.noalias() -= GZ * y;
   auto F = cod_small_.input(v, free);
-  F.noalias() = GZ * ws_.null_space();
+  if (ws_.identity())  // nothing held since the set was reset (Q2 = I), as in the usual limit-active step
+    F = GZ;
+  else
+    F.noalias() = GZ * ws_.null_space();
   lv_rank_floor_ = settings_.rank_floor * scale;
   lv_rank_ = cod_small_.compute(settings_.rank_eps, lv_rank_floor_);
   if (lv_rank_ > 0) {
@@ -522,7 +525,10 @@ void HierarchicalSolver::lv_minimise(const Bounds& bounds, Eigen::Ref<Eigen::Vec
   }
   auto u = u_.head(free);
   cod_small_.solve_min_norm(t, u);
-  y.noalias() += ws_.null_space() * u;
+  if (ws_.identity())
+    y += u;
+  else
+    y.noalias() += ws_.null_space() * u;
   lv_factorised_ = LvFactorisation{ws_.version(), lv_objective_version_, true};
   lv_optimum_.head(nz) = y;
 }
@@ -624,7 +630,17 @@ void HierarchicalSolver::lv_initial_objective(const Bounds& bounds) {
 
 bool HierarchicalSolver::lv_consistent(const Bounds& bounds, const Eigen::Ref<const Eigen::VectorXd>& gx,
                                        double slack) const {
-  // every held-out non-relaxable row inside its bounds, every relaxed row on its violated side
+  // every held-out non-relaxable row inside its bounds, every relaxed row on its violated side.
+  // Usually every row lies inside (a relaxed row on its bound at most): then one vectorised pass
+  // (at half the slack, as in feasible) and the relaxed rows' sides decide, as the loop would
+  if (!any_outside(gx, 0.5 * slack)) {
+    for (const Held& h : lv_objective_) {
+      const int j = h.row;
+      if (kind_[j] != kInequality || position_[j] >= 0) continue;
+      if (h.side == 1 ? gx[j] < hi_[j] - slack * scale_of(hi_[j]) : gx[j] > lo_[j] + slack * scale_of(lo_[j])) return false;
+    }
+    return true;
+  }
   for (int j = 0; j < m_; ++j) {
     if (kind_[j] != kInequality || position_[j] >= 0) continue;
     const double up = hi_[j] + slack * scale_of(hi_[j]), down = lo_[j] - slack * scale_of(lo_[j]);
@@ -655,6 +671,7 @@ bool HierarchicalSolver::lv_held_multipliers(const Bounds& bounds, const Eigen::
 }
 
 bool HierarchicalSolver::lv_breaks_hard_row(const Bounds& bounds, const Eigen::Ref<const Eigen::VectorXd>& gx) const {
+  if (!any_outside(gx, 0.5 * kBoundSlack)) return false;  // usually every row is inside (see feasible)
   for (int j = 0; j < m_; ++j) {
     if (kind_[j] != kInequality || position_[j] >= 0 || bounds.relaxable[j]) continue;
     if (gx[j] > hi_[j] + kBoundSlack * scale_of(hi_[j]) || gx[j] < lo_[j] - kBoundSlack * scale_of(lo_[j])) return true;
@@ -816,7 +833,9 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
   held_.clear();
   ws_.reset(nz);
   bool at_optimum_of_working_set = false;
-  bool warm_point = false;  // y is the warm start's: lv_eqp of the ascending sets, and nothing changed since
+  // y is the first round's point, lv_eqp of its sets factorised afresh in ascending order (the warm
+  // start's, or none held), and nothing changed since: the canonical point below would compute it again
+  bool fresh_point = false;
 
   // the start: last call's held and relaxed rows (warm start), or none held and the rows x_start
   // violates relaxed. The optimum of its working set is the start point if it keeps the
@@ -859,7 +878,7 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
       gx = gtrial;
       started = true;
       at_optimum_of_working_set = consistent;
-      warm_point = consistent && warm && round == 0;  // the sets as the last call left them, factorised afresh
+      fresh_point = consistent && round == 0;
       if (!consistent) lv_initial_objective(bounds);  // the rows this point violates
       break;
     }
@@ -877,7 +896,7 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
       if (iterations_left_ <= 0) break;
       --iterations_left_;
       ++report.iterations;
-      warm_point = false;
+      fresh_point = false;
       y_star = y;
       lv_eqp_through(bounds, y_star);  // a step in the null space of the held rows
       dy = y_star - y;
@@ -1036,9 +1055,9 @@ bool HierarchicalSolver::least_violation(const Bounds& bounds) {
     sorted_.clear();
     for (const Held& h : held_) sorted_.push_back({canonical_row(bounds, h.row), h.side});
     std::sort(sorted_.begin(), sorted_.end(), by_row);
-    bool same = warm_point && sorted_.size() == held_.size();
+    bool same = fresh_point && sorted_.size() == held_.size();
     for (std::size_t i = 0; same && i < sorted_.size(); ++i) same = sorted_[i].row == held_[i].row;
-    if (same) {  // the warm start factorised these sets afresh, in this order: its point is the canonical one
+    if (same) {  // the first round factorised these sets afresh, in this order: its point is the canonical one
       y_star = y;
     } else {
       build_working_set(bounds, sorted_, false);

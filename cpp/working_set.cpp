@@ -20,7 +20,7 @@ void WorkingSetQr::reset(int d) {
   dim_ = d;
   count_ = 0;
   ++version_;
-  identity_ = true;
+  identity_ = equals_identity_ = true;
 }
 
 const Eigen::MatrixXd& WorkingSetQr::written_q() const {
@@ -38,6 +38,7 @@ void WorkingSetQr::copy_from(const WorkingSetQr& other) {
   count_ = k;
   ++version_;
   identity_ = other.identity_;
+  equals_identity_ = other.equals_identity_;
   if (!identity_) Q_.topLeftCorner(d, d) = other.Q_.topLeftCorner(d, d);
   R_.topLeftCorner(k, k).triangularView<Eigen::Upper>() = other.R_.topLeftCorner(k, k);  // R's only part read
 }
@@ -79,6 +80,7 @@ bool WorkingSetQr::append(const Eigen::Ref<const Eigen::VectorXd>& v, double flo
   }
   R_.col(k).head(k) = t.head(k);
   R_(k, k) = beta;
+  equals_identity_ = false;
   count_ = k + 1;
   ++version_;
   return true;
@@ -95,6 +97,7 @@ void WorkingSetQr::remove(int position) {
     if (i + 1 < k - 1) R_.block(0, i + 1, k, k - 2 - i).applyOnTheLeft(i, i + 1, G.adjoint());
     Q_.block(0, 0, d, d).applyOnTheRight(i, i + 1, G);
   }
+  equals_identity_ = false;
   count_ = k - 1;
   ++version_;
 }

@@ -37,6 +37,8 @@ class WorkingSetQr {
   int dim() const { return dim_; }
   /// Counts the changes (reset, copy_from, an append, a remove): equal counts, the same factorisation.
   std::uint64_t version() const { return version_; }
+  /// Q = I: no row appended or removed since the reset (Q2 = I: every direction keeps the set)
+  bool identity() const { return equals_identity_; }
   /// Q1, d x k: spans the working rows
   auto range() const { return written_q().block(0, 0, dim_, count_); }
   /// Q2, d x (d - k): the directions that keep every working row
@@ -58,6 +60,7 @@ class WorkingSetQr {
   Eigen::VectorXd t_, work_;
   int dim_ = 0, count_ = 0;
   mutable bool identity_ = false;  // Q = I, not written in Q_ (then count_ == 0)
+  bool equals_identity_ = false;   // Q = I, written or not
   std::uint64_t version_ = 0;
 };
 
