@@ -513,10 +513,7 @@ void HierarchicalSolver::lv_minimise(const Bounds& bounds, Eigen::Ref<Eigen::Vec
   lv_targets(bounds, t);
   t.noalias() -= GZ * y;
   auto F = cod_small_.input(v, free);
-  if (ws_.identity())  // nothing held since the set was reset (Q2 = I), as in the usual limit-active step
-    F = GZ;
-  else
-    F.noalias() = GZ * ws_.null_space();
+  ws_.times_null_space(GZ, F);  // F = G_V Z Q2
   lv_rank_floor_ = settings_.rank_floor * scale;
   lv_rank_ = cod_small_.compute(settings_.rank_eps, lv_rank_floor_);
   if (lv_rank_ > 0) {
@@ -525,10 +522,7 @@ void HierarchicalSolver::lv_minimise(const Bounds& bounds, Eigen::Ref<Eigen::Vec
   }
   auto u = u_.head(free);
   cod_small_.solve_min_norm(t, u);
-  if (ws_.identity())
-    y += u;
-  else
-    y.noalias() += ws_.null_space() * u;
+  ws_.add_null_space_step(u, y);
   lv_factorised_ = LvFactorisation{ws_.version(), lv_objective_version_, true};
   lv_optimum_.head(nz) = y;
 }
@@ -633,20 +627,19 @@ bool HierarchicalSolver::lv_consistent(const Bounds& bounds, const Eigen::Ref<co
   // every held-out non-relaxable row inside its bounds, every relaxed row on its violated side.
   // Usually every row lies inside (a relaxed row on its bound at most): then one vectorised pass
   // (at half the slack, as in feasible) and the relaxed rows' sides decide, as the loop would
+  auto off_its_side = [&](int j, int side) {  // a row relaxed above hi (side 1) or below lo (-1) came back
+    return side == 1 ? gx[j] < hi_[j] - slack * scale_of(hi_[j]) : gx[j] > lo_[j] + slack * scale_of(lo_[j]);
+  };
   if (!any_outside(gx, 0.5 * slack)) {
-    for (const Held& h : lv_objective_) {
-      const int j = h.row;
-      if (kind_[j] != kInequality || position_[j] >= 0) continue;
-      if (h.side == 1 ? gx[j] < hi_[j] - slack * scale_of(hi_[j]) : gx[j] > lo_[j] + slack * scale_of(lo_[j])) return false;
-    }
+    for (const Held& h : lv_objective_)
+      if (kind_[h.row] == kInequality && position_[h.row] < 0 && off_its_side(h.row, h.side)) return false;
     return true;
   }
   for (int j = 0; j < m_; ++j) {
     if (kind_[j] != kInequality || position_[j] >= 0) continue;
-    const double up = hi_[j] + slack * scale_of(hi_[j]), down = lo_[j] - slack * scale_of(lo_[j]);
     const int side = bounds.relaxable[j] ? in_objective_[j] : 0;
-    if (side == 1 ? gx[j] < hi_[j] - slack * scale_of(hi_[j])
-                  : side == -1 ? gx[j] > lo_[j] + slack * scale_of(lo_[j]) : (gx[j] > up || gx[j] < down))
+    if ((side == 1 || side == -1) ? off_its_side(j, side)
+                                  : (gx[j] > hi_[j] + slack * scale_of(hi_[j]) || gx[j] < lo_[j] - slack * scale_of(lo_[j])))
       return false;
   }
   return true;

@@ -125,6 +125,20 @@ void WorkingSetQr::project(const Eigen::Ref<const Eigen::VectorXd>& v, Eigen::Re
   out.noalias() = Q_.block(0, 0, dim_, k) * z;
 }
 
+void WorkingSetQr::times_null_space(const Eigen::Ref<const RowMatrix>& A, Eigen::Ref<Eigen::MatrixXd> out) const {
+  if (equals_identity_)
+    out = A;
+  else
+    out.noalias() = A * null_space();
+}
+
+void WorkingSetQr::add_null_space_step(const Eigen::Ref<const Eigen::VectorXd>& u, Eigen::Ref<Eigen::VectorXd> y) const {
+  if (equals_identity_)
+    y += u;
+  else
+    y.noalias() += null_space() * u;
+}
+
 void WorkingSetQr::multipliers(const Eigen::Ref<const Eigen::VectorXd>& g, Eigen::Ref<Eigen::VectorXd> lambda) {
   const int k = count_;
   if (k == 0) return;

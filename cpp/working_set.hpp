@@ -20,6 +20,8 @@ namespace qpwbc {
 
 class WorkingSetQr {
  public:
+  using RowMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+
   /// Workspaces for dimension up to d (grows only).
   void reserve(int d);
   /// Empty working set in dimension d (Q = I).
@@ -37,8 +39,6 @@ class WorkingSetQr {
   int dim() const { return dim_; }
   /// Counts the changes (reset, copy_from, an append, a remove): equal counts, the same factorisation.
   std::uint64_t version() const { return version_; }
-  /// Q = I: no row appended or removed since the reset (Q2 = I: every direction keeps the set)
-  bool identity() const { return equals_identity_; }
   /// Q1, d x k: spans the working rows
   auto range() const { return written_q().block(0, 0, dim_, count_); }
   /// Q2, d x (d - k): the directions that keep every working row
@@ -48,6 +48,10 @@ class WorkingSetQr {
   /// out = Q1 Q1^T v: the minimum-norm y with D y = D v (v, out: length dim(); R is not used, so an
   /// ill-conditioned working set does not amplify the rounding in v)
   void project(const Eigen::Ref<const Eigen::VectorXd>& v, Eigen::Ref<Eigen::VectorXd> out);
+  /// out = A Q2 (A: rows x dim(), out: rows x (dim() - size())), and y += Q2 u (u: dim() - size()).
+  /// While Q = I (no row appended or removed since the reset) they copy A and add u: no product.
+  void times_null_space(const Eigen::Ref<const RowMatrix>& A, Eigen::Ref<Eigen::MatrixXd> out) const;
+  void add_null_space_step(const Eigen::Ref<const Eigen::VectorXd>& u, Eigen::Ref<Eigen::VectorXd> y) const;
   /// lambda = -R^-1 Q1^T g: the multipliers of  g + D^T lambda = 0  (g in range(D^T) at an optimum)
   void multipliers(const Eigen::Ref<const Eigen::VectorXd>& g, Eigen::Ref<Eigen::VectorXd> lambda);
 
@@ -60,7 +64,7 @@ class WorkingSetQr {
   Eigen::VectorXd t_, work_;
   int dim_ = 0, count_ = 0;
   mutable bool identity_ = false;  // Q = I, not written in Q_ (then count_ == 0)
-  bool equals_identity_ = false;   // Q = I, written or not
+  bool equals_identity_ = false;   // Q = I, written in Q_ or not (reset, and no append or remove since)
   std::uint64_t version_ = 0;
 };
 
